@@ -1,0 +1,49 @@
+use std::path::Path;
+
+use super::{read_job, Failure};
+use crate::job::summarize;
+
+pub fn run(path: &Path, json: bool) -> Result<(), Failure> {
+    let (job, warnings) = read_job(path)?;
+    let s = summarize(&job, warnings);
+    if json {
+        let text = serde_json::to_string_pretty(&s).map_err(|e| Failure::Runtime(e.to_string()))?;
+        println!("{text}");
+        return Ok(());
+    }
+    println!("{}: valid job", path.display());
+    println!(
+        "  fine mesh    {} vertices, {} tets, {} DOFs ({} free)",
+        s.fine_vertices, s.fine_tets, s.fine_dofs, s.free_dofs
+    );
+    println!(
+        "  bounding box {:?} .. {:?} m",
+        s.bounding_box[0], s.bounding_box[1]
+    );
+    println!(
+        "  volume       {:.6e} m³, mass {:.6e} kg, median edge {:.4e} m",
+        s.volume_m3, s.mass_kg, s.length_scale_m
+    );
+    for (i, m) in s.materials.iter().enumerate() {
+        println!(
+            "  material {i}   E {:e} Pa, nu {}, rho {} kg/m³: {} tets",
+            m.youngs_modulus, m.poisson_ratio, m.density, m.tets
+        );
+    }
+    println!(
+        "  fixed        {} fine vertices, {} coarse vertices",
+        s.fixed_fine_vertices, s.fixed_coarse_vertices
+    );
+    println!(
+        "  coarse mesh  {} vertices, {} tets",
+        s.coarse_vertices, s.coarse_tets
+    );
+    println!(
+        "  method       {:?}, {} modes, strain levels {:?}, constraint {:?}",
+        s.method.name, s.method.modes, s.method.strain_levels, s.method.constraint
+    );
+    for w in &s.warnings {
+        println!("  warning      {w}");
+    }
+    Ok(())
+}

@@ -1,0 +1,83 @@
+//! The `homogenizer` command line. Thin: parses arguments, reads files,
+//! calls the library, prints. Exit status 0 on success, 2 on invalid input,
+//! 1 on numerical failure.
+
+mod check;
+
+use std::path::{Path, PathBuf};
+
+use clap::{Parser, Subcommand};
+
+use crate::job::{load_job, Job, JobError, Problem};
+use crate::scenes::Scene;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "homogenizer",
+    version,
+    about = "Nonlinear homogenization of heterogeneous StVK tet meshes"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Validate a job and print a summary (exit 2 with the errors on stderr if invalid).
+    Check {
+        job: PathBuf,
+        /// Print the summary as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print a built-in benchmark scene as a complete job.
+    Example {
+        #[arg(value_enum)]
+        scene: Scene,
+    },
+}
+
+/// Exit status of a failed command.
+pub enum Failure {
+    /// Invalid input (exit 2).
+    Input(String),
+    /// Numerical or I/O failure (exit 1).
+    Runtime(String),
+}
+
+/// Runs the command line; returns the process exit status.
+pub fn main() -> i32 {
+    let cli = Cli::parse();
+    let outcome = match cli.command {
+        Command::Check { job, json } => check::run(&job, json),
+        Command::Example { scene } => print_json(&scene.job()),
+    };
+    match outcome {
+        Ok(()) => 0,
+        Err(Failure::Input(msg)) => {
+            eprintln!("error: {msg}");
+            2
+        }
+        Err(Failure::Runtime(msg)) => {
+            eprintln!("error: {msg}");
+            1
+        }
+    }
+}
+
+/// Reads, parses and validates a job file; warnings go to stderr.
+pub fn read_job(path: &Path) -> Result<(Job, Vec<Problem>), Failure> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| Failure::Input(format!("{}: {e}", path.display())))?;
+    load_job(&text).map_err(|e| match e {
+        JobError::Parse(p) => Failure::Input(format!("{}: {p}", path.display())),
+        invalid => Failure::Input(format!("{}: {invalid}", path.display())),
+    })
+}
+
+fn print_json<T: serde::Serialize>(value: &T) -> Result<(), Failure> {
+    let text = serde_json::to_string(value).map_err(|e| Failure::Runtime(e.to_string()))?;
+    println!("{text}");
+    Ok(())
+}

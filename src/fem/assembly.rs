@@ -1,0 +1,232 @@
+//! Global sparse assembly: a pattern built once per (mesh, DofMap), values
+//! refilled from element kernels.
+//!
+//! Parallelism without locks or per-thread copies: elements are greedily
+//! coloured so that no two elements of one colour share a vertex; the
+//! elements of a colour then write disjoint entries and run in parallel,
+//! colours run one after another. Every entry receives its contributions in
+//! the same order whatever the thread count, so results are bit-identical
+//! between serial and parallel runs.
+
+use faer::sparse::{SparseColMat, SymbolicSparseColMat};
+use rayon::prelude::*;
+
+use super::{element::Matrix12, DofMap};
+use crate::mesh::TetMesh;
+
+/// Pattern of a symmetric matrix over the free DOFs of a mesh, with the
+/// value slot of every element block and an element colouring.
+#[derive(Clone, Debug)]
+pub struct SparsePattern {
+    symbolic: SymbolicSparseColMat<usize>,
+    /// For element e, node pair (a, b) and column axis j: the slot in the
+    /// value array of row (a, axis 0) in column (b, j); the rows of axes 1
+    /// and 2 follow contiguously. `NONE` when node a or b is fixed.
+    slots: Vec<[u32; 48]>,
+    /// Free DOF of node a's axis 0 for every element node, or `NONE`.
+    node_free: Vec<[u32; 4]>,
+    colors: Vec<Vec<u32>>,
+}
+
+const NONE: u32 = u32::MAX;
+
+/// A symmetric sparse matrix (both triangles stored) on a `SparsePattern`.
+pub type SymmetricSparse = SparseColMat<usize, f64>;
+
+impl SparsePattern {
+    /// Builds the pattern. Vertices must be fixed whole (all three DOFs),
+    /// which `DofMap::with_fixed_vertices` guarantees.
+    pub fn new(mesh: &TetMesh, dofs: &DofMap) -> Self {
+        let nv = mesh.num_vertices();
+        let vertex_free = |v: usize| dofs.free_index(3 * v);
+        // vertex adjacency (including itself), sorted
+        let mut adjacency: Vec<Vec<usize>> = vec![Vec::new(); nv];
+        for tet in &mesh.tets {
+            for &a in tet {
+                for &b in tet {
+                    adjacency[a].push(b);
+                }
+            }
+        }
+        for list in &mut adjacency {
+            list.sort_unstable();
+            list.dedup();
+        }
+        let n = dofs.num_free();
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        let mut row_idx = Vec::new();
+        col_ptr.push(0);
+        // free columns are ordered like vertices, three per free vertex
+        for v in 0..nv {
+            if vertex_free(v).is_none() {
+                continue;
+            }
+            for _axis in 0..3 {
+                for &w in &adjacency[v] {
+                    if let Some(r) = vertex_free(w) {
+                        row_idx.extend([r, r + 1, r + 2]);
+                    }
+                }
+                col_ptr.push(row_idx.len());
+            }
+        }
+        assert!(
+            row_idx.len() < NONE as usize,
+            "sparse pattern exceeds u32 slots"
+        );
+        let node_free: Vec<[u32; 4]> = mesh
+            .tets
+            .iter()
+            .map(|tet| tet.map(|v| vertex_free(v).map_or(NONE, |f| f as u32)))
+            .collect();
+        let slots = node_free
+            .iter()
+            .map(|nf| {
+                let mut s = [NONE; 48];
+                for a in 0..4 {
+                    for b in 0..4 {
+                        if nf[a] == NONE || nf[b] == NONE {
+                            continue;
+                        }
+                        for j in 0..3 {
+                            let col = nf[b] as usize + j;
+                            let rows = &row_idx[col_ptr[col]..col_ptr[col + 1]];
+                            let pos = rows
+                                .binary_search(&(nf[a] as usize))
+                                .expect("row in pattern");
+                            s[12 * a + 3 * b + j] = (col_ptr[col] + pos) as u32;
+                        }
+                    }
+                }
+                s
+            })
+            .collect();
+        let symbolic = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
+        Self {
+            symbolic,
+            slots,
+            node_free,
+            colors: color_elements(mesh),
+        }
+    }
+
+    pub fn dim(&self) -> usize {
+        self.symbolic.nrows()
+    }
+
+    pub fn nnz(&self) -> usize {
+        self.symbolic.row_idx().len()
+    }
+
+    /// A matrix of zeros on this pattern.
+    pub fn zeros(&self) -> SymmetricSparse {
+        SparseColMat::new(self.symbolic.clone(), vec![0.0; self.nnz()])
+    }
+
+    /// Overwrites `out`'s values with Σ_e kernel(e), free rows/columns only.
+    pub fn assemble_into<K>(&self, out: &mut SymmetricSparse, kernel: K)
+    where
+        K: Fn(usize) -> Matrix12 + Sync,
+    {
+        assert_eq!(out.val().len(), self.nnz(), "matrix is not on this pattern");
+        let values = out.val_mut();
+        values.fill(0.0);
+        let shared = SharedSlice(values.as_mut_ptr());
+        for color in &self.colors {
+            color.par_iter().for_each(|&e| {
+                let e = e as usize;
+                let ke = kernel(e);
+                let slots = &self.slots[e];
+                for a in 0..4 {
+                    for b in 0..4 {
+                        for j in 0..3 {
+                            let s = slots[12 * a + 3 * b + j];
+                            if s == NONE {
+                                continue;
+                            }
+                            for i in 0..3 {
+                                // SAFETY: elements of one colour share no
+                                // vertex, so no two of them touch the same
+                                // slot; slots are < nnz by construction.
+                                unsafe { shared.add(s as usize + i, ke[(3 * a + i, 3 * b + j)]) };
+                            }
+                        }
+                    }
+                }
+            });
+        }
+    }
+
+    /// Σ_e kernel(e) into a full DOF vector (3 per vertex, fixed included).
+    pub fn assemble_vector<K>(&self, mesh: &TetMesh, kernel: K) -> Vec<f64>
+    where
+        K: Fn(usize) -> [nalgebra::Vector3<f64>; 4] + Sync,
+    {
+        let mut out = vec![0.0; mesh.num_dofs()];
+        let shared = SharedSlice(out.as_mut_ptr());
+        for color in &self.colors {
+            color.par_iter().for_each(|&e| {
+                let e = e as usize;
+                let fe = kernel(e);
+                for (a, &v) in mesh.tets[e].iter().enumerate() {
+                    for i in 0..3 {
+                        // SAFETY: as in `assemble_into`; indices < 3 nv.
+                        unsafe { shared.add(3 * v + i, fe[a][i]) };
+                    }
+                }
+            });
+        }
+        out
+    }
+
+    /// Whether element node `a` of element `e` is free.
+    pub fn node_is_free(&self, e: usize, a: usize) -> bool {
+        self.node_free[e][a] != NONE
+    }
+}
+
+/// A raw pointer that rayon tasks may share; see the SAFETY notes.
+#[derive(Clone, Copy)]
+struct SharedSlice(*mut f64);
+unsafe impl Send for SharedSlice {}
+unsafe impl Sync for SharedSlice {}
+impl SharedSlice {
+    unsafe fn add(&self, i: usize, x: f64) {
+        *self.0.add(i) += x;
+    }
+}
+
+/// Greedy colouring: each element takes the smallest colour none of its
+/// vertices has seen yet. Elements stay in input order within a colour.
+fn color_elements(mesh: &TetMesh) -> Vec<Vec<u32>> {
+    let mut vertex_colors: Vec<Vec<u16>> = vec![Vec::new(); mesh.num_vertices()];
+    let mut colors: Vec<Vec<u32>> = Vec::new();
+    for (e, tet) in mesh.tets.iter().enumerate() {
+        let mut c = 0u16;
+        while tet.iter().any(|&v| vertex_colors[v].contains(&c)) {
+            c += 1;
+        }
+        for &v in tet {
+            vertex_colors[v].push(c);
+        }
+        if colors.len() <= c as usize {
+            colors.resize(c as usize + 1, Vec::new());
+        }
+        colors[c as usize].push(e as u32);
+    }
+    colors
+}
+
+/// y = A x for a matrix on a pattern (both triangles stored).
+pub fn sym_matvec(a: &SymmetricSparse, x: &[f64], y: &mut [f64]) {
+    let col_ptr = a.symbolic().col_ptr();
+    let row_idx = a.symbolic().row_idx();
+    let val = a.val();
+    y.fill(0.0);
+    for j in 0..a.ncols() {
+        let xj = x[j];
+        for k in col_ptr[j]..col_ptr[j + 1] {
+            y[row_idx[k]] += val[k] * xj;
+        }
+    }
+}

@@ -1,0 +1,18 @@
+//! Finite elements on linear tets for StVK materials.
+//!
+//! `element` holds the per-tet kernels (energy, forces, 12x12 tangent, the
+//! second directional derivative of the forces); `FemModel` owns the rest
+//! geometry and the laws of a mesh and evaluates global quantities;
+//! `assembly` builds a sparse pattern once (over the free DOFs of a
+//! `DofMap`) and refills its values in parallel.
+//!
+//! Sign convention: internal force f = +dW/du, so M a + f(u) = f_ext.
+
+mod assembly;
+mod dofs;
+pub mod element;
+mod model;
+
+pub use assembly::{sym_matvec, SparsePattern, SymmetricSparse};
+pub use dofs::DofMap;
+pub use model::{deformed_positions, FemError, FemModel};

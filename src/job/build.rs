@@ -1,0 +1,62 @@
+//! A valid job -> FE models and boundary conditions.
+
+use nalgebra::Vector3;
+
+use super::format::{FixedSpec, Job};
+use crate::fem::{FemError, FemModel};
+use crate::material::StvkLaw;
+use crate::mesh::{grid, BoundingBox, TetMesh};
+
+/// The fine mesh of a job as a `TetMesh`.
+pub fn fine_mesh(job: &Job) -> TetMesh {
+    let f = &job.fine_mesh;
+    TetMesh::new(
+        f.vertices.iter().map(|p| Vector3::from(*p)).collect(),
+        f.tets.clone(),
+    )
+}
+
+/// The fine FE model: one isotropic StVK law and density per tet.
+pub fn fine_model(job: &Job) -> Result<FemModel, FemError> {
+    let f = &job.fine_mesh;
+    let material_of = |t: usize| &f.materials[f.element_materials.as_ref().map_or(0, |em| em[t])];
+    let n = f.tets.len();
+    let laws = (0..n)
+        .map(|t| StvkLaw::Isotropic(material_of(t).lame()))
+        .collect();
+    let densities = (0..n).map(|t| material_of(t).density).collect();
+    FemModel::new(fine_mesh(job), laws, densities)
+}
+
+/// Fixed vertices of `mesh` under the job's `fixed` spec, sorted and unique.
+/// A vertex list applies to the fine mesh; a box applies to any mesh.
+pub fn fixed_vertices_of(spec: Option<&FixedSpec>, mesh: &TetMesh, is_fine: bool) -> Vec<usize> {
+    let Some(spec) = spec else { return Vec::new() };
+    let mut out: Vec<usize> = match (&spec.vertices, &spec.bbox) {
+        (Some(list), _) if is_fine => list.clone(),
+        (_, Some(b)) => (0..mesh.num_vertices())
+            .filter(|&v| b.contains(&mesh.vertices[v].into()))
+            .collect(),
+        _ => Vec::new(),
+    };
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
+/// Fixed vertices of the job's fine mesh.
+pub fn fixed_vertices(job: &Job) -> Vec<usize> {
+    fixed_vertices_of(job.fixed.as_ref(), &fine_mesh(job), true)
+}
+
+/// The coarse mesh: the explicit one, or the grid over `fine_box`.
+pub fn coarse_mesh(job: &Job, fine_box: &BoundingBox) -> TetMesh {
+    match (&job.coarse_mesh, &job.coarse_grid) {
+        (Some(m), _) => TetMesh::new(
+            m.vertices.iter().map(|p| Vector3::from(*p)).collect(),
+            m.tets.clone(),
+        ),
+        (None, Some(g)) => grid(fine_box, g.cells),
+        (None, None) => TetMesh::new(Vec::new(), Vec::new()),
+    }
+}

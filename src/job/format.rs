@@ -1,0 +1,142 @@
+//! Serde types of the job JSON, version 1. Every optional field has its
+//! default documented here and in README.md.
+
+use serde::{Deserialize, Serialize};
+
+use crate::material::IsotropicMaterial;
+
+/// Default number of modes (`method.modes`).
+pub const DEFAULT_MODES: usize = 10;
+/// Default strain levels (`method.strain_levels`): each deformation is scaled
+/// so that its largest fine-element strain equals each level (DESIGN.md).
+pub const DEFAULT_STRAIN_LEVELS: [f64; 3] = [0.01, 0.1, 0.3];
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Job {
+    pub fine_mesh: FineMesh,
+    /// An explicit coarse mesh (give this or `coarse_grid`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coarse_mesh: Option<MeshSpec>,
+    /// A grid over the fine mesh's bounding box (give this or `coarse_mesh`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coarse_grid: Option<CoarseGrid>,
+    /// Fixed vertices; absent = free-floating.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fixed: Option<FixedSpec>,
+    #[serde(default)]
+    pub method: Method,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FineMesh {
+    /// Positions in metres.
+    pub vertices: Vec<[f64; 3]>,
+    /// 0-based vertex indices, positive orientation.
+    pub tets: Vec<[usize; 4]>,
+    pub materials: Vec<IsotropicMaterial>,
+    /// One index into `materials` per tet; may be omitted with one material.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub element_materials: Option<Vec<usize>>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MeshSpec {
+    pub vertices: Vec<[f64; 3]>,
+    pub tets: Vec<[usize; 4]>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CoarseGrid {
+    /// Cells along x, y, z, each >= 1.
+    pub cells: [usize; 3],
+}
+
+/// Exactly one of `vertices` or `box`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FixedSpec {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vertices: Option<Vec<usize>>,
+    /// Fixes every vertex inside (inclusive), on the fine and on the coarse mesh.
+    #[serde(default, rename = "box", skip_serializing_if = "Option::is_none")]
+    pub bbox: Option<FixedBox>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FixedBox {
+    pub min: [f64; 3],
+    pub max: [f64; 3],
+}
+
+impl FixedBox {
+    pub fn contains(&self, p: &[f64; 3]) -> bool {
+        (0..3).all(|i| p[i] >= self.min[i] && p[i] <= self.max[i])
+    }
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MethodName {
+    /// Modes and modal derivatives (the paper, with DESIGN.md's extensions).
+    #[default]
+    NonlinearModal,
+    /// Modes only.
+    LinearModal,
+    /// KMOD09 harmonic displacements, exact matching.
+    Kharevych,
+    /// Volume-weighted average of the fine tensors.
+    Average,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Constraint {
+    /// C ⪰ ε I with ε relative to the tensor's scale.
+    #[default]
+    Spd,
+    /// The paper's: symmetric, entries >= 0, invertible.
+    Paper,
+    /// Unconstrained least squares.
+    None,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Method {
+    /// Default `nonlinear-modal`.
+    #[serde(default)]
+    pub name: MethodName,
+    /// Number of (non-rigid) modes, >= 1. Default 10.
+    #[serde(default = "default_modes")]
+    pub modes: usize,
+    /// Strain levels in (0, 1]. Default [0.01, 0.1, 0.3].
+    #[serde(default = "default_strain_levels")]
+    pub strain_levels: Vec<f64>,
+    /// Default `spd`.
+    #[serde(default)]
+    pub constraint: Constraint,
+}
+
+fn default_modes() -> usize {
+    DEFAULT_MODES
+}
+
+fn default_strain_levels() -> Vec<f64> {
+    DEFAULT_STRAIN_LEVELS.to_vec()
+}
+
+impl Default for Method {
+    fn default() -> Self {
+        Self {
+            name: MethodName::default(),
+            modes: DEFAULT_MODES,
+            strain_levels: default_strain_levels(),
+            constraint: Constraint::default(),
+        }
+    }
+}

@@ -1,0 +1,41 @@
+//! The job: what a client asks for (JSON format, version 1), how it is
+//! checked, and how a valid job becomes finite-element models.
+//!
+//! Field names are a contract with clients: extend, never rename. Unknown
+//! fields are an error so that typos are never silently ignored.
+
+mod build;
+mod format;
+mod parse;
+mod summary;
+mod validate;
+
+pub use build::{coarse_mesh, fine_mesh, fine_model, fixed_vertices, fixed_vertices_of};
+pub use format::{
+    CoarseGrid, Constraint, FineMesh, FixedBox, FixedSpec, Job, MeshSpec, Method, MethodName,
+    DEFAULT_MODES, DEFAULT_STRAIN_LEVELS,
+};
+pub use parse::{parse_job, ParseError};
+pub use summary::{summarize, JobSummary, MaterialUse};
+pub use validate::{validate, Problem, Report, MAX_PROBLEMS};
+
+/// A job that failed to parse or validate, with everything a user needs to fix it.
+#[derive(Debug, thiserror::Error)]
+pub enum JobError {
+    #[error("{0}")]
+    Parse(#[from] ParseError),
+    #[error("invalid job ({} problem{}):\n{}", .0.len(), if .0.len() == 1 { "" } else { "s" },
+        .0.iter().map(|p| format!("  {p}")).collect::<Vec<_>>().join("\n"))]
+    Invalid(Vec<Problem>),
+}
+
+/// Parses and validates; returns the job with its warnings.
+pub fn load_job(text: &str) -> Result<(Job, Vec<Problem>), JobError> {
+    let job = parse_job(text)?;
+    let report = validate(&job);
+    if report.errors.is_empty() {
+        Ok((job, report.warnings))
+    } else {
+        Err(JobError::Invalid(report.errors))
+    }
+}

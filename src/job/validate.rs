@@ -1,0 +1,377 @@
+//! Validation a user can act on: every problem names its field, the element
+//! or vertex index and the offending value; all problems are reported (up to
+//! `MAX_PROBLEMS`), not only the first.
+
+use std::fmt;
+
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use super::format::{Job, MeshSpec};
+use crate::material::IsotropicMaterial;
+use crate::mesh::{signed_volume, tet_edge_lengths, TetMesh};
+
+/// At most this many errors are listed; the rest are counted.
+pub const MAX_PROBLEMS: usize = 100;
+
+/// Largest coarse grid accepted (tets), to refuse absurd requests early.
+const MAX_GRID_TETS: usize = 20_000_000;
+
+/// A tet is degenerate when 6V <= this × (longest edge)³: a shape measure,
+/// independent of the mesh's scale. Slivers of aspect ratio 1e4 pass.
+const DEGENERATE_SHAPE: f64 = 1e-12;
+/// ... or when its longest edge is below this × the mesh's median edge.
+const DEGENERATE_SIZE: f64 = 1e-9;
+
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct Problem {
+    /// JSON path of the field, e.g. `fine_mesh.tets[12]`.
+    pub field: String,
+    pub message: String,
+}
+
+impl fmt::Display for Problem {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.field, self.message)
+    }
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct Report {
+    pub errors: Vec<Problem>,
+    pub warnings: Vec<Problem>,
+}
+
+/// Collects problems, keeping the first `MAX_PROBLEMS` and counting the rest.
+#[derive(Default)]
+struct Collector {
+    report: Report,
+    dropped: usize,
+}
+
+impl Collector {
+    fn error(&mut self, field: impl Into<String>, message: impl Into<String>) {
+        if self.report.errors.len() < MAX_PROBLEMS {
+            self.report.errors.push(Problem {
+                field: field.into(),
+                message: message.into(),
+            });
+        } else {
+            self.dropped += 1;
+        }
+    }
+
+    fn warning(&mut self, field: impl Into<String>, message: impl Into<String>) {
+        self.report.warnings.push(Problem {
+            field: field.into(),
+            message: message.into(),
+        });
+    }
+
+    fn finish(mut self) -> Report {
+        if self.dropped > 0 {
+            self.report.errors.push(Problem {
+                field: "job".into(),
+                message: format!("{} more problems not listed", self.dropped),
+            });
+        }
+        self.report
+    }
+}
+
+/// Checks a parsed job. An empty `errors` means the job can run.
+pub fn validate(job: &Job) -> Report {
+    let mut c = Collector::default();
+    let fine = &job.fine_mesh;
+    let fine_ok = check_mesh(&mut c, "fine_mesh", &fine.vertices, &fine.tets);
+    check_materials(&mut c, job);
+    match (&job.coarse_mesh, &job.coarse_grid) {
+        (Some(_), Some(_)) => c.error(
+            "coarse_mesh",
+            "give either coarse_mesh or coarse_grid, not both",
+        ),
+        (None, None) => c.error("coarse_mesh", "missing: give coarse_mesh or coarse_grid"),
+        _ => {}
+    }
+    if let Some(MeshSpec { vertices, tets }) = &job.coarse_mesh {
+        check_mesh(&mut c, "coarse_mesh", vertices, tets);
+    }
+    if let Some(grid) = &job.coarse_grid {
+        for (axis, &n) in grid.cells.iter().enumerate() {
+            if n < 1 {
+                c.error(
+                    format!("coarse_grid.cells[{axis}]"),
+                    format!("must be >= 1, got {n}"),
+                );
+            }
+        }
+        let tets = grid
+            .cells
+            .iter()
+            .try_fold(6usize, |acc, &n| acc.checked_mul(n));
+        if tets.is_none_or(|t| t > MAX_GRID_TETS) {
+            c.error(
+                "coarse_grid.cells",
+                format!("{:?} gives more than {MAX_GRID_TETS} tets", grid.cells),
+            );
+        }
+    }
+    check_fixed(&mut c, job, fine_ok);
+    check_method(&mut c, job);
+    c.finish()
+}
+
+/// Returns whether the mesh is usable for geometric checks that follow
+/// (indices in range).
+fn check_mesh(c: &mut Collector, name: &str, vertices: &[[f64; 3]], tets: &[[usize; 4]]) -> bool {
+    if vertices.is_empty() {
+        c.error(format!("{name}.vertices"), "the mesh has no vertices");
+    }
+    if tets.is_empty() {
+        c.error(format!("{name}.tets"), "the mesh has no tets");
+    }
+    for (v, p) in vertices.iter().enumerate() {
+        if p.iter().any(|x| !x.is_finite()) {
+            c.error(
+                format!("{name}.vertices[{v}]"),
+                format!("non-finite coordinate {p:?}"),
+            );
+        }
+    }
+    let nv = vertices.len();
+    let mut indices_ok = true;
+    for (t, tet) in tets.iter().enumerate() {
+        for (k, &v) in tet.iter().enumerate() {
+            if v >= nv {
+                indices_ok = false;
+                c.error(
+                    format!("{name}.tets[{t}][{k}]"),
+                    format!("vertex index {v} out of range (the mesh has {nv} vertices)"),
+                );
+            }
+        }
+        for a in 0..4 {
+            for b in a + 1..4 {
+                if tet[a] == tet[b] {
+                    c.error(
+                        format!("{name}.tets[{t}]"),
+                        format!("vertex {} appears twice in {tet:?}", tet[a]),
+                    );
+                }
+            }
+        }
+    }
+    if vertices.iter().any(|p| p.iter().any(|x| !x.is_finite())) {
+        return false;
+    }
+    // Geometry of every tet whose indices are usable, so that one bad index
+    // does not hide the inverted tets elsewhere.
+    let usable = |tet: &[usize; 4]| {
+        tet.iter().all(|&v| v < nv) && (0..4).all(|a| (a + 1..4).all(|b| tet[a] != tet[b]))
+    };
+    let points = |tet: &[usize; 4]| tet.map(|v| Vector3::from(vertices[v]));
+    let mut edges: Vec<f64> = tets
+        .iter()
+        .filter(|t| usable(t))
+        .flat_map(|t| tet_edge_lengths(&points(t)))
+        .collect();
+    let scale = if edges.is_empty() {
+        0.0
+    } else {
+        let mid = edges.len() / 2;
+        *edges.select_nth_unstable_by(mid, f64::total_cmp).1
+    };
+    for (t, tet) in tets.iter().enumerate() {
+        if !usable(tet) {
+            continue; // already reported
+        }
+        let p = points(tet);
+        let volume = signed_volume(&p[0], &p[1], &p[2], &p[3]);
+        let longest = tet_edge_lengths(&p).into_iter().fold(0.0, f64::max);
+        if 6.0 * volume.abs() <= DEGENERATE_SHAPE * longest.powi(3)
+            || longest <= DEGENERATE_SIZE * scale
+        {
+            c.error(
+                format!("{name}.tets[{t}]"),
+                format!("degenerate tet {tet:?}: volume {volume:e} m³, longest edge {longest:e} m"),
+            );
+        } else if volume < 0.0 {
+            c.error(
+                format!("{name}.tets[{t}]"),
+                format!("inverted tet {tet:?}: volume {volume:e} m³ is negative (swap two vertices for positive orientation)"),
+            );
+        }
+    }
+    if !indices_ok {
+        return false;
+    }
+    let mesh = TetMesh::new(
+        vertices.iter().map(|p| Vector3::from(*p)).collect(),
+        tets.to_vec(),
+    );
+    let used = mesh.referenced_vertices();
+    let unused: Vec<usize> = (0..nv).filter(|&v| !used[v]).collect();
+    if !unused.is_empty() {
+        c.warning(
+            format!("{name}.vertices"),
+            format!(
+                "{} unreferenced vertices (first: {:?}); they are ignored",
+                unused.len(),
+                &unused[..unused.len().min(10)]
+            ),
+        );
+    }
+    if !tets.is_empty() {
+        let (comp, count) = mesh.tet_components();
+        if count > 1 {
+            let mut sizes = vec![0usize; count];
+            for k in comp {
+                sizes[k] += 1;
+            }
+            c.warning(
+                format!("{name}.tets"),
+                format!(
+                    "{count} disconnected components (tets per component: {:?})",
+                    &sizes[..count.min(10)]
+                ),
+            );
+        }
+    }
+    true
+}
+
+fn check_material(c: &mut Collector, i: usize, m: &IsotropicMaterial) {
+    let field = |f: &str| format!("fine_mesh.materials[{i}].{f}");
+    if !(m.youngs_modulus.is_finite() && m.youngs_modulus > 0.0) {
+        c.error(
+            field("youngs_modulus"),
+            format!("must be finite and > 0 Pa, got {}", m.youngs_modulus),
+        );
+    }
+    if !(m.poisson_ratio.is_finite() && m.poisson_ratio > -1.0 && m.poisson_ratio < 0.5) {
+        c.error(
+            field("poisson_ratio"),
+            format!("must lie in (-1, 0.5), got {}", m.poisson_ratio),
+        );
+    }
+    if !(m.density.is_finite() && m.density > 0.0) {
+        c.error(
+            field("density"),
+            format!("must be finite and > 0 kg/m³, got {}", m.density),
+        );
+    }
+}
+
+fn check_materials(c: &mut Collector, job: &Job) {
+    let fine = &job.fine_mesh;
+    if fine.materials.is_empty() {
+        c.error("fine_mesh.materials", "no materials given");
+    }
+    for (i, m) in fine.materials.iter().enumerate() {
+        check_material(c, i, m);
+    }
+    match &fine.element_materials {
+        None if fine.materials.len() > 1 => c.error(
+            "fine_mesh.element_materials",
+            format!(
+                "missing: required when there are {} materials",
+                fine.materials.len()
+            ),
+        ),
+        None => {}
+        Some(em) => {
+            if em.len() != fine.tets.len() {
+                c.error(
+                    "fine_mesh.element_materials",
+                    format!(
+                        "has {} entries, expected {} (one per tet)",
+                        em.len(),
+                        fine.tets.len()
+                    ),
+                );
+            }
+            for (t, &m) in em.iter().enumerate() {
+                if m >= fine.materials.len() {
+                    c.error(
+                        format!("fine_mesh.element_materials[{t}]"),
+                        format!(
+                            "material index {m} out of range ({} materials)",
+                            fine.materials.len()
+                        ),
+                    );
+                }
+            }
+        }
+    }
+}
+
+fn check_fixed(c: &mut Collector, job: &Job, fine_ok: bool) {
+    let Some(fixed) = &job.fixed else { return };
+    let nv = job.fine_mesh.vertices.len();
+    match (&fixed.vertices, &fixed.bbox) {
+        (Some(_), Some(_)) => c.error("fixed", "give either vertices or box, not both"),
+        (None, None) => c.error(
+            "fixed",
+            "give vertices or box (or omit fixed for a free-floating body)",
+        ),
+        (Some(list), None) => {
+            if list.is_empty() {
+                c.error(
+                    "fixed.vertices",
+                    "empty list (omit fixed for a free-floating body)",
+                );
+            }
+            for (k, &v) in list.iter().enumerate() {
+                if v >= nv {
+                    c.error(
+                        format!("fixed.vertices[{k}]"),
+                        format!("vertex index {v} out of range (the fine mesh has {nv} vertices)"),
+                    );
+                }
+            }
+        }
+        (None, Some(b)) => {
+            let finite = b.min.iter().chain(&b.max).all(|x| x.is_finite());
+            if !finite {
+                c.error(
+                    "fixed.box",
+                    format!("non-finite bound in min {:?} / max {:?}", b.min, b.max),
+                );
+            } else if (0..3).any(|i| b.min[i] > b.max[i]) {
+                c.error(
+                    "fixed.box",
+                    format!("min {:?} exceeds max {:?}", b.min, b.max),
+                );
+            } else if fine_ok && !job.fine_mesh.vertices.iter().any(|p| b.contains(p)) {
+                c.error(
+                    "fixed.box",
+                    format!(
+                        "contains no vertex of the fine mesh (min {:?}, max {:?})",
+                        b.min, b.max
+                    ),
+                );
+            }
+        }
+    }
+}
+
+fn check_method(c: &mut Collector, job: &Job) {
+    let m = &job.method;
+    if m.modes < 1 {
+        c.error("method.modes", format!("must be >= 1, got {}", m.modes));
+    }
+    if m.strain_levels.is_empty() {
+        c.error(
+            "method.strain_levels",
+            "must list at least one strain level",
+        );
+    }
+    for (i, &s) in m.strain_levels.iter().enumerate() {
+        if !(s.is_finite() && s > 0.0 && s <= 1.0) {
+            c.error(
+                format!("method.strain_levels[{i}]"),
+                format!("must lie in (0, 1], got {s}"),
+            );
+        }
+    }
+}

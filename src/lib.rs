@@ -1,0 +1,31 @@
+//! # homogenizer
+//!
+//! Turns a fine, heterogeneous tetrahedral StVK model into a coarse one with
+//! one anisotropic StVK elasticity tensor per coarse element (the method of
+//! `../shared/paper/nonlinear-homogenization.txt`, with the extensions of
+//! DESIGN.md).
+//!
+//! # Layout
+//!
+//! Numerics (never import from `cli`):
+//! - [`mesh`]: the tet mesh type, the benchmark grid, geometry helpers.
+//! - [`material`]: isotropic and anisotropic StVK, Voigt conventions.
+//! - [`fem`]: element kernels, sparse assembly over free DOFs, the FE model.
+//! - [`fd`]: finite-difference checks used by tests (library code so every
+//!   test shares one implementation).
+//!
+//! Jobs and scenes:
+//! - [`job`]: the JSON job format (version 1), its validation, and the
+//!   conversion of a valid job into FE models.
+//! - [`scenes`]: the built-in benchmark scenes of BENCHMARKS.md.
+//!
+//! Front ends:
+//! - [`cli`]: the `homogenizer` command line (thin; calls the library).
+
+pub mod cli;
+pub mod fd;
+pub mod fem;
+pub mod job;
+pub mod material;
+pub mod mesh;
+pub mod scenes;

@@ -1,0 +1,13 @@
+//! Tetrahedral meshes: the mesh type, the benchmark grid, geometry helpers.
+//!
+//! A mesh is plain data (positions in metres, 0-based tets with positive
+//! orientation). Validation of user input lives in `job::validate`; the
+//! functions here assume a valid mesh unless they say otherwise.
+
+mod geometry;
+mod grid;
+mod tet_mesh;
+
+pub use geometry::{shape_gradients, signed_volume, tet_edge_lengths, BoundingBox, ShapeGradients};
+pub use grid::grid;
+pub use tet_mesh::TetMesh;
