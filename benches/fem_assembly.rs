@@ -29,8 +29,12 @@ fn main() {
         .flat_map(|x| [0.3 * (0.34 - x.z).powi(2), 0.01 * x.y, 0.05 * x.z])
         .collect();
     let mut k = pattern.zeros();
-    println!("bar-swing fine mesh: {} tets, {} free DOFs, {} nonzeros; pattern built once in {pattern_ms:.1} ms",
-        model.mesh.num_tets(), dofs.num_free(), pattern.nnz());
+    println!(
+        "bar-swing fine mesh: {} tets, {} free DOFs, {} nonzeros; pattern built once in {pattern_ms:.1} ms",
+        model.mesh.num_tets(),
+        dofs.num_free(),
+        pattern.nnz()
+    );
     for threads in [1, rayon::current_num_threads()] {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -55,7 +59,9 @@ fn main() {
         });
         println!(
             "threads {threads}: forces {:.2} ms, tangent {:.2} ms, forces + tangent {:.2} ms (median of 41)",
-            median_ms(&mut forces), median_ms(&mut tangent), median_ms(&mut both)
+            median_ms(&mut forces),
+            median_ms(&mut tangent),
+            median_ms(&mut both)
         );
     }
 }

@@ -40,11 +40,7 @@ pub fn relative_error(a: &[f64], b: &[f64]) -> f64 {
         .sum::<f64>()
         .sqrt();
     let scale = norm(a).max(norm(b));
-    if scale == 0.0 {
-        0.0
-    } else {
-        diff / scale
-    }
+    if scale == 0.0 { 0.0 } else { diff / scale }
 }
 
 pub fn norm(a: &[f64]) -> f64 {

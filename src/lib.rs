@@ -11,6 +11,8 @@
 //! - [`mesh`]: the tet mesh type, the benchmark grid, geometry helpers.
 //! - [`material`]: isotropic and anisotropic StVK, Voigt conventions.
 //! - [`fem`]: element kernels, sparse assembly over free DOFs, the FE model.
+//! - [`modal`]: modal analysis (sparse shift-invert Lanczos), modal
+//!   derivatives, the weighted training deformations.
 //! - [`fd`]: finite-difference checks used by tests (library code so every
 //!   test shares one implementation).
 //!
@@ -18,6 +20,8 @@
 //! - [`job`]: the JSON job format (version 1), its validation, and the
 //!   conversion of a valid job into FE models.
 //! - [`scenes`]: the built-in benchmark scenes of BENCHMARKS.md.
+//!
+//! - [`pipeline`]: the stages in order; the one entry point of every front end.
 //!
 //! Front ends:
 //! - [`cli`]: the `homogenizer` command line (thin; calls the library).
@@ -28,4 +32,6 @@ pub mod fem;
 pub mod job;
 pub mod material;
 pub mod mesh;
+pub mod modal;
+pub mod pipeline;
 pub mod scenes;

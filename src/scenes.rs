@@ -4,7 +4,7 @@ use nalgebra::Vector3;
 
 use crate::job::{CoarseGrid, FineMesh, FixedBox, FixedSpec, Job, Method};
 use crate::material::IsotropicMaterial;
-use crate::mesh::{grid, BoundingBox, TetMesh};
+use crate::mesh::{BoundingBox, TetMesh, grid};
 
 /// Bar extent (m): [0, 0.08] x [0, 0.08] x [0, 0.34].
 pub const BAR_SIZE: [f64; 3] = [0.08, 0.08, 0.34];

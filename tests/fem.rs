@@ -5,7 +5,7 @@ mod common;
 
 use common::*;
 use homogenizer::fd::{directional_derivative, directional_derivative_scalar, relative_error};
-use homogenizer::fem::{sym_matvec, DofMap, FemModel};
+use homogenizer::fem::{DofMap, FemModel, sym_matvec};
 use homogenizer::material::{IsotropicMaterial, StvkLaw};
 use homogenizer::mesh::grid;
 use nalgebra::{Matrix3, Rotation3, Vector3};

@@ -1,9 +1,9 @@
 //! Every validation error names its field, the element or vertex index and
 //! the offending value; all problems are listed.
 
-use homogenizer::job::{load_job, parse_job, validate, Job, JobError};
+use homogenizer::job::{Job, JobError, load_job, parse_job, validate};
 use homogenizer::scenes::Scene;
-use serde_json::{json, Value};
+use serde_json::{Value, json};
 
 /// Two tets over five vertices, two materials, a coarse grid, fixed box.
 fn base() -> Value {

@@ -1,7 +1,7 @@
 //! The built-in scenes match BENCHMARKS.md.
 
 use homogenizer::job::{fine_mesh, fixed_vertices};
-use homogenizer::scenes::{Scene, SOFT, STIFF};
+use homogenizer::scenes::{SOFT, STIFF, Scene};
 
 #[test]
 fn bar_swing_has_the_benchmark_mesh_and_layers() {
@@ -26,9 +26,11 @@ fn bar_swing_has_the_benchmark_mesh_and_layers() {
     // top face fixed: 9 x 9 vertices at z = 0.34
     let fixed = fixed_vertices(&job);
     assert_eq!(fixed.len(), 81);
-    assert!(fixed
-        .iter()
-        .all(|&v| (mesh.vertices[v].z - 0.34).abs() < 1e-12));
+    assert!(
+        fixed
+            .iter()
+            .all(|&v| (mesh.vertices[v].z - 0.34).abs() < 1e-12)
+    );
     assert_eq!(job.coarse_grid.as_ref().unwrap().cells, [3, 3, 13]);
 }
 

@@ -1,6 +1,6 @@
 use std::path::Path;
 
-use super::{read_job, Failure};
+use super::{Failure, read_job};
 use crate::job::summarize;
 
 pub fn run(path: &Path, json: bool) -> Result<(), Failure> {

@@ -3,12 +3,16 @@
 //! 1 on numerical failure.
 
 mod check;
+mod modes;
+mod progress;
+
+pub use progress::StageBar;
 
 use std::path::{Path, PathBuf};
 
 use clap::{Parser, Subcommand};
 
-use crate::job::{load_job, Job, JobError, Problem};
+use crate::job::{Job, JobError, Problem, load_job};
 use crate::scenes::Scene;
 
 #[derive(Parser, Debug)]
@@ -31,6 +35,16 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Compute the fine model's modes and modal derivatives and write them as JSON.
+    Modes {
+        job: PathBuf,
+        /// Output file (default: stdout).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// No progress bar or summary on stderr.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Print a built-in benchmark scene as a complete job.
     Example {
         #[arg(value_enum)]
@@ -51,7 +65,8 @@ pub fn main() -> i32 {
     let cli = Cli::parse();
     let outcome = match cli.command {
         Command::Check { job, json } => check::run(&job, json),
-        Command::Example { scene } => print_json(&scene.job()),
+        Command::Modes { job, out, quiet } => modes::run(&job, out.as_deref(), quiet),
+        Command::Example { scene } => write_json(&scene.job(), None),
     };
     match outcome {
         Ok(()) => 0,
@@ -76,8 +91,19 @@ pub fn read_job(path: &Path) -> Result<(Job, Vec<Problem>), Failure> {
     })
 }
 
-fn print_json<T: serde::Serialize>(value: &T) -> Result<(), Failure> {
+/// Writes JSON to a file (atomically: temp file + rename) or to stdout.
+pub fn write_json<T: serde::Serialize>(value: &T, out: Option<&Path>) -> Result<(), Failure> {
     let text = serde_json::to_string(value).map_err(|e| Failure::Runtime(e.to_string()))?;
-    println!("{text}");
-    Ok(())
+    match out {
+        None => {
+            println!("{text}");
+            Ok(())
+        }
+        Some(path) => {
+            let tmp = path.with_extension("tmp");
+            std::fs::write(&tmp, text)
+                .and_then(|_| std::fs::rename(&tmp, path))
+                .map_err(|e| Failure::Runtime(format!("{}: {e}", path.display())))
+        }
+    }
 }

@@ -11,7 +11,7 @@
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 use rayon::prelude::*;
 
-use super::{element::Matrix12, DofMap};
+use super::{DofMap, element::Matrix12};
 use crate::mesh::TetMesh;
 
 /// Pattern of a symmetric matrix over the free DOFs of a mesh, with the
@@ -191,8 +191,10 @@ struct SharedSlice(*mut f64);
 unsafe impl Send for SharedSlice {}
 unsafe impl Sync for SharedSlice {}
 impl SharedSlice {
+    /// # Safety
+    /// `i` is in bounds and no other task touches entry `i` concurrently.
     unsafe fn add(&self, i: usize, x: f64) {
-        *self.0.add(i) += x;
+        unsafe { *self.0.add(i) += x };
     }
 }
 

@@ -8,7 +8,7 @@
 
 use nalgebra::{Matrix3, SMatrix, Vector3};
 
-use crate::material::{strain_to_voigt, stress_to_voigt, StvkLaw};
+use crate::material::{StvkLaw, strain_to_voigt, stress_to_voigt};
 use crate::mesh::ShapeGradients;
 
 /// Element stiffness, DOF order (node a, axis i) -> 3a + i.

@@ -9,10 +9,12 @@
 //! Sign convention: internal force f = +dW/du, so M a + f(u) = f_ext.
 
 mod assembly;
+mod cholesky;
 mod dofs;
 pub mod element;
 mod model;
 
-pub use assembly::{sym_matvec, SparsePattern, SymmetricSparse};
+pub use assembly::{SparsePattern, SymmetricSparse, sym_matvec};
+pub use cholesky::{CholeskyError, CholeskySymbolic, SparseCholesky};
 pub use dofs::DofMap;
-pub use model::{deformed_positions, FemError, FemModel};
+pub use model::{FemError, FemModel, deformed_positions};

@@ -1,9 +1,9 @@
 use nalgebra::Vector3;
 use rayon::prelude::*;
 
-use super::{element, DofMap, SparsePattern, SymmetricSparse};
+use super::{DofMap, SparsePattern, SymmetricSparse, element};
 use crate::material::StvkLaw;
-use crate::mesh::{shape_gradients, ShapeGradients, TetMesh};
+use crate::mesh::{ShapeGradients, TetMesh, shape_gradients};
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum FemError {

@@ -5,7 +5,7 @@ use nalgebra::Vector3;
 use super::format::{FixedSpec, Job};
 use crate::fem::{FemError, FemModel};
 use crate::material::StvkLaw;
-use crate::mesh::{grid, BoundingBox, TetMesh};
+use crate::mesh::{BoundingBox, TetMesh, grid};
 
 /// The fine mesh of a job as a `TetMesh`.
 pub fn fine_mesh(job: &Job) -> TetMesh {

@@ -120,6 +120,14 @@ pub struct Method {
     /// Default `spd`.
     #[serde(default)]
     pub constraint: Constraint,
+    /// Modal-derivative pairs whose paper-eq.-3 weight λ1²/(λj λk) is below
+    /// this are skipped. Default 1e-6 (`modal::DEFAULT_DERIVATIVE_CUTOFF`).
+    #[serde(default = "default_derivative_cutoff")]
+    pub derivative_cutoff: f64,
+}
+
+fn default_derivative_cutoff() -> f64 {
+    crate::modal::DEFAULT_DERIVATIVE_CUTOFF
 }
 
 fn default_modes() -> usize {
@@ -137,6 +145,7 @@ impl Default for Method {
             modes: DEFAULT_MODES,
             strain_levels: default_strain_levels(),
             constraint: Constraint::default(),
+            derivative_cutoff: default_derivative_cutoff(),
         }
     }
 }

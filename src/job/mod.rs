@@ -12,12 +12,12 @@ mod validate;
 
 pub use build::{coarse_mesh, fine_mesh, fine_model, fixed_vertices, fixed_vertices_of};
 pub use format::{
-    CoarseGrid, Constraint, FineMesh, FixedBox, FixedSpec, Job, MeshSpec, Method, MethodName,
-    DEFAULT_MODES, DEFAULT_STRAIN_LEVELS,
+    CoarseGrid, Constraint, DEFAULT_MODES, DEFAULT_STRAIN_LEVELS, FineMesh, FixedBox, FixedSpec,
+    Job, MeshSpec, Method, MethodName,
 };
-pub use parse::{parse_job, ParseError};
-pub use summary::{summarize, JobSummary, MaterialUse};
-pub use validate::{validate, Problem, Report, MAX_PROBLEMS};
+pub use parse::{ParseError, parse_job};
+pub use summary::{JobSummary, MaterialUse, summarize};
+pub use validate::{MAX_PROBLEMS, Problem, Report, validate};
 
 /// A job that failed to parse or validate, with everything a user needs to fix it.
 #[derive(Debug, thiserror::Error)]

@@ -2,7 +2,7 @@
 
 use serde::Serialize;
 
-use super::{build, Job, Problem};
+use super::{Job, Problem, build};
 
 #[derive(Debug, Serialize)]
 pub struct MaterialUse {

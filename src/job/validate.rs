@@ -9,7 +9,7 @@ use serde::Serialize;
 
 use super::format::{Job, MeshSpec};
 use crate::material::IsotropicMaterial;
-use crate::mesh::{signed_volume, tet_edge_lengths, TetMesh};
+use crate::mesh::{TetMesh, signed_volume, tet_edge_lengths};
 
 /// At most this many errors are listed; the rest are counted.
 pub const MAX_PROBLEMS: usize = 100;
@@ -364,6 +364,12 @@ fn check_method(c: &mut Collector, job: &Job) {
         c.error(
             "method.strain_levels",
             "must list at least one strain level",
+        );
+    }
+    if !(m.derivative_cutoff.is_finite() && m.derivative_cutoff >= 0.0) {
+        c.error(
+            "method.derivative_cutoff",
+            format!("must be finite and >= 0, got {}", m.derivative_cutoff),
         );
     }
     for (i, &s) in m.strain_levels.iter().enumerate() {

@@ -11,7 +11,7 @@ mod voigt;
 
 pub use anisotropic::ElasticityTensor;
 pub use isotropic::{IsotropicMaterial, Lame};
-pub use voigt::{strain_to_voigt, stress_from_voigt, stress_to_voigt, VOIGT_PAIRS};
+pub use voigt::{VOIGT_PAIRS, strain_to_voigt, stress_from_voigt, stress_to_voigt};
 
 use nalgebra::Matrix3;
 

@@ -1,6 +1,6 @@
 use nalgebra::Vector3;
 
-use super::{geometry::signed_volume, BoundingBox, TetMesh};
+use super::{BoundingBox, TetMesh, geometry::signed_volume};
 
 /// The benchmark grid of BENCHMARKS.md: `cells[0] x cells[1] x cells[2]`
 /// cubes over `bbox`, vertex (i, j, k) at index i + (nx+1)(j + (ny+1)k), every

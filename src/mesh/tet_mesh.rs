@@ -1,6 +1,6 @@
 use nalgebra::Vector3;
 
-use super::geometry::{signed_volume, BoundingBox};
+use super::geometry::{BoundingBox, signed_volume};
 
 /// A linear tetrahedral mesh: vertex positions (metres) and 0-based tets.
 #[derive(Clone, Debug, PartialEq)]

@@ -3,7 +3,7 @@
 
 use homogenizer::fem::FemModel;
 use homogenizer::material::{ElasticityTensor, IsotropicMaterial, StvkLaw};
-use homogenizer::mesh::{grid, BoundingBox, TetMesh};
+use homogenizer::mesh::{BoundingBox, TetMesh, grid};
 use nalgebra::{Matrix6, Vector3};
 
 /// xorshift64*: deterministic, dependency-free.

@@ -1,0 +1,173 @@
+//! Modal derivatives (Barbič & James 2005): K0 Φ_jk = −d²f[ψ_j, ψ_k], the
+//! full second derivative of the internal force at rest (no factor ½).
+
+use rayon::prelude::*;
+
+use super::analysis::{FineSystem, ModalBasis, ModalError};
+use crate::fem::sym_matvec;
+
+#[derive(Clone, Debug)]
+pub struct ModalDerivative {
+    /// (j, k), j <= k, 0-based mode indices.
+    pub pair: (usize, usize),
+    /// Full DOF vector, zeros at fixed DOFs; not normalised.
+    pub vector: Vec<f64>,
+    /// ‖K0 Φ + Pᵀ d²f‖ / ‖d²f‖ of the solve.
+    pub residual: f64,
+}
+
+/// Relative residual every derivative solve must reach.
+const SOLVE_TOL: f64 = 1e-11;
+const MAX_PCG_ITERATIONS: usize = 500;
+
+/// Solves for the derivatives of `pairs`, reusing the modal factorisation.
+///
+/// With no rigid motion the factorisation is K0 itself and all right-hand
+/// sides go through one block solve. With rigid motions R (M-orthonormal)
+/// K0 is singular: right-hand sides are projected onto range(K0)
+/// (b − M R Rᵀ b), and the system is solved by conjugate gradients on the
+/// M-orthogonal complement of R, preconditioned by (K0 − σM)⁻¹ (σ < 0 tiny,
+/// so the preconditioned spectrum is λ/(λ + |σ|), clustered at 1).
+pub fn modal_derivatives(
+    system: &FineSystem,
+    basis: &ModalBasis,
+    pairs: &[(usize, usize)],
+) -> Result<Vec<ModalDerivative>, ModalError> {
+    let n = system.dofs.num_free();
+    let zero = vec![0.0; system.model.num_dofs()];
+    // right-hand sides b = −d²f[ψ_j, ψ_k] on the free DOFs
+    let rhs: Vec<Vec<f64>> = pairs
+        .par_iter()
+        .map(|&(j, k)| {
+            let d2f = system.model.second_derivative_forces(
+                &system.pattern,
+                &zero,
+                &basis.modes[j],
+                &basis.modes[k],
+            );
+            let mut b = system.dofs.restrict(&d2f);
+            b.iter_mut().for_each(|x| *x = -*x);
+            b
+        })
+        .collect();
+    let rigid = &basis.rigid;
+    let solutions: Vec<(Vec<f64>, f64)> = if rigid.is_empty() && basis.shift == 0.0 {
+        let mut block: Vec<f64> = rhs.iter().flatten().copied().collect();
+        basis.factor.solve_block_in_place(&mut block, rhs.len());
+        block
+            .chunks(n)
+            .zip(&rhs)
+            .map(|(x, b)| {
+                let r = residual(system, x, b);
+                (x.to_vec(), r)
+            })
+            .collect()
+    } else {
+        rhs.iter()
+            .map(|b| {
+                let b = project_rhs(system, rigid, b);
+                projected_pcg(system, basis, &b)
+            })
+            .collect::<Result<_, _>>()?
+    };
+    let mut out = Vec::with_capacity(pairs.len());
+    for (&pair, (x, res)) in pairs.iter().zip(solutions) {
+        if !(res <= SOLVE_TOL * 10.0) || x.iter().any(|v| !v.is_finite()) {
+            return Err(ModalError::NotConverged {
+                stage: "modal derivatives",
+                residuals: vec![res],
+            });
+        }
+        out.push(ModalDerivative {
+            pair,
+            vector: system.dofs.extend(&x),
+            residual: res,
+        });
+    }
+    Ok(out)
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+fn norm(a: &[f64]) -> f64 {
+    dot(a, a).sqrt()
+}
+
+/// ‖K0 x − b‖ / ‖b‖.
+fn residual(system: &FineSystem, x: &[f64], b: &[f64]) -> f64 {
+    let mut kx = vec![0.0; x.len()];
+    sym_matvec(&system.stiffness, x, &mut kx);
+    let r: Vec<f64> = kx.iter().zip(b).map(|(a, b)| a - b).collect();
+    norm(&r) / norm(b).max(f64::MIN_POSITIVE)
+}
+
+/// b − M R Rᵀ b: removes the components K0 x = b cannot balance.
+fn project_rhs(system: &FineSystem, rigid: &[Vec<f64>], b: &[f64]) -> Vec<f64> {
+    let mut out = b.to_vec();
+    let mut mr = vec![0.0; b.len()];
+    for r in rigid {
+        let c = dot(r, b);
+        sym_matvec(&system.mass, r, &mut mr);
+        out.iter_mut().zip(&mr).for_each(|(o, m)| *o -= c * m);
+    }
+    out
+}
+
+/// x − R Rᵀ M x: the M-orthogonal projection off the rigid motions.
+fn project_solution(system: &FineSystem, rigid: &[Vec<f64>], x: &mut [f64]) {
+    let mut mx = vec![0.0; x.len()];
+    sym_matvec(&system.mass, x, &mut mx);
+    let coeffs: Vec<f64> = rigid.iter().map(|r| dot(r, &mx)).collect();
+    for (r, c) in rigid.iter().zip(coeffs) {
+        x.iter_mut().zip(r).for_each(|(xi, ri)| *xi -= c * ri);
+    }
+}
+
+fn projected_pcg(
+    system: &FineSystem,
+    basis: &ModalBasis,
+    b: &[f64],
+) -> Result<(Vec<f64>, f64), ModalError> {
+    let n = b.len();
+    let bnorm = norm(b);
+    if bnorm == 0.0 {
+        return Ok((vec![0.0; n], 0.0));
+    }
+    let precondition = |r: &[f64]| {
+        let mut z = r.to_vec();
+        basis.factor.solve_in_place(&mut z);
+        project_solution(system, &basis.rigid, &mut z);
+        z
+    };
+    let mut x = vec![0.0; n];
+    let mut r = b.to_vec();
+    let mut z = precondition(&r);
+    let mut p = z.clone();
+    let mut rz = dot(&r, &z);
+    let mut kp = vec![0.0; n];
+    for _ in 0..MAX_PCG_ITERATIONS {
+        sym_matvec(&system.stiffness, &p, &mut kp);
+        let pkp = dot(&p, &kp);
+        if !(pkp > 0.0) {
+            break;
+        }
+        let alpha = rz / pkp;
+        x.iter_mut().zip(&p).for_each(|(xi, pi)| *xi += alpha * pi);
+        r.iter_mut().zip(&kp).for_each(|(ri, ki)| *ri -= alpha * ki);
+        if norm(&r) <= SOLVE_TOL * bnorm {
+            break;
+        }
+        z = precondition(&r);
+        let rz_new = dot(&r, &z);
+        let beta = rz_new / rz;
+        rz = rz_new;
+        p.iter_mut()
+            .zip(&z)
+            .for_each(|(pi, zi)| *pi = zi + beta * *pi);
+    }
+    project_solution(system, &basis.rigid, &mut x);
+    let res = residual(system, &x, b);
+    Ok((x, res))
+}

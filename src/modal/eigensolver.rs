@@ -1,0 +1,911 @@
+//! Sparse generalized symmetric eigensolver for modal analysis: finds the
+//! lowest eigenpairs of `K x = lambda M x` (K symmetric positive semi-definite,
+//! M symmetric positive definite) by shift-invert Lanczos in the M-inner
+//! product, with full reorthogonalisation and thick restart (Wu & Simon).
+//!
+//! One sparse Cholesky factorisation of `A = K - sigma M` is computed and
+//! reused for every application of the operator `S = A^{-1} M`. `S` is
+//! self-adjoint in `<x, y>_M = x^T M y`; its eigenvalues `theta` map to
+//! `lambda = sigma + 1 / theta`, so the lowest `lambda` are the largest `theta`.
+
+use std::time::Instant;
+
+use faer::linalg::solvers::Solve;
+use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use faer::sparse::{SparseColMat, SparseColMatRef, Triplet};
+use faer::{MatMut, Side};
+use nalgebra::{DMatrix, SymmetricEigen};
+
+/// Options for [`lowest_eigenpairs`].
+#[derive(Debug, Clone)]
+pub struct EigenOptions {
+    /// Number of lowest eigenpairs wanted.
+    pub count: usize,
+    /// Shift sigma; `None` chooses `-1e-4 * median(K_ii / M_ii)` (see [`auto_shift`]).
+    pub shift: Option<f64>,
+    /// Relative residual tolerance on the returned pairs.
+    pub tol: f64,
+    /// Maximum number of thick restarts.
+    pub max_restarts: usize,
+    /// Krylov dimension m; `None` = `min(n - 1, max(2 * count + 20, 40))`.
+    pub subspace: Option<usize>,
+}
+
+impl Default for EigenOptions {
+    fn default() -> Self {
+        Self {
+            count: 10,
+            shift: None,
+            tol: 1e-10,
+            max_restarts: 100,
+            subspace: None,
+        }
+    }
+}
+
+/// Result of [`lowest_eigenpairs`].
+#[derive(Debug, Clone)]
+pub struct EigenPairs {
+    /// Eigenvalues, ascending.
+    pub values: Vec<f64>,
+    /// Eigenvectors, M-orthonormal; each flipped so that its largest-magnitude entry is positive.
+    pub vectors: Vec<Vec<f64>>,
+    /// True relative residuals `||K v - lambda M v|| / ||K v||`; for (near-)rigid modes
+    /// with `||K v|| < 1e-8 * s * ||M v||` the denominator is `s * ||M v||`, `s = max K_ii/M_ii`.
+    pub residuals: Vec<f64>,
+    /// Shift sigma used.
+    pub shift: f64,
+    /// Number of thick restarts performed (including verification restarts).
+    pub restarts: usize,
+    /// Wall time of the sparse Cholesky factorisation (symbolic + numeric).
+    pub factorization_s: f64,
+    /// Wall time of everything after the factorisation.
+    pub iteration_s: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum EigenError {
+    #[error(
+        "modal analysis: {requested} modes requested, but the model has only {dofs} degrees of freedom (the count must be smaller)"
+    )]
+    TooManyModes { requested: usize, dofs: usize },
+    #[error(
+        "modal analysis: Cholesky factorisation of K - sigma*M failed at shift sigma = {shift:e}: {reason}"
+    )]
+    Factorization { shift: f64, reason: String },
+    #[error(
+        "modal analysis: Lanczos iteration did not converge after {restarts} restarts; relative residuals of the wanted modes: {residuals:?}"
+    )]
+    NotConverged {
+        restarts: usize,
+        residuals: Vec<f64>,
+    },
+    #[error("modal analysis: invalid input: {reason}")]
+    InvalidInput { reason: String },
+}
+
+/// Problems with at most this many DOFs (or `2 * count + 2`) are solved densely:
+/// a Krylov space would be (almost) the whole space anyway, and O(n^3) is trivial here.
+const DENSE_MAX: usize = 32;
+/// A Lanczos vector whose M-norm after orthogonalisation dropped below this
+/// fraction of its norm before is treated as breakdown (invariant subspace).
+const BREAKDOWN: f64 = 1e-12;
+/// Seed of the deterministic start / restart vectors.
+const SEED: u64 = 0x9E37_79B9_7F4A_7C15;
+
+/// Computes the `opts.count` lowest eigenpairs of `K x = lambda M x`.
+///
+/// Both matrices must store both triangles. K may be singular (rigid-body modes
+/// are returned as ~zero eigenvalues) provided the shift is below zero, which the
+/// automatic shift guarantees.
+pub fn lowest_eigenpairs(
+    k: SparseColMatRef<'_, usize, f64>,
+    m: SparseColMatRef<'_, usize, f64>,
+    opts: &EigenOptions,
+) -> Result<EigenPairs, EigenError> {
+    validate(k, m, opts)?;
+    let (kdiag, mdiag) = (diagonal(k), diagonal(m));
+    let sigma = opts.shift.unwrap_or(auto_shift(&kdiag, &mdiag).0);
+    let start = Instant::now();
+    let n = k.nrows();
+    if n <= DENSE_MAX.max(2 * opts.count + 2) {
+        return lowest_eigenpairs_with(k, m, sigma, &|_: &mut [f64]| {}, opts);
+    }
+    let llt = factorize(k, m, sigma)?;
+    let factorization_s = start.elapsed().as_secs_f64();
+    let solve = |x: &mut [f64]| {
+        let len = x.len();
+        llt.solve_in_place(MatMut::from_column_major_slice_mut(x, len, 1));
+    };
+    let mut pairs = lowest_eigenpairs_with(k, m, sigma, &solve, opts)?;
+    pairs.factorization_s = factorization_s;
+    Ok(pairs)
+}
+
+/// Like [`lowest_eigenpairs`], with the caller's factorisation of
+/// `K - shift M`: `solve(x)` must overwrite x with (K - shift M)⁻¹ x. Lets
+/// the caller reuse one factorisation for other solves (modal derivatives).
+pub fn lowest_eigenpairs_with(
+    k: SparseColMatRef<'_, usize, f64>,
+    m: SparseColMatRef<'_, usize, f64>,
+    shift: f64,
+    solve: &(dyn Fn(&mut [f64]) + Sync),
+    opts: &EigenOptions,
+) -> Result<EigenPairs, EigenError> {
+    let start = Instant::now();
+    let n = k.nrows();
+    validate(k, m, opts)?;
+    let (kdiag, mdiag) = (diagonal(k), diagonal(m));
+    let (_, lambda_scale) = auto_shift(&kdiag, &mdiag);
+    let sigma = shift;
+    let count = opts.count;
+
+    // Tiny systems: dense solve (see `dense_lowest`); the factorisation is unused.
+    let dense = n <= DENSE_MAX.max(2 * count + 2);
+    let (values, vectors, restarts) = if dense {
+        let (values, vectors) = dense_lowest(k, m, count)?;
+        (values, vectors, 0)
+    } else {
+        let op = Operator { k, m, solve };
+        let dim = opts
+            .subspace
+            .unwrap_or((2 * count + 20).max(40))
+            .clamp(count + 2, n - 1);
+        let ((thetas, vectors), restarts) = lanczos(&op, opts, dim, sigma, lambda_scale)?;
+        let values = thetas.iter().map(|t| sigma + 1.0 / t).collect();
+        (values, vectors, restarts)
+    };
+    let (vectors, residuals) = finish(k, m, lambda_scale, opts.tol, &values, vectors, restarts)?;
+    Ok(EigenPairs {
+        values,
+        vectors,
+        residuals,
+        shift: sigma,
+        restarts,
+        factorization_s: 0.0,
+        iteration_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+fn validate(
+    k: SparseColMatRef<'_, usize, f64>,
+    m: SparseColMatRef<'_, usize, f64>,
+    opts: &EigenOptions,
+) -> Result<(), EigenError> {
+    let invalid = |reason: String| Err(EigenError::InvalidInput { reason });
+    let n = k.nrows();
+    if k.ncols() != n || m.nrows() != n || m.ncols() != n {
+        return invalid(format!(
+            "K is {}x{} and M is {}x{}; both must be square and of the same size",
+            k.nrows(),
+            k.ncols(),
+            m.nrows(),
+            m.ncols()
+        ));
+    }
+    if opts.count == 0 {
+        return invalid("zero modes requested".into());
+    }
+    if opts.count >= n {
+        return Err(EigenError::TooManyModes {
+            requested: opts.count,
+            dofs: n,
+        });
+    }
+    if !(opts.tol.is_finite() && opts.tol > 0.0) {
+        return invalid(format!(
+            "tolerance {} must be positive and finite",
+            opts.tol
+        ));
+    }
+    if opts.shift.is_some_and(|s| !s.is_finite()) {
+        return invalid("the shift must be finite".into());
+    }
+    for (name, a) in [("K", k), ("M", m)] {
+        if (0..n).any(|j| a.val_of_col(j).iter().any(|v| !v.is_finite())) {
+            return invalid(format!("{name} contains non-finite entries"));
+        }
+    }
+    if let Some((i, d)) = diagonal(m).into_iter().enumerate().find(|e| e.1 <= 0.0) {
+        return invalid(format!(
+            "M is not positive definite: diagonal entry {i} is {d}"
+        ));
+    }
+    Ok(())
+}
+
+fn diagonal(a: SparseColMatRef<'_, usize, f64>) -> Vec<f64> {
+    (0..a.ncols())
+        .map(|j| {
+            a.row_idx_of_col(j)
+                .zip(a.val_of_col(j))
+                .filter(|&(i, _)| i == j)
+                .map(|(_, v)| *v)
+                .sum()
+        })
+        .collect()
+}
+
+/// Returns `(sigma, lambda_scale)`. `K_ii / M_ii` estimates the top of the spectrum
+/// (~lambda_max), while the wanted eigenvalues may be 1e-5 of it or exactly zero.
+/// `sigma = -1e-4 * median(K_ii / M_ii)` is negative, so `K - sigma M` is SPD even
+/// for singular K, yet small enough that the lowest modes stay well separated in
+/// `theta = 1 / (lambda - sigma)` and `cond(A)` stays ~1e4 * lambda_max / median.
+fn auto_shift(kdiag: &[f64], mdiag: &[f64]) -> (f64, f64) {
+    let mut ratios: Vec<f64> = kdiag.iter().zip(mdiag).map(|(k, m)| k / m).collect();
+    ratios.sort_by(f64::total_cmp);
+    let max = ratios.last().copied().unwrap_or(0.0);
+    let lambda_scale = if max > 0.0 { max } else { 1.0 };
+    let median = ratios.get(ratios.len() / 2).copied().unwrap_or(0.0);
+    let scale = if median > 0.0 { median } else { lambda_scale };
+    (-1e-4 * scale, lambda_scale)
+}
+
+/// Sparse LLT of the lower triangle of `K - sigma M` (faer sums duplicate triplets).
+fn factorize(
+    k: SparseColMatRef<'_, usize, f64>,
+    m: SparseColMatRef<'_, usize, f64>,
+    sigma: f64,
+) -> Result<Llt<usize, f64>, EigenError> {
+    let fail = |reason: String| EigenError::Factorization {
+        shift: sigma,
+        reason,
+    };
+    let mut triplets = Vec::with_capacity(k.val().len() + m.val().len());
+    for (a, scale) in [(k, 1.0), (m, -sigma)] {
+        for j in 0..a.ncols() {
+            for (i, v) in a.row_idx_of_col(j).zip(a.val_of_col(j)) {
+                if i >= j {
+                    triplets.push(Triplet::new(i, j, scale * v));
+                }
+            }
+        }
+    }
+    let n = k.nrows();
+    let a = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &triplets)
+        .map_err(|e| fail(format!("could not assemble the shifted matrix: {e:?}")))?;
+    let symbolic = SymbolicLlt::try_new(a.symbolic(), Side::Lower)
+        .map_err(|e| fail(format!("symbolic analysis failed: {e:?}")))?;
+    Llt::try_new_with_symbolic(symbolic, a.as_ref(), Side::Lower).map_err(|e| {
+        fail(format!(
+            "K - sigma*M is not positive definite ({e}); the shift must lie below the lowest eigenvalue, e.g. a negative shift for a semi-definite K"
+        ))
+    })
+}
+
+/// `y = A x` for a CSC matrix storing both triangles.
+fn matvec(a: SparseColMatRef<'_, usize, f64>, x: &[f64]) -> Vec<f64> {
+    let mut y = vec![0.0; a.nrows()];
+    for (j, &xj) in x.iter().enumerate() {
+        for (i, v) in a.row_idx_of_col(j).zip(a.val_of_col(j)) {
+            y[i] += v * xj;
+        }
+    }
+    y
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+fn norm(a: &[f64]) -> f64 {
+    dot(a, a).sqrt()
+}
+
+struct Operator<'a> {
+    k: SparseColMatRef<'a, usize, f64>,
+    m: SparseColMatRef<'a, usize, f64>,
+    solve: &'a (dyn Fn(&mut [f64]) + Sync),
+}
+
+impl Operator<'_> {
+    /// `A^{-1} b`; callers pass `b = M v` so this applies `S`.
+    fn solve(&self, b: &[f64]) -> Vec<f64> {
+        let mut x = b.to_vec();
+        (self.solve)(&mut x);
+        x
+    }
+}
+
+/// Eigenvalues (of the pencil or of `S`) with their vectors.
+type Modes = (Vec<f64>, Vec<Vec<f64>>);
+
+/// 64-bit LCG: deterministic, dependency-free start vectors.
+struct Lcg(u64);
+
+impl Lcg {
+    fn vector(&mut self, n: usize) -> Vec<f64> {
+        (0..n)
+            .map(|_| {
+                self.0 = self
+                    .0
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1_442_695_040_888_963_407);
+                (self.0 >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+            })
+            .collect()
+    }
+}
+
+/// M-orthonormal basis `v` with the products `mv = M v` cached, so M-inner
+/// products against the basis are plain dot products.
+#[derive(Default)]
+struct Basis {
+    v: Vec<Vec<f64>>,
+    mv: Vec<Vec<f64>>,
+}
+
+impl Basis {
+    /// Classical Gram-Schmidt twice in the M-inner product; returns the summed coefficients.
+    fn orthogonalize(&self, x: &mut [f64]) -> Vec<f64> {
+        let mut h = vec![0.0; self.v.len()];
+        for _ in 0..2 {
+            let c: Vec<f64> = self.mv.iter().map(|w| dot(w, x)).collect();
+            for ((v, ci), hi) in self.v.iter().zip(&c).zip(&mut h) {
+                *hi += ci;
+                x.iter_mut().zip(v).for_each(|(xi, vi)| *xi -= ci * vi);
+            }
+        }
+        h
+    }
+
+    /// Appends `x / ||x||_M` given `mx = M x`.
+    fn push(&mut self, mut x: Vec<f64>, mut mx: Vec<f64>, nrm: f64) {
+        x.iter_mut().for_each(|e| *e /= nrm);
+        mx.iter_mut().for_each(|e| *e /= nrm);
+        self.v.push(x);
+        self.mv.push(mx);
+    }
+
+    /// Appends a fresh pseudo-random vector M-orthogonal to the basis.
+    fn push_random(&mut self, op: &Operator<'_>, rng: &mut Lcg) -> bool {
+        for _ in 0..5 {
+            let mut x = rng.vector(op.m.nrows());
+            let before = dot(&x, &matvec(op.m, &x)).sqrt();
+            self.orthogonalize(&mut x);
+            let mx = matvec(op.m, &x);
+            let nrm = dot(&x, &mx).max(0.0).sqrt();
+            if nrm > 1e-8 * before {
+                self.push(x, mx, nrm);
+                return true;
+            }
+        }
+        false
+    }
+
+    /// Linear combinations `sum_j s[j] v_j` and the matching `M`-products.
+    fn combine(&self, s: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let n = self.v[0].len();
+        let (mut x, mut mx) = (vec![0.0; n], vec![0.0; n]);
+        for ((v, w), &c) in self.v.iter().zip(&self.mv).zip(s) {
+            x.iter_mut().zip(v).for_each(|(a, b)| *a += c * b);
+            mx.iter_mut().zip(w).for_each(|(a, b)| *a += c * b);
+        }
+        (x, mx)
+    }
+}
+
+fn true_residual(
+    k: SparseColMatRef<'_, usize, f64>,
+    lambda: f64,
+    x: &[f64],
+    mx: &[f64],
+    lambda_scale: f64,
+) -> f64 {
+    let kx = matvec(k, x);
+    let r: Vec<f64> = kx.iter().zip(mx).map(|(a, b)| a - lambda * b).collect();
+    let (nk, nm) = (norm(&kx), norm(mx));
+    let denom = if nk < 1e-8 * lambda_scale * nm {
+        lambda_scale * nm
+    } else {
+        nk
+    };
+    if denom > 0.0 { norm(&r) / denom } else { 0.0 }
+}
+
+/// Thick-restart Lanczos on `S`; returns the `count` largest thetas (descending),
+/// their vectors and the number of restarts.
+///
+/// The projected matrix `t` holds the full Gram-Schmidt coefficients of every
+/// processed column (mirrored), i.e. `V^T M S V`; after a restart its leading block
+/// is `diag(theta)` with an arrowhead coupling to the kept residual vector.
+///
+/// Single-vector Krylov spaces see only one direction of a multiple eigenvalue
+/// (rounding is the only source of the others), so converged pairs are verified
+/// by restarting from them plus a fresh random vector: if the wanted Ritz values
+/// then grow, a copy was missing and the iteration simply continues.
+fn lanczos(
+    op: &Operator<'_>,
+    opts: &EigenOptions,
+    dim: usize,
+    sigma: f64,
+    lambda_scale: f64,
+) -> Result<(Modes, usize), EigenError> {
+    let (count, tol) = (opts.count, opts.tol);
+    let mut rng = Lcg(SEED);
+    let mut basis = Basis::default();
+    let mut t = DMatrix::<f64>::zeros(dim + 1, dim + 1);
+    let mut restarts = 0;
+    let mut ritz_tol = tol;
+    // Converged (thetas, vectors) awaiting verification.
+    let mut candidate: Option<Modes> = None;
+    let stuck = |restarts, residuals| EigenError::NotConverged {
+        restarts,
+        residuals,
+    };
+    if !basis.push_random(op, &mut rng) {
+        return Err(stuck(0, Vec::new()));
+    }
+    let mut p = 0;
+    loop {
+        while p < dim {
+            let mut x = op.solve(&basis.mv[p]);
+            let h = basis.orthogonalize(&mut x);
+            for (i, &hi) in h.iter().enumerate() {
+                t[(i, p)] = hi;
+                t[(p, i)] = hi;
+            }
+            let mx = matvec(op.m, &x);
+            let beta2 = dot(&x, &mx);
+            let before = (beta2.max(0.0) + dot(&h, &h)).sqrt();
+            if !before.is_finite() {
+                return Err(EigenError::Factorization {
+                    shift: sigma,
+                    reason: "the shifted solve produced non-finite values".into(),
+                });
+            }
+            if beta2 > (BREAKDOWN * before).powi(2) {
+                let beta = beta2.sqrt();
+                basis.push(x, mx, beta);
+                t[(p + 1, p)] = beta;
+                t[(p, p + 1)] = beta;
+            } else if !basis.push_random(op, &mut rng) {
+                return Err(stuck(restarts, Vec::new()));
+            }
+            p += 1;
+        }
+
+        let eig = SymmetricEigen::new(t.view((0, 0), (dim, dim)).clone_owned());
+        let mut order: Vec<usize> = (0..dim).collect();
+        order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+        let theta = |i: usize| eig.eigenvalues[order[i]];
+        let coef = |i: usize| eig.eigenvectors.column(order[i]).as_slice().to_vec();
+        let beta = t[(dim, dim - 1)];
+        let wanted_sum: f64 = (0..count).map(theta).sum();
+
+        if let Some((thetas, vectors)) = candidate.take() {
+            let old_sum: f64 = thetas.iter().sum();
+            if wanted_sum - old_sum <= 1.5e-8 * old_sum.abs() {
+                return Ok(((thetas, vectors), restarts));
+            }
+        }
+
+        let converged = (0..count).all(|i| {
+            (beta * eig.eigenvectors[(dim - 1, order[i])]).abs() <= ritz_tol * theta(i).abs()
+        });
+        let ritz: Vec<(Vec<f64>, Vec<f64>)> =
+            (0..count).map(|i| basis.combine(&coef(i)[..dim])).collect();
+        let lambda = |i: usize| sigma + 1.0 / theta(i);
+        let residuals: Vec<f64> = (ritz.iter().enumerate())
+            .map(|(i, (x, mx))| true_residual(op.k, lambda(i), x, mx, lambda_scale))
+            .collect();
+        if converged {
+            if residuals.iter().all(|&r| r <= tol) {
+                // Verification restart: converged vectors plus a fresh random vector.
+                restarts += 1;
+                (basis.v, basis.mv) = ritz.into_iter().unzip();
+                candidate = Some(((0..count).map(theta).collect(), basis.v.clone()));
+                t.fill(0.0);
+                (0..count).for_each(|i| t[(i, i)] = theta(i));
+                if !basis.push_random(op, &mut rng) {
+                    return Err(stuck(restarts, residuals));
+                }
+                p = count;
+                continue;
+            }
+            // The Ritz estimate understates the residual of K v - lambda M v by up to
+            // ~lambda_max / lambda; demand more from the Lanczos residual.
+            ritz_tol = (ritz_tol * 1e-2).max(1e-16);
+        }
+        if restarts >= opts.max_restarts {
+            return Err(stuck(restarts, residuals));
+        }
+
+        // Thick restart: keep the best `keep` Ritz vectors plus the residual vector.
+        restarts += 1;
+        let keep = count + (dim - count) / 2;
+        let mut next = Basis::default();
+        t.fill(0.0);
+        for i in 0..keep {
+            let s = coef(i);
+            let (x, mx) = basis.combine(&s[..dim]);
+            next.v.push(x);
+            next.mv.push(mx);
+            t[(i, i)] = theta(i);
+            t[(i, keep)] = beta * s[dim - 1];
+            t[(keep, i)] = beta * s[dim - 1];
+        }
+        let (Some(v), Some(mv)) = (basis.v.pop(), basis.mv.pop()) else {
+            return Err(stuck(restarts, residuals));
+        };
+        next.v.push(v);
+        next.mv.push(mv);
+        basis = next;
+        p = keep;
+    }
+}
+
+/// Dense generalized solve via Cholesky of M: `L^{-1} K L^{-T} y = lambda y`,
+/// `x = L^{-T} y`. Only used for tiny problems.
+fn dense_lowest(
+    k: SparseColMatRef<'_, usize, f64>,
+    m: SparseColMatRef<'_, usize, f64>,
+    count: usize,
+) -> Result<Modes, EigenError> {
+    let dense = |a: SparseColMatRef<'_, usize, f64>| {
+        let mut d = DMatrix::<f64>::zeros(a.nrows(), a.ncols());
+        for j in 0..a.ncols() {
+            for (i, v) in a.row_idx_of_col(j).zip(a.val_of_col(j)) {
+                d[(i, j)] += v;
+            }
+        }
+        d
+    };
+    let not_pd = || EigenError::InvalidInput {
+        reason: "M is not positive definite (dense Cholesky failed)".into(),
+    };
+    let l = dense(m).cholesky().ok_or_else(not_pd)?.l();
+    let lk = l.solve_lower_triangular(&dense(k)).ok_or_else(not_pd)?;
+    let c = l
+        .solve_lower_triangular(&lk.transpose())
+        .ok_or_else(not_pd)?;
+    let eig = SymmetricEigen::new((&c + c.transpose()) * 0.5);
+    let mut order: Vec<usize> = (0..c.nrows()).collect();
+    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+    let lt = l.transpose();
+    let mut values = Vec::with_capacity(count);
+    let mut vectors = Vec::with_capacity(count);
+    for &i in &order[..count] {
+        let x = lt
+            .solve_upper_triangular(&eig.eigenvectors.column(i).clone_owned())
+            .ok_or_else(not_pd)?;
+        values.push(eig.eigenvalues[i]);
+        vectors.push(x.iter().copied().collect());
+    }
+    Ok((values, vectors))
+}
+
+/// Applies the sign convention, recomputes the true residuals and checks them.
+fn finish(
+    k: SparseColMatRef<'_, usize, f64>,
+    m: SparseColMatRef<'_, usize, f64>,
+    lambda_scale: f64,
+    tol: f64,
+    values: &[f64],
+    mut vectors: Vec<Vec<f64>>,
+    restarts: usize,
+) -> Result<(Vec<Vec<f64>>, Vec<f64>), EigenError> {
+    let mut residuals = Vec::with_capacity(values.len());
+    for (x, &lambda) in vectors.iter_mut().zip(values) {
+        let max = x.iter().fold(0.0f64, |a, e| a.max(e.abs()));
+        if let Some(&lead) = x.iter().find(|e| e.abs() >= max * (1.0 - 1e-12))
+            && lead < 0.0
+        {
+            x.iter_mut().for_each(|e| *e = -*e);
+        }
+        residuals.push(true_residual(k, lambda, x, &matvec(m, x), lambda_scale));
+    }
+    if residuals.iter().any(|r| r.is_nan() || *r > tol) {
+        return Err(EigenError::NotConverged {
+            restarts,
+            residuals,
+        });
+    }
+    Ok((vectors, residuals))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    type Sparse = SparseColMat<usize, f64>;
+
+    fn sparse(n: usize, entries: &[(usize, usize, f64)]) -> Sparse {
+        let t: Vec<_> = (entries.iter())
+            .map(|&(i, j, v)| Triplet::new(i, j, v))
+            .collect();
+        Sparse::try_new_from_triplets(n, n, &t).expect("valid triplets")
+    }
+
+    /// 7-point-stencil stiffness on a grid (springs `k_e`) with an SPD "mass"
+    /// `D + 0.1 * adjacency`. `varied` breaks all symmetries; without `dirichlet`
+    /// (grounded boundary faces) K is singular with a constant null vector.
+    fn grid(dims: [usize; 3], dirichlet: bool, varied: bool) -> (Sparse, Sparse) {
+        let n: usize = dims.iter().product();
+        let vary = |amp: f64, x: f64| if varied { 1.0 + amp * x } else { 1.0 };
+        let (mut k, mut m) = (Vec::new(), Vec::new());
+        for a in 0..n {
+            m.push((a, a, vary(0.3, (a as f64).cos().powi(2))));
+            let pos = [a % dims[0], a / dims[0] % dims[1], a / (dims[0] * dims[1])];
+            let strides = [1, dims[0], dims[0] * dims[1]];
+            for axis in (0..3).filter(|&ax| dims[ax] > 1) {
+                if pos[axis] + 1 < dims[axis] {
+                    let b = a + strides[axis];
+                    let ke = vary(0.5, ((3 * a + axis) as f64).sin());
+                    k.extend([(a, a, ke), (b, b, ke), (a, b, -ke), (b, a, -ke)]);
+                    m.extend([(a, b, 0.1), (b, a, 0.1)]);
+                }
+                let ends = usize::from(pos[axis] == 0) + usize::from(pos[axis] + 1 == dims[axis]);
+                if dirichlet {
+                    k.push((a, a, ends as f64));
+                }
+            }
+        }
+        (sparse(n, &k), sparse(n, &m))
+    }
+
+    /// Block-diagonal union of matrix pairs (several zero modes when each is singular).
+    fn blocks(parts: &[(Sparse, Sparse)]) -> (Sparse, Sparse) {
+        let (mut k, mut m, mut off) = (Vec::new(), Vec::new(), 0);
+        for (pk, pm) in parts {
+            for (src, dst) in [(pk, &mut k), (pm, &mut m)] {
+                for j in 0..src.ncols() {
+                    let col = src.row_idx_of_col(j).zip(src.val_of_col(j));
+                    dst.extend(col.map(|(i, v)| (i + off, j + off, *v)));
+                }
+            }
+            off += pk.nrows();
+        }
+        (sparse(off, &k), sparse(off, &m))
+    }
+
+    /// Independent dense oracle: all generalized eigenvalues, ascending.
+    fn oracle(k: &Sparse, m: &Sparse) -> Vec<f64> {
+        let dense = |a: &Sparse| {
+            DMatrix::from_fn(a.nrows(), a.ncols(), |i, j| {
+                a.get(i, j).copied().unwrap_or(0.0)
+            })
+        };
+        let l = dense(m).cholesky().expect("M SPD").l();
+        let lk = l.solve_lower_triangular(&dense(k)).expect("solve");
+        let c = l.solve_lower_triangular(&lk.transpose()).expect("solve");
+        let mut v: Vec<f64> = SymmetricEigen::new((&c + c.transpose()) * 0.5)
+            .eigenvalues
+            .as_slice()
+            .to_vec();
+        v.sort_by(f64::total_cmp);
+        v
+    }
+
+    fn opts(count: usize) -> EigenOptions {
+        EigenOptions {
+            count,
+            ..Default::default()
+        }
+    }
+
+    fn solve(k: &Sparse, m: &Sparse, opts: &EigenOptions) -> Result<EigenPairs, EigenError> {
+        lowest_eigenpairs(k.as_ref(), m.as_ref(), opts)
+    }
+
+    /// Eigenvalues vs the oracle, true residuals and M-orthonormality.
+    fn check(k: &Sparse, m: &Sparse, count: usize) -> EigenPairs {
+        let res = solve(k, m, &opts(count)).expect("solver converges");
+        let exact = oracle(k, m);
+        let lmax = exact[exact.len() - 1];
+        assert_eq!(res.values.len(), count);
+        for (i, (&got, &want)) in res.values.iter().zip(&exact).enumerate() {
+            // Relative 1e-8; absolute 1e-8 * lambda_max for (near-)zero eigenvalues.
+            let scale = if want.abs() < 1e-8 * lmax {
+                lmax
+            } else {
+                want.abs()
+            };
+            assert!(
+                (got - want).abs() <= 1e-8 * scale,
+                "eigenvalue {i}: {got} vs {want}"
+            );
+        }
+        assert!(
+            res.residuals.iter().all(|&r| r <= 1e-8),
+            "{:?}",
+            res.residuals
+        );
+        for (i, x) in res.vectors.iter().enumerate() {
+            let mx = matvec(m.as_ref(), x);
+            for (j, y) in res.vectors.iter().enumerate() {
+                let err = (dot(y, &mx) - f64::from(u8::from(i == j))).abs();
+                assert!(err <= 1e-10, "M-orthonormality ({i}, {j}): {err}");
+            }
+        }
+        res
+    }
+
+    /// Number of consecutive pairs in `v` equal to relative `rel`.
+    fn repeats(v: &[f64], rel: f64) -> usize {
+        v.windows(2)
+            .filter(|w| (w[1] - w[0]).abs() <= rel * w[1].abs())
+            .count()
+    }
+
+    #[test]
+    fn chain_and_grids_match_dense() {
+        check(
+            &grid([300, 1, 1], true, true).0,
+            &grid([300, 1, 1], true, true).1,
+            10,
+        );
+        let (k, m) = grid([15, 20, 1], true, true);
+        assert!(check(&k, &m, 12).shift < 0.0);
+        let (k, m) = grid([7, 8, 9], true, true);
+        check(&k, &m, 15);
+    }
+
+    #[test]
+    fn singular_neumann_zero_mode() {
+        let (k, m) = grid([12, 13, 1], false, true);
+        let res = check(&k, &m, 8);
+        assert!(
+            res.values[0].abs() < 1e-10 && res.values[1] > 1e-3,
+            "{:?}",
+            res.values
+        );
+    }
+
+    #[test]
+    fn six_zero_modes_including_identical_blocks() {
+        let mut parts: Vec<_> = (0..4).map(|i| grid([40 + i, 1, 1], false, true)).collect();
+        parts.extend([grid([50, 1, 1], false, true), grid([50, 1, 1], false, true)]);
+        let (k, m) = blocks(&parts);
+        let res = check(&k, &m, 10);
+        assert!(
+            res.values[..6].iter().all(|v| v.abs() < 1e-10),
+            "{:?}",
+            res.values
+        );
+        assert!(res.values[6] > 1e-4);
+    }
+
+    #[test]
+    fn double_eigenvalues_square_grid() {
+        let (k, m) = grid([12, 12, 1], true, false);
+        let exact = oracle(&k, &m);
+        assert!(
+            repeats(&exact[..8], 1e-12) >= 3,
+            "oracle doubles: {:?}",
+            &exact[..8]
+        );
+        assert_eq!(
+            repeats(&check(&k, &m, 8).values, 1e-9),
+            repeats(&exact[..8], 1e-12)
+        );
+    }
+
+    #[test]
+    fn triple_eigenvalues_cube() {
+        let (k, m) = grid([8, 8, 8], true, false);
+        let exact = oracle(&k, &m);
+        assert!(
+            (exact[1] - exact[3]).abs() < 1e-12 * exact[3],
+            "oracle triple"
+        );
+        assert_eq!(
+            repeats(&check(&k, &m, 10).values, 1e-9),
+            repeats(&exact[..10], 1e-12)
+        );
+    }
+
+    #[test]
+    fn deterministic_with_sign_convention() {
+        let (k, m) = grid([9, 11, 3], false, true);
+        let a = solve(&k, &m, &opts(6)).expect("converges");
+        let b = solve(&k, &m, &opts(6)).expect("converges");
+        assert_eq!((&a.values, &a.vectors), (&b.values, &b.vectors));
+        for x in &a.vectors {
+            let max = x.iter().fold(0.0f64, |acc, e| acc.max(e.abs()));
+            assert!(
+                *x.iter()
+                    .find(|e| e.abs() >= max * (1.0 - 1e-12))
+                    .expect("entry")
+                    > 0.0
+            );
+        }
+    }
+
+    #[test]
+    fn dense_fallback_small() {
+        let (k, m) = grid([20, 1, 1], false, true);
+        assert_eq!(check(&k, &m, 5).restarts, 0);
+    }
+
+    #[test]
+    fn input_errors() {
+        let (k, m) = grid([60, 1, 1], true, true);
+        for count in [60, 61] {
+            let err = solve(&k, &m, &opts(count)).unwrap_err();
+            assert!(
+                matches!(err, EigenError::TooManyModes { requested, dofs: 60 } if requested == count)
+            );
+            assert!(err.to_string().contains("modal analysis"), "{err}");
+        }
+        let invalid =
+            |r: Result<EigenPairs, EigenError>| matches!(r, Err(EigenError::InvalidInput { .. }));
+        assert!(invalid(solve(&k, &m, &opts(0))));
+        assert!(invalid(solve(
+            &grid([61, 1, 1], true, true).0,
+            &m,
+            &opts(3)
+        )));
+        let diag = |bad: usize, v: f64| {
+            sparse(
+                60,
+                &(0..60)
+                    .map(|i| (i, i, if i == bad { v } else { 1.0 }))
+                    .collect::<Vec<_>>(),
+            )
+        };
+        assert!(invalid(solve(&diag(3, f64::NAN), &m, &opts(3))));
+        let err = solve(&k, &diag(7, -1.0), &opts(3)).unwrap_err();
+        assert!(err.to_string().contains("diagonal entry 7"), "{err}");
+    }
+
+    #[test]
+    fn indefinite_shift_fails_factorization() {
+        let (k, m) = grid([10, 10, 1], true, true);
+        let exact = oracle(&k, &m);
+        let shift = 0.5 * (exact[3] + exact[4]);
+        let err = solve(
+            &k,
+            &m,
+            &EigenOptions {
+                shift: Some(shift),
+                ..opts(4)
+            },
+        )
+        .unwrap_err();
+        assert!(
+            matches!(err, EigenError::Factorization { shift: s, .. } if s == shift),
+            "{err}"
+        );
+        assert!(err.to_string().contains("shift"), "{err}");
+    }
+
+    #[test]
+    fn not_converged_reports_residuals() {
+        let (k, m) = grid([20, 20, 1], true, true);
+        let o = EigenOptions {
+            tol: 1e-15,
+            max_restarts: 0,
+            subspace: Some(6),
+            ..opts(4)
+        };
+        let err = solve(&k, &m, &o).unwrap_err();
+        let EigenError::NotConverged {
+            restarts,
+            residuals,
+        } = &err
+        else {
+            panic!("expected NotConverged, got {err}");
+        };
+        assert_eq!((*restarts, residuals.len()), (0, 4));
+        assert!(residuals.iter().any(|r| *r > 1e-15));
+        assert!(err.to_string().contains("residuals"), "{err}");
+    }
+
+    #[test]
+    fn medium_3d_grid() {
+        let (k, m) = grid([20, 20, 20], true, true);
+        let t0 = Instant::now();
+        let res = solve(&k, &m, &opts(20)).expect("converges");
+        let worst = res.residuals.iter().fold(0.0f64, |a, &r| a.max(r));
+        eprintln!(
+            "medium n={} count=20: total {:.3}s, factorization {:.3}s, iteration {:.3}s, restarts {}, max residual {worst:.2e}",
+            k.nrows(),
+            t0.elapsed().as_secs_f64(),
+            res.factorization_s,
+            res.iteration_s,
+            res.restarts
+        );
+        assert!(worst <= 1e-10 && res.values.windows(2).all(|w| w[0] <= w[1]));
+    }
+}

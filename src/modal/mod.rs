@@ -1,0 +1,21 @@
+//! Modal analysis and modal derivatives of the fine model (paper §4.1).
+//!
+//! `FineSystem` holds K0 and M on the free DOFs; `modal_basis` finds the
+//! lowest elastic modes of K0 ψ = λ M ψ with one sparse Cholesky of the
+//! shifted matrix, skipping rigid motions; `modal_derivatives` solves
+//! K0 Φ_jk = −d²f[ψ_j, ψ_k] reusing that factorisation; `deformations` turns
+//! modes and derivatives into the weighted, amplitude-scaled training set.
+
+mod analysis;
+mod deformations;
+mod derivatives;
+pub mod eigensolver;
+mod rigid;
+
+pub use analysis::{FineSystem, ModalBasis, ModalError, ModalOptions, modal_basis};
+pub use deformations::{
+    DEFAULT_DERIVATIVE_CUTOFF, Deformation, DeformationOptions, Source, deformation_set,
+    derivative_pairs, eigenvalue_clusters, max_element_strain,
+};
+pub use derivatives::{ModalDerivative, modal_derivatives};
+pub use rigid::expected_rigid_modes;

@@ -1,0 +1,115 @@
+//! The command line end to end: exit statuses, error output, file formats.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use homogenizer::scenes::Scene;
+use serde_json::Value;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_homogenizer"))
+}
+
+fn temp_path(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("homogenizer-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn small_job() -> PathBuf {
+    let path = temp_path("small.json");
+    let mut job = Scene::BarSwing.job_with_fine_cells([2, 2, 6]);
+    job.method.modes = 4;
+    std::fs::write(&path, serde_json::to_string(&job).unwrap()).unwrap();
+    path
+}
+
+#[test]
+fn example_prints_a_job_that_check_accepts() {
+    let out = bin().args(["example", "bar-twist"]).output().unwrap();
+    assert!(out.status.success());
+    let path = temp_path("twist.json");
+    std::fs::write(&path, &out.stdout).unwrap();
+    let check = bin().arg("check").arg(&path).output().unwrap();
+    assert_eq!(
+        check.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&check.stderr)
+    );
+    let text = String::from_utf8_lossy(&check.stdout);
+    assert!(
+        text.contains("13056 tets") && text.contains("2835 vertices"),
+        "{text}"
+    );
+}
+
+#[test]
+fn invalid_jobs_exit_2_with_every_error_on_stderr() {
+    let path = temp_path("bad.json");
+    let mut job: Value =
+        serde_json::to_value(Scene::BarSag.job_with_fine_cells([1, 1, 2])).unwrap();
+    job["fine_mesh"]["materials"][1]["poisson_ratio"] = 0.5.into();
+    job["fine_mesh"]["tets"][3][0] = 999.into();
+    std::fs::write(&path, job.to_string()).unwrap();
+    for cmd in ["check", "modes"] {
+        let out = bin().arg(cmd).arg(&path).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{cmd}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("fine_mesh.materials[1].poisson_ratio")
+                && err.contains("fine_mesh.tets[3][0]"),
+            "{err}"
+        );
+    }
+    std::fs::write(&path, "{\"fine_mesh\": ").unwrap();
+    let out = bin().arg("check").arg(&path).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("line 1, column"));
+}
+
+#[test]
+fn modes_writes_the_basis_file() {
+    let out_path = temp_path("basis.json");
+    let out = bin()
+        .arg("modes")
+        .arg(small_job())
+        .arg("--out")
+        .arg(&out_path)
+        .arg("--quiet")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let basis: Value = serde_json::from_str(&std::fs::read_to_string(&out_path).unwrap()).unwrap();
+    let eig: Vec<f64> = serde_json::from_value(basis["eigenvalues"].clone()).unwrap();
+    let freq: Vec<f64> = serde_json::from_value(basis["frequencies_hz"].clone()).unwrap();
+    assert_eq!(eig.len(), 4);
+    for (l, f) in eig.iter().zip(&freq) {
+        assert!((f - l.sqrt() / (2.0 * std::f64::consts::PI)).abs() <= 1e-12 * f);
+    }
+    assert!(eig.windows(2).all(|w| w[0] <= w[1]));
+    let n_dofs = 3 * 3 * 3 * 7;
+    let modes = basis["modes"].as_array().unwrap();
+    assert_eq!(modes.len(), 4);
+    // the top layer (z = 0.34, vertex layer k = 6) is fixed: zeros there
+    for m in modes {
+        let m: Vec<f64> = serde_json::from_value(m.clone()).unwrap();
+        assert_eq!(m.len(), n_dofs);
+        assert!(m[3 * 9 * 6..].iter().all(|&x| x == 0.0));
+        assert!(m[..3 * 9 * 6].iter().any(|&x| x != 0.0));
+    }
+    let derivs = basis["modal_derivatives"].as_array().unwrap();
+    assert_eq!(derivs.len(), 10, "4 modes give 10 pairs j <= k");
+    for d in derivs {
+        let pair: [usize; 2] = serde_json::from_value(d["pair"].clone()).unwrap();
+        assert!(pair[0] <= pair[1]);
+        assert_eq!(d["vector"].as_array().unwrap().len(), n_dofs);
+    }
+    let residuals: Vec<f64> =
+        serde_json::from_value(basis["diagnostics"]["eigen_residuals"].clone()).unwrap();
+    assert!(residuals.iter().all(|&r| r <= 1e-8));
+}
