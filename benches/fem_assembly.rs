@@ -36,10 +36,7 @@ fn main() {
         pattern.nnz()
     );
     for threads in [1, rayon::current_num_threads()] {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         let (mut forces, mut tangent, mut both) = (Vec::new(), Vec::new(), Vec::new());
         pool.install(|| {
             for _ in 0..5 {

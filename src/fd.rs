@@ -33,12 +33,7 @@ where
 /// ‖a − b‖ / max(‖a‖, ‖b‖), 0 when both vanish.
 pub fn relative_error(a: &[f64], b: &[f64]) -> f64 {
     assert_eq!(a.len(), b.len());
-    let diff = a
-        .iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).powi(2))
-        .sum::<f64>()
-        .sqrt();
+    let diff = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt();
     let scale = norm(a).max(norm(b));
     if scale == 0.0 { 0.0 } else { diff / scale }
 }
@@ -57,8 +52,7 @@ mod tests {
         let x = [0.7, -1.3];
         let d = [0.4, 1.1];
         let fd = directional_derivative_scalar(f, &x, &d, 0.37);
-        let exact = (4.0 * x[0].powi(3) - 3.0 * x[1].powi(3)) * d[0]
-            + (-9.0 * x[0] * x[1].powi(2) + 1.0) * d[1];
+        let exact = (4.0 * x[0].powi(3) - 3.0 * x[1].powi(3)) * d[0] + (-9.0 * x[0] * x[1].powi(2) + 1.0) * d[1];
         assert!((fd - exact).abs() < 1e-12 * exact.abs());
     }
 

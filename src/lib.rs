@@ -13,6 +13,9 @@
 //! - [`fem`]: element kernels, sparse assembly over free DOFs, the FE model.
 //! - [`modal`]: modal analysis (sparse shift-invert Lanczos), modal
 //!   derivatives, the weighted training deformations.
+//! - [`transfer`]: point location, interpolation/extrapolation of fine
+//!   displacements to coarse nodes, exact fine/coarse overlap volumes.
+//! - [`fit`]: per-element constrained fits of C, the baselines, densities.
 //! - [`fd`]: finite-difference checks used by tests (library code so every
 //!   test shares one implementation).
 //!
@@ -29,9 +32,11 @@
 pub mod cli;
 pub mod fd;
 pub mod fem;
+pub mod fit;
 pub mod job;
 pub mod material;
 pub mod mesh;
 pub mod modal;
 pub mod pipeline;
 pub mod scenes;
+pub mod transfer;

@@ -1,17 +1,26 @@
-//! The one pipeline every front end calls (CLI today, the HTTP service
-//! later): job -> fine FE model -> modes -> modal derivatives -> ...
+//! The one pipeline every front end calls (the CLI today, the HTTP service
+//! later): job -> fine FE model -> modes -> modal derivatives -> transfer,
+//! overlaps, per-element fits -> result.
 //!
 //! Stages report progress through a callback (stage name, fraction 0..1).
+//! The fine-model stages are cached by a content hash of what they depend on.
 
+use std::path::Path;
 use std::time::Instant;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
 
-use crate::job::{self, Job, MethodName};
+use crate::fem::FemModel;
+use crate::fit::{CoarseElement, HomogenizeError, homogenize};
+use crate::job::{self, Job, MeshSpec, MethodName};
 use crate::modal::{self, FineSystem, ModalBasis, ModalDerivative, ModalError, ModalOptions};
 
 /// Receives (stage, fraction of the stage done).
 pub type ProgressFn<'a> = &'a (dyn Fn(&str, f64) + Sync);
+
+/// Bump when the cached data or how it is computed changes.
+const CACHE_FORMAT: u32 = 1;
 
 #[derive(Debug, thiserror::Error)]
 pub enum PipelineError {
@@ -19,30 +28,76 @@ pub enum PipelineError {
     Fem(#[from] crate::fem::FemError),
     #[error(transparent)]
     Modal(#[from] ModalError),
+    #[error("homogenization: {0}")]
+    Homogenize(#[from] HomogenizeError),
 }
 
 /// Wall times of the fine-model stages, seconds.
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct FineTimings {
     pub fem: f64,
     pub modes: f64,
     pub derivatives: f64,
 }
 
-/// The fine-model stages' output: everything that depends only on the fine
-/// mesh, materials, boundary and mode count.
-pub struct FineStage {
-    pub system: FineSystem,
+/// What the fine-model stages produce: depends only on the fine mesh,
+/// materials, boundary, mode count and derivative selection.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct FineData {
     pub basis: ModalBasis,
     pub derivatives: Vec<ModalDerivative>,
     pub timings: FineTimings,
 }
 
-/// FEM, modal analysis and (unless the method needs none) modal derivatives.
-pub fn fine_stage(job: &Job, progress: ProgressFn) -> Result<FineStage, PipelineError> {
+/// The fine model and its modal data.
+pub struct FineStage {
+    pub model: FemModel,
+    pub data: FineData,
+    /// Whether `data` came from the cache.
+    pub cache_hit: bool,
+    pub cache_key: String,
+}
+
+/// The content hash the fine stages are cached under.
+pub fn fine_cache_key(job: &Job) -> String {
+    #[derive(Serialize)]
+    struct Key<'a> {
+        format: u32,
+        version: &'a str,
+        fine_mesh: &'a job::FineMesh,
+        fixed: Vec<usize>,
+        modes: usize,
+        derivative_cutoff: Option<f64>,
+    }
+    let key = Key {
+        format: CACHE_FORMAT,
+        version: env!("CARGO_PKG_VERSION"),
+        fine_mesh: &job.fine_mesh,
+        fixed: job::fixed_vertices(job),
+        modes: job.method.modes,
+        derivative_cutoff: (job.method.name == MethodName::NonlinearModal).then_some(job.method.derivative_cutoff),
+    };
+    let bytes = serde_json::to_vec(&key).expect("key serialises");
+    Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// FEM, modal analysis and (for `nonlinear-modal`) modal derivatives,
+/// read from / written to `cache` when given.
+pub fn fine_stage(job: &Job, cache: Option<&Path>, progress: ProgressFn) -> Result<FineStage, PipelineError> {
     let t = Instant::now();
     progress("fem", 0.0);
     let model = job::fine_model(job)?;
+    let cache_key = fine_cache_key(job);
+    let cache_file = cache.map(|dir| dir.join(format!("fine-{cache_key}.json")));
+    if let Some(data) = cache_file.as_deref().and_then(read_cache) {
+        progress("fem", 1.0);
+        return Ok(FineStage {
+            model,
+            data,
+            cache_hit: true,
+            cache_key,
+        });
+    }
     let fixed = job::fixed_vertices(job);
     let system = FineSystem::new(model, &fixed)?;
     progress("fem", 1.0);
@@ -50,7 +105,7 @@ pub fn fine_stage(job: &Job, progress: ProgressFn) -> Result<FineStage, Pipeline
 
     let t = Instant::now();
     progress("modes", 0.0);
-    let basis = modal::modal_basis(
+    let (basis, factor) = modal::modal_basis(
         &system,
         &ModalOptions {
             modes: job.method.modes,
@@ -62,29 +117,53 @@ pub fn fine_stage(job: &Job, progress: ProgressFn) -> Result<FineStage, Pipeline
 
     let t = Instant::now();
     let pairs = match job.method.name {
-        MethodName::NonlinearModal => {
-            modal::derivative_pairs(&basis.eigenvalues, job.method.derivative_cutoff)
-        }
+        MethodName::NonlinearModal => modal::derivative_pairs(&basis.eigenvalues, job.method.derivative_cutoff),
         _ => Vec::new(),
     };
     progress("derivatives", 0.0);
-    let derivatives = modal::modal_derivatives(&system, &basis, &pairs)?;
+    let derivatives = modal::modal_derivatives(&system, &basis, &factor, &pairs)?;
     progress("derivatives", 1.0);
-    let derivatives_s = t.elapsed().as_secs_f64();
-    Ok(FineStage {
-        system,
+    let timings = FineTimings {
+        fem,
+        modes,
+        derivatives: t.elapsed().as_secs_f64(),
+    };
+    let data = FineData {
         basis,
         derivatives,
-        timings: FineTimings {
-            fem,
-            modes,
-            derivatives: derivatives_s,
-        },
+        timings,
+    };
+    if let Some(file) = &cache_file {
+        write_cache(file, &data);
+    }
+    Ok(FineStage {
+        model: system.model,
+        data,
+        cache_hit: false,
+        cache_key,
     })
 }
 
+/// A cache entry that cannot be read is ignored (and recomputed).
+fn read_cache(file: &Path) -> Option<FineData> {
+    let text = std::fs::read(file).ok()?;
+    serde_json::from_slice(&text).ok()
+}
+
+/// Atomic (temp file + rename); a failed write only costs the reuse.
+fn write_cache(file: &Path, data: &FineData) {
+    let Ok(bytes) = serde_json::to_vec(data) else { return };
+    if let Some(dir) = file.parent() {
+        let _ = std::fs::create_dir_all(dir);
+    }
+    let tmp = file.with_extension(format!("tmp{}", std::process::id()));
+    if std::fs::write(&tmp, bytes).is_ok() {
+        let _ = std::fs::rename(&tmp, file);
+    }
+}
+
 /// The `modes` section of a result.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ModesSummary {
     pub eigenvalues: Vec<f64>,
     pub frequencies_hz: Vec<f64>,
@@ -97,4 +176,91 @@ impl ModesSummary {
             frequencies_hz: basis.frequencies_hz(),
         }
     }
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Timings {
+    pub fem: f64,
+    pub modes: f64,
+    pub derivatives: f64,
+    pub transfer: f64,
+    pub overlaps: f64,
+    pub fit: f64,
+    pub total: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Diagnostics {
+    pub method: MethodName,
+    pub eigen_residuals: Vec<f64>,
+    pub derivative_residuals: Vec<f64>,
+    pub modal_derivatives: usize,
+    pub rigid_modes_skipped: usize,
+    pub training_deformations: usize,
+    pub cache_hit: bool,
+    pub cache_key: String,
+}
+
+/// The result of a job (JSON; extend, never rename).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HomogenizationResult {
+    pub coarse_mesh: MeshSpec,
+    /// One per coarse tet, in input order.
+    pub elements: Vec<CoarseElement>,
+    pub modes: ModesSummary,
+    pub timings_s: Timings,
+    pub warnings: Vec<String>,
+    pub diagnostics: Diagnostics,
+}
+
+/// Runs a validated job end to end.
+pub fn run(job: &Job, cache: Option<&Path>, progress: ProgressFn) -> Result<HomogenizationResult, PipelineError> {
+    let t = Instant::now();
+    let fine = fine_stage(job, cache, progress)?;
+    let coarse = job::coarse_mesh(job, &fine.model.mesh.bounding_box());
+    let data = &fine.data;
+    let h = homogenize(
+        &fine.model,
+        &coarse,
+        &job.method,
+        Some((&data.basis, &data.derivatives)),
+        progress,
+    )?;
+    let (ft, ht) = (
+        if fine.cache_hit {
+            FineTimings::default()
+        } else {
+            data.timings.clone()
+        },
+        &h.timings,
+    );
+    let timings_s = Timings {
+        fem: ft.fem,
+        modes: ft.modes,
+        derivatives: ft.derivatives,
+        transfer: ht.transfer,
+        overlaps: ht.overlaps,
+        fit: ht.fit,
+        total: t.elapsed().as_secs_f64(),
+    };
+    Ok(HomogenizationResult {
+        coarse_mesh: MeshSpec {
+            vertices: coarse.vertices.iter().map(|v| [v.x, v.y, v.z]).collect(),
+            tets: coarse.tets.clone(),
+        },
+        elements: h.elements,
+        modes: ModesSummary::of(&data.basis),
+        timings_s,
+        warnings: h.warnings,
+        diagnostics: Diagnostics {
+            method: job.method.name,
+            eigen_residuals: data.basis.residuals.clone(),
+            derivative_residuals: data.derivatives.iter().map(|d| d.residual).collect(),
+            modal_derivatives: data.derivatives.len(),
+            rigid_modes_skipped: data.basis.rigid.len(),
+            training_deformations: h.deformations,
+            cache_hit: fine.cache_hit,
+            cache_key: fine.cache_key.clone(),
+        },
+    })
 }

@@ -38,17 +38,13 @@ fn example_prints_a_job_that_check_accepts() {
         String::from_utf8_lossy(&check.stderr)
     );
     let text = String::from_utf8_lossy(&check.stdout);
-    assert!(
-        text.contains("13056 tets") && text.contains("2835 vertices"),
-        "{text}"
-    );
+    assert!(text.contains("13056 tets") && text.contains("2835 vertices"), "{text}");
 }
 
 #[test]
 fn invalid_jobs_exit_2_with_every_error_on_stderr() {
     let path = temp_path("bad.json");
-    let mut job: Value =
-        serde_json::to_value(Scene::BarSag.job_with_fine_cells([1, 1, 2])).unwrap();
+    let mut job: Value = serde_json::to_value(Scene::BarSag.job_with_fine_cells([1, 1, 2])).unwrap();
     job["fine_mesh"]["materials"][1]["poisson_ratio"] = 0.5.into();
     job["fine_mesh"]["tets"][3][0] = 999.into();
     std::fs::write(&path, job.to_string()).unwrap();
@@ -57,8 +53,7 @@ fn invalid_jobs_exit_2_with_every_error_on_stderr() {
         assert_eq!(out.status.code(), Some(2), "{cmd}");
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(
-            err.contains("fine_mesh.materials[1].poisson_ratio")
-                && err.contains("fine_mesh.tets[3][0]"),
+            err.contains("fine_mesh.materials[1].poisson_ratio") && err.contains("fine_mesh.tets[3][0]"),
             "{err}"
         );
     }
@@ -79,11 +74,7 @@ fn modes_writes_the_basis_file() {
         .arg("--quiet")
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let basis: Value = serde_json::from_str(&std::fs::read_to_string(&out_path).unwrap()).unwrap();
     let eig: Vec<f64> = serde_json::from_value(basis["eigenvalues"].clone()).unwrap();
     let freq: Vec<f64> = serde_json::from_value(basis["frequencies_hz"].clone()).unwrap();
@@ -109,7 +100,57 @@ fn modes_writes_the_basis_file() {
         assert!(pair[0] <= pair[1]);
         assert_eq!(d["vector"].as_array().unwrap().len(), n_dofs);
     }
-    let residuals: Vec<f64> =
-        serde_json::from_value(basis["diagnostics"]["eigen_residuals"].clone()).unwrap();
+    let residuals: Vec<f64> = serde_json::from_value(basis["diagnostics"]["eigen_residuals"].clone()).unwrap();
     assert!(residuals.iter().all(|&r| r <= 1e-8));
+}
+
+#[test]
+fn run_writes_a_complete_result() {
+    let out_path = temp_path("result.json");
+    let cache = temp_path("cache");
+    let run = |quiet: bool| {
+        let mut cmd = bin();
+        cmd.arg("run")
+            .arg(small_job())
+            .arg("--out")
+            .arg(&out_path)
+            .arg("--cache")
+            .arg(&cache);
+        if quiet {
+            cmd.arg("--quiet");
+        }
+        cmd.output().unwrap()
+    };
+    let out = run(true);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let result: Value = serde_json::from_str(&std::fs::read_to_string(&out_path).unwrap()).unwrap();
+    for key in [
+        "coarse_mesh",
+        "elements",
+        "modes",
+        "timings_s",
+        "warnings",
+        "diagnostics",
+    ] {
+        assert!(result.get(key).is_some(), "result lacks {key}");
+    }
+    let elements = result["elements"].as_array().unwrap();
+    assert_eq!(elements.len(), 702, "bar scenes use the 3x3x13 coarse grid");
+    assert_eq!(result["coarse_mesh"]["tets"].as_array().unwrap().len(), 702);
+    for e in elements {
+        assert_eq!(e["elasticity"].as_array().unwrap().len(), 6);
+        assert!(e["density"].as_f64().unwrap() > 0.0);
+        assert!(e["fit"]["min_eigenvalue"].as_f64().unwrap() > 0.0);
+    }
+    for key in ["fem", "modes", "derivatives", "transfer", "overlaps", "fit", "total"] {
+        assert!(result["timings_s"][key].as_f64().is_some(), "timings lack {key}");
+    }
+    assert_eq!(result["diagnostics"]["cache_hit"], Value::Bool(false));
+    // the second run reuses the fine stages and says so on stderr
+    let out = run(false);
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("fine stages from the cache"));
+    let again: Value = serde_json::from_str(&std::fs::read_to_string(&out_path).unwrap()).unwrap();
+    assert_eq!(again["diagnostics"]["cache_hit"], Value::Bool(true));
+    assert_eq!(again["elements"], result["elements"]);
 }

@@ -14,14 +14,8 @@ const TOL: f64 = 1e-6;
 
 fn models(seed: u64) -> Vec<(&'static str, FemModel)> {
     let mut rng = Rng::new(seed);
-    let iso = random_isotropic_model(
-        jittered_grid([2, 1, 2], [1.0, 0.7, 1.3], 0.2, &mut rng),
-        &mut rng,
-    );
-    let aniso = random_anisotropic_model(
-        jittered_grid([1, 2, 1], [0.5, 1.0, 0.8], 0.2, &mut rng),
-        &mut rng,
-    );
+    let iso = random_isotropic_model(jittered_grid([2, 1, 2], [1.0, 0.7, 1.3], 0.2, &mut rng), &mut rng);
+    let aniso = random_anisotropic_model(jittered_grid([1, 2, 1], [0.5, 1.0, 0.8], 0.2, &mut rng), &mut rng);
     vec![("isotropic", iso), ("anisotropic", aniso)]
 }
 
@@ -46,10 +40,7 @@ fn forces_are_the_gradient_of_the_energy() {
                     })
                     .collect();
                 let err = relative_error(&f, &fd);
-                assert!(
-                    err <= TOL,
-                    "{kind} seed {seed} amp {amp}: |f - dW/du| rel {err:e}"
-                );
+                assert!(err <= TOL, "{kind} seed {seed} amp {amp}: |f - dW/du| rel {err:e}");
             }
         }
     }
@@ -68,17 +59,9 @@ fn tangent_is_the_derivative_of_the_forces() {
                     let d = rng.vector(model.num_dofs(), 1.0);
                     let mut kd = vec![0.0; d.len()];
                     sym_matvec(&k, &d, &mut kd);
-                    let fd = directional_derivative(
-                        |x| model.internal_forces(&pattern, x),
-                        &u,
-                        &d,
-                        0.05,
-                    );
+                    let fd = directional_derivative(|x| model.internal_forces(&pattern, x), &u, &d, 0.05);
                     let err = relative_error(&kd, &fd);
-                    assert!(
-                        err <= TOL,
-                        "{kind} seed {seed} amp {amp}: |K d - df[d]| rel {err:e}"
-                    );
+                    assert!(err <= TOL, "{kind} seed {seed} amp {amp}: |K d - df[d]| rel {err:e}");
                 }
             }
         }
@@ -131,19 +114,11 @@ fn rigid_motions_cost_no_energy_and_no_force() {
         let pattern = model.pattern(&DofMap::all_free(model.mesh.num_vertices()));
         let n = model.mesh.num_vertices();
         // force scale: a 10 % stretch
-        let stretch: Vec<f64> = model
-            .mesh
-            .vertices
-            .iter()
-            .flat_map(|x| [0.1 * x.x, 0.0, 0.0])
-            .collect();
+        let stretch: Vec<f64> = model.mesh.vertices.iter().flat_map(|x| [0.1 * x.x, 0.0, 0.0]).collect();
         let f_scale = homogenizer::fd::norm(&model.internal_forces(&pattern, &stretch));
         let e_scale = model.energy(&stretch);
         let translation: Vec<f64> = (0..n).flat_map(|_| [0.3, -1.2, 2.5]).collect();
-        let rotation = Rotation3::from_axis_angle(
-            &nalgebra::Unit::new_normalize(Vector3::new(1.0, 2.0, -0.5)),
-            2.1,
-        );
+        let rotation = Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(Vector3::new(1.0, 2.0, -0.5)), 2.1);
         let rotated: Vec<f64> = model
             .mesh
             .vertices
@@ -153,16 +128,10 @@ fn rigid_motions_cost_no_energy_and_no_force() {
                 [d.x, d.y, d.z]
             })
             .collect();
-        for (motion, u) in [
-            ("translation", translation),
-            ("rotation by 2.1 rad", rotated),
-        ] {
+        for (motion, u) in [("translation", translation), ("rotation by 2.1 rad", rotated)] {
             let energy = model.energy(&u);
             let force = homogenizer::fd::norm(&model.internal_forces(&pattern, &u));
-            assert!(
-                energy.abs() <= 1e-12 * e_scale,
-                "{kind} {motion}: energy {energy:e}"
-            );
+            assert!(energy.abs() <= 1e-12 * e_scale, "{kind} {motion}: energy {energy:e}");
             assert!(force <= 1e-10 * f_scale, "{kind} {motion}: force {force:e}");
         }
     }
@@ -183,12 +152,7 @@ fn patch_tests_uniform_stretch_and_pure_shear() {
     let lame = mat.lame();
     let n = mesh.num_tets();
     let volume = mesh.total_volume();
-    let model = FemModel::new(
-        mesh.clone(),
-        vec![StvkLaw::Isotropic(lame); n],
-        vec![1000.0; n],
-    )
-    .unwrap();
+    let model = FemModel::new(mesh.clone(), vec![StvkLaw::Isotropic(lame); n], vec![1000.0; n]).unwrap();
     let pattern = model.pattern(&DofMap::all_free(mesh.num_vertices()));
     let (s, g) = (0.2, 0.35);
     let cases = [
@@ -202,14 +166,9 @@ fn patch_tests_uniform_stretch_and_pure_shear() {
             },
         ),
         // simple shear F = I + g e1⊗e2: E12 = g/2, E22 = g²/2
-        (
-            "shear",
-            Matrix3::new(1.0, g, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
-            {
-                lame.mu * (g * g / 2.0 + g.powi(4) / 4.0)
-                    + 0.5 * lame.lambda * (g * g / 2.0).powi(2)
-            },
-        ),
+        ("shear", Matrix3::new(1.0, g, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0), {
+            lame.mu * (g * g / 2.0 + g.powi(4) / 4.0) + 0.5 * lame.lambda * (g * g / 2.0).powi(2)
+        }),
     ];
     for (name, F, psi) in cases {
         let u: Vec<f64> = mesh
@@ -245,25 +204,13 @@ fn anisotropic_model_with_the_isotropic_tensor_equals_the_isotropic_model() {
     let mut rng = Rng::new(9);
     let mesh = jittered_grid([2, 2, 1], [1.0, 1.0, 0.5], 0.2, &mut rng);
     let iso = random_isotropic_model(mesh.clone(), &mut rng);
-    let aniso_laws = iso
-        .laws
-        .iter()
-        .map(|l| StvkLaw::Anisotropic(l.tensor()))
-        .collect();
+    let aniso_laws = iso.laws.iter().map(|l| StvkLaw::Anisotropic(l.tensor())).collect();
     let aniso = FemModel::new(mesh.clone(), aniso_laws, iso.densities.clone()).unwrap();
     let pattern = iso.pattern(&DofMap::all_free(mesh.num_vertices()));
     let u = rng.vector(iso.num_dofs(), 0.3);
-    let (a, b) = (
-        rng.vector(iso.num_dofs(), 1.0),
-        rng.vector(iso.num_dofs(), 1.0),
-    );
+    let (a, b) = (rng.vector(iso.num_dofs(), 1.0), rng.vector(iso.num_dofs(), 1.0));
     assert!((iso.energy(&u) - aniso.energy(&u)).abs() <= 1e-12 * iso.energy(&u));
-    assert!(
-        relative_error(
-            &iso.internal_forces(&pattern, &u),
-            &aniso.internal_forces(&pattern, &u)
-        ) <= 1e-12
-    );
+    assert!(relative_error(&iso.internal_forces(&pattern, &u), &aniso.internal_forces(&pattern, &u)) <= 1e-12);
     let (ki, ka) = (
         iso.tangent_stiffness(&pattern, &u),
         aniso.tangent_stiffness(&pattern, &u),
@@ -298,9 +245,7 @@ fn mass_matrix_is_vega_consistent_mass_and_integrates_total_mass() {
     }
     assert!((&m - &reference).norm_max() <= 1e-14 * reference.norm_max());
     // 1ᵀ M 1 along one axis = total mass
-    let ones_x: Vec<f64> = (0..mesh.num_vertices())
-        .flat_map(|_| [1.0, 0.0, 0.0])
-        .collect();
+    let ones_x: Vec<f64> = (0..mesh.num_vertices()).flat_map(|_| [1.0, 0.0, 0.0]).collect();
     let total: f64 = (0..mesh.num_dofs())
         .map(|i| {
             (0..mesh.num_dofs())
@@ -322,16 +267,11 @@ fn reduced_matrices_are_the_free_block_of_the_full_ones() {
     let full = model
         .tangent_stiffness(&model.pattern(&DofMap::all_free(mesh.num_vertices())), &u)
         .to_dense();
-    let reduced = model
-        .tangent_stiffness(&model.pattern(&dofs), &u)
-        .to_dense();
+    let reduced = model.tangent_stiffness(&model.pattern(&dofs), &u).to_dense();
     assert_eq!(reduced.nrows(), dofs.num_free());
     for i in 0..dofs.num_free() {
         for j in 0..dofs.num_free() {
-            assert_eq!(
-                reduced[(i, j)],
-                full[(dofs.full_index(i), dofs.full_index(j))]
-            );
+            assert_eq!(reduced[(i, j)], full[(dofs.full_index(i), dofs.full_index(j))]);
         }
     }
 }

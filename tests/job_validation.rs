@@ -31,11 +31,7 @@ fn parse(v: &Value) -> Job {
 fn errors_of(mutate: impl FnOnce(&mut Value)) -> Vec<String> {
     let mut v = base();
     mutate(&mut v);
-    validate(&parse(&v))
-        .errors
-        .iter()
-        .map(|p| p.to_string())
-        .collect()
+    validate(&parse(&v)).errors.iter().map(|p| p.to_string()).collect()
 }
 
 fn assert_one_error(mutate: impl FnOnce(&mut Value), field: &str, needles: &[&str]) {
@@ -82,10 +78,7 @@ fn unknown_fields_are_errors_naming_the_field() {
         };
         target.as_object_mut().unwrap().insert(key.into(), json!(1));
         let err = parse_job(&v.to_string()).unwrap_err();
-        assert!(
-            err.message.contains(&format!("unknown field `{key}`")),
-            "{err}"
-        );
+        assert!(err.message.contains(&format!("unknown field `{key}`")), "{err}");
     }
 }
 
@@ -102,10 +95,7 @@ fn wrong_types_name_the_path() {
     let mut v = base();
     v["method"]["constraint"] = json!("psd");
     let err = parse_job(&v.to_string()).unwrap_err();
-    assert!(
-        err.path == "method.constraint" && err.message.contains("psd"),
-        "{err}"
-    );
+    assert!(err.path == "method.constraint" && err.message.contains("psd"), "{err}");
 }
 
 #[test]
@@ -121,11 +111,7 @@ fn non_finite_numbers_are_refused() {
     let mut job = parse(&base());
     job.fine_mesh.vertices[2][1] = f64::NAN;
     job.fine_mesh.materials[1].density = f64::INFINITY;
-    let errors: Vec<String> = validate(&job)
-        .errors
-        .iter()
-        .map(|p| p.to_string())
-        .collect();
+    let errors: Vec<String> = validate(&job).errors.iter().map(|p| p.to_string()).collect();
     assert!(
         errors
             .iter()
@@ -184,20 +170,14 @@ fn degenerate_tet_relative_to_the_mesh_scale() {
     }
     v["fixed"] = Value::Null;
     v.as_object_mut().unwrap().remove("fixed");
-    assert!(
-        validate(&parse(&v)).errors.is_empty(),
-        "a millimetre mesh is valid"
-    );
+    assert!(validate(&parse(&v)).errors.is_empty(), "a millimetre mesh is valid");
 }
 
 #[test]
 fn slivers_are_accepted() {
     // aspect ratio 1e4: apex 1e-4 above the base plane
     let errors = errors_of(|v| v["fine_mesh"]["vertices"][3] = json!([0.3, 0.3, 1e-4]));
-    assert!(
-        errors.iter().all(|e| !e.starts_with("fine_mesh.tets[0]")),
-        "{errors:?}"
-    );
+    assert!(errors.iter().all(|e| !e.starts_with("fine_mesh.tets[0]")), "{errors:?}");
 }
 
 #[test]
@@ -229,9 +209,7 @@ fn material_ranges() {
     );
     // the extremes of BENCHMARKS.md are valid
     for nu in [0.49, 0.499, -0.5] {
-        assert!(
-            errors_of(|v| v["fine_mesh"]["materials"][0]["poisson_ratio"] = json!(nu)).is_empty()
-        );
+        assert!(errors_of(|v| v["fine_mesh"]["materials"][0]["poisson_ratio"] = json!(nu)).is_empty());
     }
 }
 
@@ -249,20 +227,14 @@ fn element_materials_length_and_range() {
     );
     assert_one_error(
         |v| {
-            v["fine_mesh"]
-                .as_object_mut()
-                .unwrap()
-                .remove("element_materials");
+            v["fine_mesh"].as_object_mut().unwrap().remove("element_materials");
         },
         "fine_mesh.element_materials",
         &["missing", "2 materials"],
     );
     // omitted with a single material is fine
     let errors = errors_of(|v| {
-        v["fine_mesh"]
-            .as_object_mut()
-            .unwrap()
-            .remove("element_materials");
+        v["fine_mesh"].as_object_mut().unwrap().remove("element_materials");
         v["fine_mesh"]["materials"].as_array_mut().unwrap().pop();
     });
     assert!(errors.is_empty(), "{errors:?}");
@@ -285,9 +257,7 @@ fn empty_meshes() {
         v["coarse_mesh"] = json!({"vertices": [], "tets": []});
     });
     assert!(
-        errors
-            .iter()
-            .any(|e| e.starts_with("coarse_mesh.vertices:")),
+        errors.iter().any(|e| e.starts_with("coarse_mesh.vertices:")),
         "{errors:?}"
     );
 }
@@ -296,7 +266,8 @@ fn empty_meshes() {
 fn coarse_mesh_is_validated_like_the_fine_mesh() {
     let errors = errors_of(|v| {
         v.as_object_mut().unwrap().remove("coarse_grid");
-        v["coarse_mesh"] = json!({"vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], "tets": [[0, 2, 1, 3], [0, 1, 2, 4]]});
+        v["coarse_mesh"] =
+            json!({"vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], "tets": [[0, 2, 1, 3], [0, 1, 2, 4]]});
     });
     assert!(
         errors
@@ -310,13 +281,7 @@ fn coarse_mesh_is_validated_like_the_fine_mesh() {
             .any(|e| e.starts_with("coarse_mesh.tets[1][3]:") && e.contains("out of range")),
         "{errors:?}"
     );
-    let errors = errors_of(|v| {
-        v.as_object_mut()
-            .unwrap()
-            .remove("coarse_grid")
-            .map(|_| ())
-            .unwrap()
-    });
+    let errors = errors_of(|v| v.as_object_mut().unwrap().remove("coarse_grid").map(|_| ()).unwrap());
     assert!(
         errors
             .iter()
@@ -355,11 +320,7 @@ fn fixed_box_must_contain_a_vertex() {
 
 #[test]
 fn modes_at_least_one_and_strain_levels_in_range() {
-    assert_one_error(
-        |v| v["method"]["modes"] = json!(0),
-        "method.modes",
-        &[">= 1", "got 0"],
-    );
+    assert_one_error(|v| v["method"]["modes"] = json!(0), "method.modes", &[">= 1", "got 0"]);
     assert_one_error(
         |v| v["method"]["strain_levels"] = json!([0.1, 0.0]),
         "method.strain_levels[1]",
@@ -402,10 +363,7 @@ fn unreferenced_vertices_and_components_are_warnings() {
         json!([5, 5, 6]),
         json!([9, 9, 9]),
     ]);
-    v["fine_mesh"]["tets"]
-        .as_array_mut()
-        .unwrap()
-        .push(json!([5, 6, 7, 8]));
+    v["fine_mesh"]["tets"].as_array_mut().unwrap().push(json!([5, 6, 7, 8]));
     v["fine_mesh"]["element_materials"]
         .as_array_mut()
         .unwrap()
@@ -420,9 +378,7 @@ fn unreferenced_vertices_and_components_are_warnings() {
         "{warnings:?}"
     );
     assert!(
-        warnings
-            .iter()
-            .any(|w| w.contains("2 disconnected components")),
+        warnings.iter().any(|w| w.contains("2 disconnected components")),
         "{warnings:?}"
     );
 }

@@ -13,12 +13,7 @@ use nalgebra::{DMatrix, Rotation3, SymmetricEigen, Vector3};
 
 fn homogeneous(mesh: TetMesh, mat: IsotropicMaterial) -> FemModel {
     let n = mesh.num_tets();
-    FemModel::new(
-        mesh,
-        vec![StvkLaw::Isotropic(mat.lame()); n],
-        vec![mat.density; n],
-    )
-    .unwrap()
+    FemModel::new(mesh, vec![StvkLaw::Isotropic(mat.lame()); n], vec![mat.density; n]).unwrap()
 }
 
 fn dense(a: &homogenizer::fem::SymmetricSparse) -> DMatrix<f64> {
@@ -48,7 +43,7 @@ fn fixed_face_z0(mesh: &TetMesh) -> Vec<usize> {
 }
 
 fn check_against_dense(system: &FineSystem, modes: usize, rigid: usize) {
-    let basis = modal_basis(
+    let (basis, _) = modal_basis(
         system,
         &ModalOptions {
             modes,
@@ -69,30 +64,19 @@ fn check_against_dense(system: &FineSystem, modes: usize, rigid: usize) {
         assert!((l - r).abs() <= 1e-8 * r, "mode {i}: {l} vs dense {r}");
     }
     let (k, m) = (&system.stiffness, &system.mass);
-    let free: Vec<Vec<f64>> = basis
-        .modes
-        .iter()
-        .map(|v| system.dofs.restrict(v))
-        .collect();
+    let free: Vec<Vec<f64>> = basis.modes.iter().map(|v| system.dofs.restrict(v)).collect();
     let n = system.dofs.num_free();
     let (mut kv, mut mv) = (vec![0.0; n], vec![0.0; n]);
     for (i, v) in free.iter().enumerate() {
         sym_matvec(k, v, &mut kv);
         sym_matvec(m, v, &mut mv);
-        let r: Vec<f64> = kv
-            .iter()
-            .zip(&mv)
-            .map(|(a, b)| a - basis.eigenvalues[i] * b)
-            .collect();
+        let r: Vec<f64> = kv.iter().zip(&mv).map(|(a, b)| a - basis.eigenvalues[i] * b).collect();
         let res = norm(&r) / norm(&kv);
         assert!(res <= 1e-8, "mode {i}: residual {res:e}");
         for (j, w) in free.iter().enumerate() {
             let mij: f64 = w.iter().zip(&mv).map(|(a, b)| a * b).sum();
             let expected = if i == j { 1.0 } else { 0.0 };
-            assert!(
-                (mij - expected).abs() <= 1e-10,
-                "M-orthonormality ({i}, {j}): {mij}"
-            );
+            assert!((mij - expected).abs() <= 1e-10, "M-orthonormality ({i}, {j}): {mij}");
         }
     }
 }
@@ -184,7 +168,7 @@ fn results_are_deterministic_with_a_fixed_sign_convention() {
     let fixed = bottom_layer([2, 2, 3]);
     let model = random_isotropic_model(mesh, &mut rng);
     let system = FineSystem::new(model, &fixed).unwrap();
-    let a = modal_basis(
+    let (a, _) = modal_basis(
         &system,
         &ModalOptions {
             modes: 6,
@@ -192,7 +176,7 @@ fn results_are_deterministic_with_a_fixed_sign_convention() {
         },
     )
     .unwrap();
-    let b = modal_basis(
+    let (b, _) = modal_basis(
         &system,
         &ModalOptions {
             modes: 6,
@@ -220,8 +204,7 @@ fn beam_reference(mat: &IsotropicMaterial, a: f64, l: f64) -> (f64, f64) {
     let (e, rho) = (mat.youngs_modulus, mat.density);
     let g = e / (2.0 * (1.0 + mat.poisson_ratio));
     let (area, inertia) = (a * a, a.powi(4) / 12.0);
-    let bending = 1.875104f64.powi(2) / (2.0 * std::f64::consts::PI * l * l)
-        * (e * inertia / (rho * area)).sqrt();
+    let bending = 1.875104f64.powi(2) / (2.0 * std::f64::consts::PI * l * l) * (e * inertia / (rho * area)).sqrt();
     let (j_torsion, polar) = (0.1406 * a.powi(4), a.powi(4) / 6.0);
     let torsion = 1.0 / (4.0 * l) * (g * j_torsion / (rho * polar)).sqrt();
     (bending, torsion)
@@ -248,7 +231,7 @@ fn slender_beam_frequencies_decrease_toward_beam_theory_under_refinement() {
         let fixed = fixed_face_z0(&mesh);
         let model = homogeneous(mesh.clone(), mat);
         let system = FineSystem::new(model, &fixed).unwrap();
-        let basis = modal_basis(
+        let (basis, _) = modal_basis(
             &system,
             &ModalOptions {
                 modes: 6,
@@ -281,28 +264,15 @@ fn slender_beam_frequencies_decrease_toward_beam_theory_under_refinement() {
             })
             .unwrap();
         let (fb, ft) = (f[0], f[torsion_index]);
-        eprintln!(
-            "n = {n}: bending {fb:.4} Hz (EB {fb_ref:.4}), torsion {ft:.4} Hz (SV {ft_ref:.4})"
-        );
-        assert!(
-            fb < last.0 && ft < last.1,
-            "frequencies must decrease under refinement"
-        );
+        eprintln!("n = {n}: bending {fb:.4} Hz (EB {fb_ref:.4}), torsion {ft:.4} Hz (SV {ft_ref:.4})");
+        assert!(fb < last.0 && ft < last.1, "frequencies must decrease under refinement");
         // stiff linear tets converge from above; Timoshenko shear lowers the
         // exact bending frequency ~1 % below Euler–Bernoulli at L/a = 10
         assert!(fb > 0.97 * fb_ref && ft > 0.97 * ft_ref);
         last = (fb, ft);
     }
-    assert!(
-        last.0 < 1.35 * fb_ref,
-        "finest bending {} vs {fb_ref}",
-        last.0
-    );
-    assert!(
-        last.1 < 1.35 * ft_ref,
-        "finest torsion {} vs {ft_ref}",
-        last.1
-    );
+    assert!(last.0 < 1.35 * fb_ref, "finest bending {} vs {fb_ref}", last.0);
+    assert!(last.1 < 1.35 * ft_ref, "finest torsion {} vs {ft_ref}", last.1);
 }
 
 #[test]
@@ -312,7 +282,7 @@ fn modal_derivatives_solve_their_systems_and_match_finite_differences() {
     let fixed = bottom_layer([2, 2, 4]);
     let model = random_isotropic_model(mesh, &mut rng);
     let system = FineSystem::new(model, &fixed).unwrap();
-    let basis = modal_basis(
+    let (basis, factor) = modal_basis(
         &system,
         &ModalOptions {
             modes: 4,
@@ -321,14 +291,9 @@ fn modal_derivatives_solve_their_systems_and_match_finite_differences() {
     )
     .unwrap();
     let pairs = [(0, 0), (0, 2), (2, 0), (1, 3)];
-    let derivs = modal_derivatives(&system, &basis, &pairs).unwrap();
+    let derivs = modal_derivatives(&system, &basis, &factor, &pairs).unwrap();
     for d in &derivs {
-        assert!(
-            d.residual <= 1e-10,
-            "{:?}: residual {:e}",
-            d.pair,
-            d.residual
-        );
+        assert!(d.residual <= 1e-10, "{:?}: residual {:e}", d.pair, d.residual);
     }
     assert!(
         relative_error(&derivs[1].vector, &derivs[2].vector) <= 1e-12,
@@ -339,34 +304,21 @@ fn modal_derivatives_solve_their_systems_and_match_finite_differences() {
     let n = system.dofs.num_free();
     for d in &derivs {
         let (j, k) = d.pair;
-        let scaled = |s: f64| {
-            basis.modes[j]
-                .iter()
-                .map(|x| s * eps * x)
-                .collect::<Vec<_>>()
-        };
+        let scaled = |s: f64| basis.modes[j].iter().map(|x| s * eps * x).collect::<Vec<_>>();
         let psi_k = system.dofs.restrict(&basis.modes[k]);
         let (mut kp, mut km, mut k0) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
         sym_matvec(
-            &system
-                .model
-                .tangent_stiffness(&system.pattern, &scaled(1.0)),
+            &system.model.tangent_stiffness(&system.pattern, &scaled(1.0)),
             &psi_k,
             &mut kp,
         );
         sym_matvec(
-            &system
-                .model
-                .tangent_stiffness(&system.pattern, &scaled(-1.0)),
+            &system.model.tangent_stiffness(&system.pattern, &scaled(-1.0)),
             &psi_k,
             &mut km,
         );
         sym_matvec(&system.stiffness, &system.dofs.restrict(&d.vector), &mut k0);
-        let fd: Vec<f64> = kp
-            .iter()
-            .zip(&km)
-            .map(|(p, m)| (p - m) / (2.0 * eps))
-            .collect();
+        let fd: Vec<f64> = kp.iter().zip(&km).map(|(p, m)| (p - m) / (2.0 * eps)).collect();
         let sum: Vec<f64> = k0.iter().zip(&fd).map(|(a, b)| a + b).collect();
         let rel = norm(&sum) / norm(&fd);
         assert!(rel <= 1e-7, "{:?}: FD definition off by {rel:e}", d.pair);
@@ -379,7 +331,7 @@ fn free_floating_derivatives_have_no_rigid_component() {
     let mesh = jittered_grid([2, 2, 3], [0.4, 0.5, 1.0], 0.15, &mut rng);
     let model = random_isotropic_model(mesh, &mut rng);
     let system = FineSystem::new(model, &[]).unwrap();
-    let basis = modal_basis(
+    let (basis, factor) = modal_basis(
         &system,
         &ModalOptions {
             modes: 3,
@@ -388,31 +340,16 @@ fn free_floating_derivatives_have_no_rigid_component() {
     )
     .unwrap();
     assert_eq!(basis.rigid.len(), 6);
-    let derivs = modal_derivatives(&system, &basis, &[(0, 0), (0, 1), (2, 2)]).unwrap();
+    let derivs = modal_derivatives(&system, &basis, &factor, &[(0, 0), (0, 1), (2, 2)]).unwrap();
     let n = system.dofs.num_free();
     for d in &derivs {
-        assert!(
-            d.residual <= 1e-10,
-            "{:?}: residual {:e}",
-            d.pair,
-            d.residual
-        );
+        assert!(d.residual <= 1e-10, "{:?}: residual {:e}", d.pair, d.residual);
         let mut m_phi = vec![0.0; n];
         sym_matvec(&system.mass, &d.vector, &mut m_phi);
-        let phi_m_norm = d
-            .vector
-            .iter()
-            .zip(&m_phi)
-            .map(|(a, b)| a * b)
-            .sum::<f64>()
-            .sqrt();
+        let phi_m_norm = d.vector.iter().zip(&m_phi).map(|(a, b)| a * b).sum::<f64>().sqrt();
         for r in &basis.rigid {
             let c: f64 = r.iter().zip(&m_phi).map(|(a, b)| a * b).sum();
-            assert!(
-                c.abs() <= 1e-10 * phi_m_norm,
-                "{:?}: rigid component {c:e}",
-                d.pair
-            );
+            assert!(c.abs() <= 1e-10 * phi_m_norm, "{:?}: rigid component {c:e}", d.pair);
         }
     }
 }
@@ -427,13 +364,13 @@ fn translation_leaves_modes_unchanged_and_rotation_rotates_them() {
         modes: 5,
         ..Default::default()
     };
-    let base = modal_basis(&FineSystem::new(model.clone(), &fixed).unwrap(), &opts).unwrap();
+    let (base, _) = modal_basis(&FineSystem::new(model.clone(), &fixed).unwrap(), &opts).unwrap();
     let moved = |f: &dyn Fn(&Vector3<f64>) -> Vector3<f64>| {
         let mut m = model.clone();
         m.mesh.vertices = mesh.vertices.iter().map(f).collect();
         FemModel::new(m.mesh, m.laws, m.densities).unwrap()
     };
-    let translated = modal_basis(
+    let (translated, _) = modal_basis(
         &FineSystem::new(moved(&|x| x + Vector3::new(10.0, -3.0, 7.0)), &fixed).unwrap(),
         &opts,
     )
@@ -443,11 +380,7 @@ fn translation_leaves_modes_unchanged_and_rotation_rotates_them() {
         assert!(relative_error(a, b) <= 1e-7);
     }
     let rot = Rotation3::from_euler_angles(0.4, -0.9, 1.3);
-    let rotated = modal_basis(
-        &FineSystem::new(moved(&|x| rot * x), &fixed).unwrap(),
-        &opts,
-    )
-    .unwrap();
+    let (rotated, _) = modal_basis(&FineSystem::new(moved(&|x| rot * x), &fixed).unwrap(), &opts).unwrap();
     assert!(relative_error(&base.eigenvalues, &rotated.eigenvalues) <= 1e-10);
     for (a, b) in base.modes.iter().zip(&rotated.modes) {
         let turned: Vec<f64> = a
@@ -457,10 +390,7 @@ fn translation_leaves_modes_unchanged_and_rotation_rotates_them() {
                 [v.x, v.y, v.z]
             })
             .collect();
-        let err = relative_error(&turned, b).min(relative_error(
-            &turned.iter().map(|x| -x).collect::<Vec<_>>(),
-            b,
-        ));
+        let err = relative_error(&turned, b).min(relative_error(&turned.iter().map(|x| -x).collect::<Vec<_>>(), b));
         assert!(err <= 1e-7, "rotated mode off by {err:e}");
     }
 }

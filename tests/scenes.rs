@@ -26,11 +26,7 @@ fn bar_swing_has_the_benchmark_mesh_and_layers() {
     // top face fixed: 9 x 9 vertices at z = 0.34
     let fixed = fixed_vertices(&job);
     assert_eq!(fixed.len(), 81);
-    assert!(
-        fixed
-            .iter()
-            .all(|&v| (mesh.vertices[v].z - 0.34).abs() < 1e-12)
-    );
+    assert!(fixed.iter().all(|&v| (mesh.vertices[v].z - 0.34).abs() < 1e-12));
     assert_eq!(job.coarse_grid.as_ref().unwrap().cells, [3, 3, 13]);
 }
 

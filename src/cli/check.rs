@@ -16,10 +16,7 @@ pub fn run(path: &Path, json: bool) -> Result<(), Failure> {
         "  fine mesh    {} vertices, {} tets, {} DOFs ({} free)",
         s.fine_vertices, s.fine_tets, s.fine_dofs, s.free_dofs
     );
-    println!(
-        "  bounding box {:?} .. {:?} m",
-        s.bounding_box[0], s.bounding_box[1]
-    );
+    println!("  bounding box {:?} .. {:?} m", s.bounding_box[0], s.bounding_box[1]);
     println!(
         "  volume       {:.6e} m³, mass {:.6e} kg, median edge {:.4e} m",
         s.volume_m3, s.mass_kg, s.length_scale_m
@@ -34,10 +31,7 @@ pub fn run(path: &Path, json: bool) -> Result<(), Failure> {
         "  fixed        {} fine vertices, {} coarse vertices",
         s.fixed_fine_vertices, s.fixed_coarse_vertices
     );
-    println!(
-        "  coarse mesh  {} vertices, {} tets",
-        s.coarse_vertices, s.coarse_tets
-    );
+    println!("  coarse mesh  {} vertices, {} tets", s.coarse_vertices, s.coarse_tets);
     println!(
         "  method       {:?}, {} modes, strain levels {:?}, constraint {:?}",
         s.method.name, s.method.modes, s.method.strain_levels, s.method.constraint

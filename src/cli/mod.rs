@@ -5,6 +5,7 @@
 mod check;
 mod modes;
 mod progress;
+mod run;
 
 pub use progress::StageBar;
 
@@ -35,21 +36,30 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Homogenize: the whole pipeline; writes the result JSON.
+    Run(PipelineArgs),
     /// Compute the fine model's modes and modal derivatives and write them as JSON.
-    Modes {
-        job: PathBuf,
-        /// Output file (default: stdout).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// No progress bar or summary on stderr.
-        #[arg(long)]
-        quiet: bool,
-    },
+    Modes(PipelineArgs),
     /// Print a built-in benchmark scene as a complete job.
     Example {
         #[arg(value_enum)]
         scene: Scene,
     },
+}
+
+/// Arguments of the commands that run the pipeline on a job file.
+#[derive(clap::Args, Debug)]
+pub struct PipelineArgs {
+    pub job: PathBuf,
+    /// Output file (default: stdout), written atomically.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Cache directory for the fine-model stages (FEM, modes, derivatives).
+    #[arg(long, env = "HOMOGENIZER_CACHE")]
+    pub cache: Option<PathBuf>,
+    /// No progress bar or summary on stderr.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// Exit status of a failed command.
@@ -65,7 +75,8 @@ pub fn main() -> i32 {
     let cli = Cli::parse();
     let outcome = match cli.command {
         Command::Check { job, json } => check::run(&job, json),
-        Command::Modes { job, out, quiet } => modes::run(&job, out.as_deref(), quiet),
+        Command::Run(args) => run::run(&args),
+        Command::Modes(args) => modes::run(&args),
         Command::Example { scene } => write_json(&scene.job(), None),
     };
     match outcome {
@@ -83,8 +94,7 @@ pub fn main() -> i32 {
 
 /// Reads, parses and validates a job file; warnings go to stderr.
 pub fn read_job(path: &Path) -> Result<(Job, Vec<Problem>), Failure> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| Failure::Input(format!("{}: {e}", path.display())))?;
+    let text = std::fs::read_to_string(path).map_err(|e| Failure::Input(format!("{}: {e}", path.display())))?;
     load_job(&text).map_err(|e| match e {
         JobError::Parse(p) => Failure::Input(format!("{}: {p}", path.display())),
         invalid => Failure::Input(format!("{}: {invalid}", path.display())),

@@ -1,11 +1,9 @@
 //! `homogenizer modes JOB.json --out BASIS.json`: the fine model's modal
 //! basis (modes and modal derivatives) for inspection.
 
-use std::path::Path;
-
 use serde::Serialize;
 
-use super::{Failure, StageBar, read_job, write_json};
+use super::{Failure, PipelineArgs, StageBar, read_job, write_json};
 use crate::pipeline::{FineTimings, fine_stage};
 
 #[derive(Serialize)]
@@ -32,20 +30,24 @@ struct Basis<'a> {
     diagnostics: Diagnostics,
 }
 
-pub fn run(job_path: &Path, out: Option<&Path>, quiet: bool) -> Result<(), Failure> {
+pub fn run(args: &PipelineArgs) -> Result<(), Failure> {
+    let (job_path, out, cache, quiet) = (
+        args.job.as_path(),
+        args.out.as_deref(),
+        args.cache.as_deref(),
+        args.quiet,
+    );
     let (job, _warnings) = read_job(job_path)?;
     let bar = StageBar::new(quiet);
-    let stage =
-        fine_stage(&job, &|s, f| bar.update(s, f)).map_err(|e| Failure::Runtime(e.to_string()));
+    let stage = fine_stage(&job, cache, &|s, f| bar.update(s, f)).map_err(|e| Failure::Runtime(e.to_string()));
     bar.finish();
     let stage = stage?;
-    let basis = &stage.basis;
+    let (basis, derivatives) = (&stage.data.basis, &stage.data.derivatives);
     let doc = Basis {
         eigenvalues: &basis.eigenvalues,
         frequencies_hz: basis.frequencies_hz(),
         modes: &basis.modes,
-        modal_derivatives: stage
-            .derivatives
+        modal_derivatives: derivatives
             .iter()
             .map(|d| Derivative {
                 pair: [d.pair.0, d.pair.1],
@@ -54,10 +56,10 @@ pub fn run(job_path: &Path, out: Option<&Path>, quiet: bool) -> Result<(), Failu
             .collect(),
         diagnostics: Diagnostics {
             eigen_residuals: basis.residuals.clone(),
-            derivative_residuals: stage.derivatives.iter().map(|d| d.residual).collect(),
+            derivative_residuals: derivatives.iter().map(|d| d.residual).collect(),
             rigid_modes_skipped: basis.rigid.len(),
             shift: basis.shift,
-            timings_s: stage.timings.clone(),
+            timings_s: stage.data.timings.clone(),
         },
     };
     write_json(&doc, out)?;
@@ -68,10 +70,10 @@ pub fn run(job_path: &Path, out: Option<&Path>, quiet: bool) -> Result<(), Failu
             f.len(),
             f.first().copied().unwrap_or(0.0),
             f.last().copied().unwrap_or(0.0),
-            stage.derivatives.len(),
-            stage.timings.fem,
-            stage.timings.modes,
-            stage.timings.derivatives
+            derivatives.len(),
+            stage.data.timings.fem,
+            stage.data.timings.modes,
+            stage.data.timings.derivatives
         );
     }
     Ok(())

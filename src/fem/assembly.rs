@@ -70,10 +70,7 @@ impl SparsePattern {
                 col_ptr.push(row_idx.len());
             }
         }
-        assert!(
-            row_idx.len() < NONE as usize,
-            "sparse pattern exceeds u32 slots"
-        );
+        assert!(row_idx.len() < NONE as usize, "sparse pattern exceeds u32 slots");
         let node_free: Vec<[u32; 4]> = mesh
             .tets
             .iter()
@@ -91,9 +88,7 @@ impl SparsePattern {
                         for j in 0..3 {
                             let col = nf[b] as usize + j;
                             let rows = &row_idx[col_ptr[col]..col_ptr[col + 1]];
-                            let pos = rows
-                                .binary_search(&(nf[a] as usize))
-                                .expect("row in pattern");
+                            let pos = rows.binary_search(&(nf[a] as usize)).expect("row in pattern");
                             s[12 * a + 3 * b + j] = (col_ptr[col] + pos) as u32;
                         }
                     }

@@ -43,9 +43,9 @@ impl SparseCholesky {
         Llt::try_new_with_symbolic(symbolic.0.clone(), a.as_ref(), Side::Lower)
             .map(|llt| Self { llt, dim })
             .map_err(|e| match e {
-                LltError::Numeric(
-                    faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index },
-                ) => CholeskyError::NotPositiveDefinite { pivot: index, dim },
+                LltError::Numeric(faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index }) => {
+                    CholeskyError::NotPositiveDefinite { pivot: index, dim }
+                }
                 other => CholeskyError::Other(format!("{other:?}")),
             })
     }
@@ -57,8 +57,7 @@ impl SparseCholesky {
     /// x <- A⁻¹ x.
     pub fn solve_in_place(&self, x: &mut [f64]) {
         assert_eq!(x.len(), self.dim);
-        self.llt
-            .solve_in_place(ColMut::from_slice_mut(x).as_mat_mut());
+        self.llt.solve_in_place(ColMut::from_slice_mut(x).as_mat_mut());
     }
 
     /// Solves for several right-hand sides at once (columns of a column-major block).

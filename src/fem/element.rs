@@ -71,8 +71,7 @@ pub fn stiffness(sg: &ShapeGradients, law: &StvkLaw, u: &[Vector3<f64>; 4]) -> M
                     let block = block * V;
                     K.fixed_view_mut::<3, 3>(3 * a, 3 * b).copy_from(&block);
                     if a != b {
-                        K.fixed_view_mut::<3, 3>(3 * b, 3 * a)
-                            .copy_from(&block.transpose());
+                        K.fixed_view_mut::<3, 3>(3 * b, 3 * a).copy_from(&block.transpose());
                     }
                 }
             }
@@ -145,11 +144,7 @@ pub fn voigt_green_strain(sg: &ShapeGradients, u: &[Vector3<f64>; 4]) -> nalgebr
 }
 
 /// Forces via Bᵀ s (the anisotropic path), kept to cross-check `forces`.
-pub fn forces_voigt(
-    sg: &ShapeGradients,
-    law: &StvkLaw,
-    u: &[Vector3<f64>; 4],
-) -> SMatrix<f64, 12, 1> {
+pub fn forces_voigt(sg: &ShapeGradients, law: &StvkLaw, u: &[Vector3<f64>; 4]) -> SMatrix<f64, 12, 1> {
     let F = Matrix3::identity() + displacement_gradient(sg, u);
     let s = stress_to_voigt(&law.stress(&green_strain(&F)));
     strain_displacement(sg, &F).transpose() * s * sg.volume

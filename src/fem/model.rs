@@ -46,12 +46,7 @@ impl FemModel {
         }
         let shape = (0..n)
             .map(|t| match shape_gradients(&mesh.tet_points(t)) {
-                Some(sg)
-                    if sg.volume > 0.0
-                        && sg.grad.iter().all(|g| g.iter().all(|x| x.is_finite())) =>
-                {
-                    Ok(sg)
-                }
+                Some(sg) if sg.volume > 0.0 && sg.grad.iter().all(|g| g.iter().all(|x| x.is_finite())) => Ok(sg),
                 Some(sg) => Err(FemError::InvalidElement {
                     element: t,
                     reason: format!("volume {:e} is not positive", sg.volume),
@@ -88,48 +83,26 @@ impl FemModel {
         let per_chunk: Vec<f64> = (0..self.mesh.num_tets())
             .collect::<Vec<_>>()
             .par_chunks(1024)
-            .map(|chunk| {
-                chunk
-                    .iter()
-                    .map(|&e| self.element_energy(e, u))
-                    .sum::<f64>()
-            })
+            .map(|chunk| chunk.iter().map(|&e| self.element_energy(e, u)).sum::<f64>())
             .collect();
         per_chunk.iter().sum()
     }
 
     pub fn element_energy(&self, e: usize, u: &[f64]) -> f64 {
-        element::energy(
-            &self.shape[e],
-            &self.laws[e],
-            &element::gather(u, &self.mesh.tets[e]),
-        )
+        element::energy(&self.shape[e], &self.laws[e], &element::gather(u, &self.mesh.tets[e]))
     }
 
     /// Internal forces f(u) = dW/du, full DOF vector.
     pub fn internal_forces(&self, pattern: &SparsePattern, u: &[f64]) -> Vec<f64> {
         pattern.assemble_vector(&self.mesh, |e| {
-            element::forces(
-                &self.shape[e],
-                &self.laws[e],
-                &element::gather(u, &self.mesh.tets[e]),
-            )
+            element::forces(&self.shape[e], &self.laws[e], &element::gather(u, &self.mesh.tets[e]))
         })
     }
 
     /// Tangent stiffness K(u) = ∂f/∂u on the pattern's free DOFs.
-    pub fn tangent_stiffness_into(
-        &self,
-        pattern: &SparsePattern,
-        u: &[f64],
-        out: &mut SymmetricSparse,
-    ) {
+    pub fn tangent_stiffness_into(&self, pattern: &SparsePattern, u: &[f64], out: &mut SymmetricSparse) {
         pattern.assemble_into(out, |e| {
-            element::stiffness(
-                &self.shape[e],
-                &self.laws[e],
-                &element::gather(u, &self.mesh.tets[e]),
-            )
+            element::stiffness(&self.shape[e], &self.laws[e], &element::gather(u, &self.mesh.tets[e]))
         });
     }
 
@@ -158,13 +131,7 @@ impl FemModel {
     }
 
     /// d²f[a, b] at u, full DOF vector (see `element::second_derivative_forces`).
-    pub fn second_derivative_forces(
-        &self,
-        pattern: &SparsePattern,
-        u: &[f64],
-        a: &[f64],
-        b: &[f64],
-    ) -> Vec<f64> {
+    pub fn second_derivative_forces(&self, pattern: &SparsePattern, u: &[f64], a: &[f64], b: &[f64]) -> Vec<f64> {
         pattern.assemble_vector(&self.mesh, |e| {
             let tet = &self.mesh.tets[e];
             element::second_derivative_forces(

@@ -10,10 +10,7 @@ use crate::mesh::{BoundingBox, TetMesh, grid};
 /// The fine mesh of a job as a `TetMesh`.
 pub fn fine_mesh(job: &Job) -> TetMesh {
     let f = &job.fine_mesh;
-    TetMesh::new(
-        f.vertices.iter().map(|p| Vector3::from(*p)).collect(),
-        f.tets.clone(),
-    )
+    TetMesh::new(f.vertices.iter().map(|p| Vector3::from(*p)).collect(), f.tets.clone())
 }
 
 /// The fine FE model: one isotropic StVK law and density per tet.
@@ -21,9 +18,7 @@ pub fn fine_model(job: &Job) -> Result<FemModel, FemError> {
     let f = &job.fine_mesh;
     let material_of = |t: usize| &f.materials[f.element_materials.as_ref().map_or(0, |em| em[t])];
     let n = f.tets.len();
-    let laws = (0..n)
-        .map(|t| StvkLaw::Isotropic(material_of(t).lame()))
-        .collect();
+    let laws = (0..n).map(|t| StvkLaw::Isotropic(material_of(t).lame())).collect();
     let densities = (0..n).map(|t| material_of(t).density).collect();
     FemModel::new(fine_mesh(job), laws, densities)
 }
@@ -52,10 +47,7 @@ pub fn fixed_vertices(job: &Job) -> Vec<usize> {
 /// The coarse mesh: the explicit one, or the grid over `fine_box`.
 pub fn coarse_mesh(job: &Job, fine_box: &BoundingBox) -> TetMesh {
     match (&job.coarse_mesh, &job.coarse_grid) {
-        (Some(m), _) => TetMesh::new(
-            m.vertices.iter().map(|p| Vector3::from(*p)).collect(),
-            m.tets.clone(),
-        ),
+        (Some(m), _) => TetMesh::new(m.vertices.iter().map(|p| Vector3::from(*p)).collect(), m.tets.clone()),
         (None, Some(g)) => grid(fine_box, g.cells),
         (None, None) => TetMesh::new(Vec::new(), Vec::new()),
     }

@@ -105,6 +105,17 @@ pub enum Constraint {
     None,
 }
 
+/// How the training deformations are weighted in each element's fit.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Weighting {
+    /// Paper eq. 3: λ1/λj for modes, λ1²/(λj λk) for derivatives.
+    #[default]
+    Paper,
+    /// Every deformation alike.
+    Uniform,
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Method {
@@ -124,6 +135,10 @@ pub struct Method {
     /// this are skipped. Default 1e-6 (`modal::DEFAULT_DERIVATIVE_CUTOFF`).
     #[serde(default = "default_derivative_cutoff")]
     pub derivative_cutoff: f64,
+    /// Default `paper` (eq. 3). Residuals are always divided by the strain
+    /// level squared, so every level counts alike.
+    #[serde(default)]
+    pub weighting: Weighting,
 }
 
 fn default_derivative_cutoff() -> f64 {
@@ -146,6 +161,7 @@ impl Default for Method {
             strain_levels: default_strain_levels(),
             constraint: Constraint::default(),
             derivative_cutoff: default_derivative_cutoff(),
+            weighting: Weighting::default(),
         }
     }
 }

@@ -12,8 +12,8 @@ mod validate;
 
 pub use build::{coarse_mesh, fine_mesh, fine_model, fixed_vertices, fixed_vertices_of};
 pub use format::{
-    CoarseGrid, Constraint, DEFAULT_MODES, DEFAULT_STRAIN_LEVELS, FineMesh, FixedBox, FixedSpec,
-    Job, MeshSpec, Method, MethodName,
+    CoarseGrid, Constraint, DEFAULT_MODES, DEFAULT_STRAIN_LEVELS, FineMesh, FixedBox, FixedSpec, Job, MeshSpec, Method,
+    MethodName, Weighting,
 };
 pub use parse::{ParseError, parse_job};
 pub use summary::{JobSummary, MaterialUse, summarize};

@@ -86,10 +86,7 @@ pub fn validate(job: &Job) -> Report {
     let fine_ok = check_mesh(&mut c, "fine_mesh", &fine.vertices, &fine.tets);
     check_materials(&mut c, job);
     match (&job.coarse_mesh, &job.coarse_grid) {
-        (Some(_), Some(_)) => c.error(
-            "coarse_mesh",
-            "give either coarse_mesh or coarse_grid, not both",
-        ),
+        (Some(_), Some(_)) => c.error("coarse_mesh", "give either coarse_mesh or coarse_grid, not both"),
         (None, None) => c.error("coarse_mesh", "missing: give coarse_mesh or coarse_grid"),
         _ => {}
     }
@@ -99,16 +96,10 @@ pub fn validate(job: &Job) -> Report {
     if let Some(grid) = &job.coarse_grid {
         for (axis, &n) in grid.cells.iter().enumerate() {
             if n < 1 {
-                c.error(
-                    format!("coarse_grid.cells[{axis}]"),
-                    format!("must be >= 1, got {n}"),
-                );
+                c.error(format!("coarse_grid.cells[{axis}]"), format!("must be >= 1, got {n}"));
             }
         }
-        let tets = grid
-            .cells
-            .iter()
-            .try_fold(6usize, |acc, &n| acc.checked_mul(n));
+        let tets = grid.cells.iter().try_fold(6usize, |acc, &n| acc.checked_mul(n));
         if tets.is_none_or(|t| t > MAX_GRID_TETS) {
             c.error(
                 "coarse_grid.cells",
@@ -132,10 +123,7 @@ fn check_mesh(c: &mut Collector, name: &str, vertices: &[[f64; 3]], tets: &[[usi
     }
     for (v, p) in vertices.iter().enumerate() {
         if p.iter().any(|x| !x.is_finite()) {
-            c.error(
-                format!("{name}.vertices[{v}]"),
-                format!("non-finite coordinate {p:?}"),
-            );
+            c.error(format!("{name}.vertices[{v}]"), format!("non-finite coordinate {p:?}"));
         }
     }
     let nv = vertices.len();
@@ -166,9 +154,7 @@ fn check_mesh(c: &mut Collector, name: &str, vertices: &[[f64; 3]], tets: &[[usi
     }
     // Geometry of every tet whose indices are usable, so that one bad index
     // does not hide the inverted tets elsewhere.
-    let usable = |tet: &[usize; 4]| {
-        tet.iter().all(|&v| v < nv) && (0..4).all(|a| (a + 1..4).all(|b| tet[a] != tet[b]))
-    };
+    let usable = |tet: &[usize; 4]| tet.iter().all(|&v| v < nv) && (0..4).all(|a| (a + 1..4).all(|b| tet[a] != tet[b]));
     let points = |tet: &[usize; 4]| tet.map(|v| Vector3::from(vertices[v]));
     let mut edges: Vec<f64> = tets
         .iter()
@@ -188,9 +174,7 @@ fn check_mesh(c: &mut Collector, name: &str, vertices: &[[f64; 3]], tets: &[[usi
         let p = points(tet);
         let volume = signed_volume(&p[0], &p[1], &p[2], &p[3]);
         let longest = tet_edge_lengths(&p).into_iter().fold(0.0, f64::max);
-        if 6.0 * volume.abs() <= DEGENERATE_SHAPE * longest.powi(3)
-            || longest <= DEGENERATE_SIZE * scale
-        {
+        if 6.0 * volume.abs() <= DEGENERATE_SHAPE * longest.powi(3) || longest <= DEGENERATE_SIZE * scale {
             c.error(
                 format!("{name}.tets[{t}]"),
                 format!("degenerate tet {tet:?}: volume {volume:e} m³, longest edge {longest:e} m"),
@@ -205,10 +189,7 @@ fn check_mesh(c: &mut Collector, name: &str, vertices: &[[f64; 3]], tets: &[[usi
     if !indices_ok {
         return false;
     }
-    let mesh = TetMesh::new(
-        vertices.iter().map(|p| Vector3::from(*p)).collect(),
-        tets.to_vec(),
-    );
+    let mesh = TetMesh::new(vertices.iter().map(|p| Vector3::from(*p)).collect(), tets.to_vec());
     let used = mesh.referenced_vertices();
     let unused: Vec<usize> = (0..nv).filter(|&v| !used[v]).collect();
     if !unused.is_empty() {
@@ -273,31 +254,21 @@ fn check_materials(c: &mut Collector, job: &Job) {
     match &fine.element_materials {
         None if fine.materials.len() > 1 => c.error(
             "fine_mesh.element_materials",
-            format!(
-                "missing: required when there are {} materials",
-                fine.materials.len()
-            ),
+            format!("missing: required when there are {} materials", fine.materials.len()),
         ),
         None => {}
         Some(em) => {
             if em.len() != fine.tets.len() {
                 c.error(
                     "fine_mesh.element_materials",
-                    format!(
-                        "has {} entries, expected {} (one per tet)",
-                        em.len(),
-                        fine.tets.len()
-                    ),
+                    format!("has {} entries, expected {} (one per tet)", em.len(), fine.tets.len()),
                 );
             }
             for (t, &m) in em.iter().enumerate() {
                 if m >= fine.materials.len() {
                     c.error(
                         format!("fine_mesh.element_materials[{t}]"),
-                        format!(
-                            "material index {m} out of range ({} materials)",
-                            fine.materials.len()
-                        ),
+                        format!("material index {m} out of range ({} materials)", fine.materials.len()),
                     );
                 }
             }
@@ -310,16 +281,10 @@ fn check_fixed(c: &mut Collector, job: &Job, fine_ok: bool) {
     let nv = job.fine_mesh.vertices.len();
     match (&fixed.vertices, &fixed.bbox) {
         (Some(_), Some(_)) => c.error("fixed", "give either vertices or box, not both"),
-        (None, None) => c.error(
-            "fixed",
-            "give vertices or box (or omit fixed for a free-floating body)",
-        ),
+        (None, None) => c.error("fixed", "give vertices or box (or omit fixed for a free-floating body)"),
         (Some(list), None) => {
             if list.is_empty() {
-                c.error(
-                    "fixed.vertices",
-                    "empty list (omit fixed for a free-floating body)",
-                );
+                c.error("fixed.vertices", "empty list (omit fixed for a free-floating body)");
             }
             for (k, &v) in list.iter().enumerate() {
                 if v >= nv {
@@ -338,17 +303,11 @@ fn check_fixed(c: &mut Collector, job: &Job, fine_ok: bool) {
                     format!("non-finite bound in min {:?} / max {:?}", b.min, b.max),
                 );
             } else if (0..3).any(|i| b.min[i] > b.max[i]) {
-                c.error(
-                    "fixed.box",
-                    format!("min {:?} exceeds max {:?}", b.min, b.max),
-                );
+                c.error("fixed.box", format!("min {:?} exceeds max {:?}", b.min, b.max));
             } else if fine_ok && !job.fine_mesh.vertices.iter().any(|p| b.contains(p)) {
                 c.error(
                     "fixed.box",
-                    format!(
-                        "contains no vertex of the fine mesh (min {:?}, max {:?})",
-                        b.min, b.max
-                    ),
+                    format!("contains no vertex of the fine mesh (min {:?}, max {:?})", b.min, b.max),
                 );
             }
         }
@@ -361,10 +320,7 @@ fn check_method(c: &mut Collector, job: &Job) {
         c.error("method.modes", format!("must be >= 1, got {}", m.modes));
     }
     if m.strain_levels.is_empty() {
-        c.error(
-            "method.strain_levels",
-            "must list at least one strain level",
-        );
+        c.error("method.strain_levels", "must list at least one strain level");
     }
     if !(m.derivative_cutoff.is_finite() && m.derivative_cutoff >= 0.0) {
         c.error(

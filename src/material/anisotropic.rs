@@ -21,10 +21,25 @@ impl ElasticityTensor {
         0.5 * e.dot(&(self.0 * e))
     }
 
-    /// Eigenvalues, ascending (C is symmetric).
+    /// The Mandel form Ĉ = W⁻¹ C W⁻¹, W = diag(1, 1, 1, 1/√2, 1/√2, 1/√2):
+    /// ½ eᵀ C e = ½ êᵀ Ĉ ê with the Mandel strain ê = W e. Rotations act on
+    /// Ĉ orthogonally (Voigt's Bond matrix is not orthogonal).
+    pub fn to_mandel(&self) -> Matrix6<f64> {
+        let w = |i: usize| if i < 3 { 1.0 } else { std::f64::consts::SQRT_2 };
+        Matrix6::from_fn(|i, j| self.0[(i, j)] * w(i) * w(j))
+    }
+
+    pub fn from_mandel(m: &Matrix6<f64>) -> Self {
+        let w = |i: usize| if i < 3 { 1.0 } else { std::f64::consts::FRAC_1_SQRT_2 };
+        ElasticityTensor(Matrix6::from_fn(|i, j| m[(i, j)] * w(i) * w(j)))
+    }
+
+    /// Eigenvalues of C as a map on symmetric strain tensors (its Mandel
+    /// form), ascending: frame-independent, 3λ+2μ and 2μ (five times) for
+    /// an isotropic material.
     pub fn eigenvalues(&self) -> [f64; 6] {
-        let sym = (self.0 + self.0.transpose()) * 0.5;
-        let mut ev: [f64; 6] = SymmetricEigen::new(sym).eigenvalues.into();
+        let m = self.to_mandel();
+        let mut ev: [f64; 6] = SymmetricEigen::new((m + m.transpose()) * 0.5).eigenvalues.into();
         ev.sort_by(f64::total_cmp);
         ev
     }
@@ -60,19 +75,15 @@ mod tests {
         assert!(rel < 1e-14, "{rel}");
         let rel = (C.energy_density(&E) - lame.energy_density(&E)).abs() / lame.energy_density(&E);
         assert!(rel < 1e-14, "{rel}");
-        // eigenvalues of the isotropic tensor: 3λ + 2μ once, 2μ twice, μ three times
+        // Mandel eigenvalues of the isotropic tensor: 2μ five times, 3λ + 2μ once
         let ev = C.eigenvalues();
-        let mut expected = [
-            lame.mu,
-            lame.mu,
-            lame.mu,
-            2.0 * lame.mu,
-            2.0 * lame.mu,
-            3.0 * lame.lambda + 2.0 * lame.mu,
-        ];
+        let mut expected = [2.0 * lame.mu; 6];
+        expected[5] = 3.0 * lame.lambda + 2.0 * lame.mu;
         expected.sort_by(f64::total_cmp);
         for (a, b) in ev.iter().zip(expected) {
             assert!((a - b).abs() < 1e-9 * b);
         }
+        let back = ElasticityTensor::from_mandel(&C.to_mandel());
+        assert!((back.0 - C.0).norm() < 1e-12 * C.0.norm());
     }
 }

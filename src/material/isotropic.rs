@@ -46,6 +46,12 @@ impl Lame {
         self.mu * E.norm_squared() + 0.5 * self.lambda * E.trace().powi(2)
     }
 
+    /// Smallest eigenvalue of the tensor (Mandel form, see
+    /// `ElasticityTensor::eigenvalues`): min(2μ, 3λ + 2μ).
+    pub fn min_eigenvalue(&self) -> f64 {
+        (2.0 * self.mu).min(3.0 * self.lambda + 2.0 * self.mu)
+    }
+
     /// The isotropic 6x6 Voigt tensor: λ + 2μ on the normal diagonal, λ off
     /// it, μ on the shear diagonal (engineering shear).
     pub fn tensor(&self) -> ElasticityTensor {

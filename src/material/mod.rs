@@ -11,7 +11,9 @@ mod voigt;
 
 pub use anisotropic::ElasticityTensor;
 pub use isotropic::{IsotropicMaterial, Lame};
-pub use voigt::{VOIGT_PAIRS, strain_to_voigt, stress_from_voigt, stress_to_voigt};
+pub use voigt::{
+    VOIGT_PAIRS, bond_matrix, strain_to_voigt, strain_voigt_to_mandel, stress_from_voigt, stress_to_voigt,
+};
 
 use nalgebra::Matrix3;
 
@@ -40,6 +42,14 @@ impl StvkLaw {
     #[allow(non_snake_case)]
     pub fn energy_density(&self, E: &Matrix3<f64>) -> f64 {
         0.5 * self.stress(E).component_mul(E).sum()
+    }
+
+    /// Smallest eigenvalue of the tensor (Mandel form).
+    pub fn min_eigenvalue(&self) -> f64 {
+        match self {
+            StvkLaw::Isotropic(l) => l.min_eigenvalue(),
+            StvkLaw::Anisotropic(c) => c.eigenvalues()[0],
+        }
     }
 
     /// dS/dE as a 6x6 Voigt matrix acting on engineering strain.

@@ -4,12 +4,7 @@ use nalgebra::{Matrix3, Vector3};
 
 /// Signed volume det[b - a, c - a, d - a] / 6 (positive for the orientation
 /// convention of DESIGN.md).
-pub fn signed_volume(
-    a: &Vector3<f64>,
-    b: &Vector3<f64>,
-    c: &Vector3<f64>,
-    d: &Vector3<f64>,
-) -> f64 {
+pub fn signed_volume(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>, d: &Vector3<f64>) -> f64 {
     (b - a).cross(&(c - a)).dot(&(d - a)) / 6.0
 }
 

@@ -23,11 +23,7 @@ pub fn grid(bbox: &BoundingBox, cells: [usize; 3]) -> TetMesh {
                         bbox.min[axis] + c as f64 * h[axis]
                     }
                 };
-                vertices.push(Vector3::new(
-                    coord(nx, i, 0),
-                    coord(ny, j, 1),
-                    coord(nz, k, 2),
-                ));
+                vertices.push(Vector3::new(coord(nx, i, 0), coord(ny, j, 1), coord(nz, k, 2)));
             }
         }
     }

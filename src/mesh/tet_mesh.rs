@@ -121,4 +121,36 @@ impl TetMesh {
             .collect();
         (comps, count)
     }
+
+    /// Faces that belong to exactly one tet, with their vertex triple and the
+    /// outward area vector (area × unit normal).
+    pub fn boundary_faces(&self) -> Vec<([usize; 3], Vector3<f64>)> {
+        use std::collections::HashMap;
+        const FACES: [[usize; 3]; 4] = [[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]];
+        let mut count: HashMap<[usize; 3], (usize, usize, usize)> = HashMap::new();
+        for (t, tet) in self.tets.iter().enumerate() {
+            for (f, local) in FACES.iter().enumerate() {
+                let mut key = local.map(|i| tet[i]);
+                key.sort_unstable();
+                count.entry(key).and_modify(|e| e.0 += 1).or_insert((1, t, f));
+            }
+        }
+        let mut faces: Vec<([usize; 3], Vector3<f64>)> = count
+            .into_iter()
+            .filter(|(_, (n, _, _))| *n == 1)
+            .map(|(_, (_, t, f))| {
+                let tet = self.tets[t];
+                let [a, b, c] = FACES[f].map(|i| tet[i]);
+                let opposite = self.vertices[tet[f]];
+                let (pa, pb, pc) = (self.vertices[a], self.vertices[b], self.vertices[c]);
+                let mut n = (pb - pa).cross(&(pc - pa)) * 0.5;
+                if n.dot(&(opposite - pa)) > 0.0 {
+                    n = -n;
+                }
+                ([a, b, c], n)
+            })
+            .collect();
+        faces.sort_by_key(|f| f.0);
+        faces
+    }
 }

@@ -2,10 +2,7 @@ use std::time::Instant;
 
 use super::eigensolver::{EigenError, EigenOptions, lowest_eigenpairs_with};
 use super::rigid::expected_rigid_modes;
-use crate::fem::{
-    CholeskyError, CholeskySymbolic, DofMap, FemModel, SparseCholesky, SparsePattern,
-    SymmetricSparse,
-};
+use crate::fem::{CholeskyError, CholeskySymbolic, DofMap, FemModel, SparseCholesky, SparsePattern, SymmetricSparse};
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ModalError {
@@ -20,10 +17,7 @@ pub enum ModalError {
         reason: String,
     },
     #[error("{stage}: not converged, relative residuals reached {residuals:?}")]
-    NotConverged {
-        stage: &'static str,
-        residuals: Vec<f64>,
-    },
+    NotConverged { stage: &'static str, residuals: Vec<f64> },
     #[error("{stage}: {reason}")]
     Invalid { stage: &'static str, reason: String },
 }
@@ -65,7 +59,12 @@ pub struct FineSystem {
 
 impl FineSystem {
     pub fn new(model: FemModel, fixed_vertices: &[usize]) -> Result<Self, ModalError> {
-        let dofs = DofMap::with_fixed_vertices(model.mesh.num_vertices(), fixed_vertices);
+        // Vertices no tet references carry no mass or stiffness: they are
+        // held like fixed ones (their modes are zero there).
+        let referenced = model.mesh.referenced_vertices();
+        let mut held = fixed_vertices.to_vec();
+        held.extend((0..referenced.len()).filter(|&v| !referenced[v]));
+        let dofs = DofMap::with_fixed_vertices(model.mesh.num_vertices(), &held);
         if dofs.num_free() == 0 {
             return Err(ModalError::Invalid {
                 stage: "modal analysis",
@@ -75,12 +74,11 @@ impl FineSystem {
         let pattern = model.pattern(&dofs);
         let stiffness = model.tangent_stiffness(&pattern, &vec![0.0; model.num_dofs()]);
         let mass = model.mass_matrix(&pattern);
-        let symbolic =
-            CholeskySymbolic::analyse(&stiffness).map_err(|e| ModalError::Factorization {
-                stage: "modal analysis",
-                shift: 0.0,
-                reason: e.to_string(),
-            })?;
+        let symbolic = CholeskySymbolic::analyse(&stiffness).map_err(|e| ModalError::Factorization {
+            stage: "modal analysis",
+            shift: 0.0,
+            reason: e.to_string(),
+        })?;
         Ok(Self {
             model,
             dofs,
@@ -116,10 +114,7 @@ impl FineSystem {
 fn diagonal(a: &SymmetricSparse, i: usize) -> f64 {
     let rows = a.symbolic().row_idx_of_col_raw(i);
     let start = a.symbolic().col_ptr()[i];
-    let pos = rows
-        .iter()
-        .position(|&r| r == i)
-        .expect("diagonal in pattern");
+    let pos = rows.iter().position(|&r| r == i).expect("diagonal in pattern");
     a.val()[start + pos]
 }
 
@@ -142,7 +137,9 @@ impl Default for ModalOptions {
     }
 }
 
-/// The lowest elastic modes, rigid motions removed.
+/// The lowest elastic modes, rigid motions removed. Plain data (cacheable);
+/// the factorisation that produced it is returned beside it.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct ModalBasis {
     /// Ascending, elastic only.
     pub eigenvalues: Vec<f64>,
@@ -153,9 +150,8 @@ pub struct ModalBasis {
     /// Rigid motions found numerically (free-DOF vectors, M-orthonormal);
     /// they are never reported as modes but are projected out of derivatives.
     pub rigid: Vec<Vec<f64>>,
-    /// The shift σ of the factorisation `factor` holds (K0 − σ M).
+    /// The shift σ of the factorisation (K0 − σ M).
     pub shift: f64,
-    pub factor: SparseCholesky,
     pub factorization_s: f64,
     pub iteration_s: f64,
 }
@@ -185,17 +181,13 @@ const RIGID_SHIFT: f64 = -1e-4;
 /// σ = −1e-4 × the eigenvalue scale, so K0 − σM is SPD while the rigid
 /// motions (λ = 0) separate cleanly from the elastic ones. (At −1e-6 the
 /// shifted matrix's condition number, ~1e6, limited the residuals to ~1e-10.)
-pub fn modal_basis(system: &FineSystem, options: &ModalOptions) -> Result<ModalBasis, ModalError> {
+pub fn modal_basis(system: &FineSystem, options: &ModalOptions) -> Result<(ModalBasis, SparseCholesky), ModalError> {
     let n = system.dofs.num_free();
     let expected_rigid = expected_rigid_modes(&system.model.mesh, &system.dofs);
     let scale = system.eigenvalue_scale();
     let t0 = Instant::now();
     let (shift, factor) = {
-        let first = if expected_rigid == 0 {
-            0.0
-        } else {
-            -1e-6 * scale
-        };
+        let first = if expected_rigid == 0 { 0.0 } else { -1e-6 * scale };
         match system.factor_shifted(first) {
             Ok(f) => (first, f),
             // K0 singular although the topology said otherwise (a mechanism): shift.
@@ -203,13 +195,11 @@ pub fn modal_basis(system: &FineSystem, options: &ModalOptions) -> Result<ModalB
                 let s = RIGID_SHIFT * scale;
                 (
                     s,
-                    system
-                        .factor_shifted(s)
-                        .map_err(|e| ModalError::Factorization {
-                            stage: "modal analysis",
-                            shift: s,
-                            reason: e.to_string(),
-                        })?,
+                    system.factor_shifted(s).map_err(|e| ModalError::Factorization {
+                        stage: "modal analysis",
+                        shift: s,
+                        reason: e.to_string(),
+                    })?,
                 )
             }
             Err(e) => {
@@ -223,9 +213,7 @@ pub fn modal_basis(system: &FineSystem, options: &ModalOptions) -> Result<ModalB
     };
     let factorization_s = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
-    let mut request = (options.modes + expected_rigid + 2)
-        .min(n.saturating_sub(1))
-        .max(1);
+    let mut request = (options.modes + expected_rigid + 2).min(n.saturating_sub(1)).max(1);
     loop {
         if options.modes + expected_rigid > n {
             return Err(ModalError::TooManyModes {
@@ -272,18 +260,15 @@ pub fn modal_basis(system: &FineSystem, options: &ModalOptions) -> Result<ModalB
             .map(|i| pairs.vectors[i].clone())
             .collect();
         let keep = &elastic[..options.modes];
-        return Ok(ModalBasis {
+        let basis = ModalBasis {
             eigenvalues: keep.iter().map(|&i| pairs.values[i]).collect(),
-            modes: keep
-                .iter()
-                .map(|&i| system.dofs.extend(&pairs.vectors[i]))
-                .collect(),
+            modes: keep.iter().map(|&i| system.dofs.extend(&pairs.vectors[i])).collect(),
             residuals: keep.iter().map(|&i| pairs.residuals[i]).collect(),
             rigid,
             shift,
-            factor,
             factorization_s,
             iteration_s: t1.elapsed().as_secs_f64(),
-        });
+        };
+        return Ok((basis, factor));
     }
 }

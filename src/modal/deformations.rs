@@ -83,10 +83,7 @@ pub fn max_element_strain(model: &FemModel, u: &[f64]) -> f64 {
     (0..model.mesh.num_tets())
         .into_par_iter()
         .map(|e| {
-            let h = element::displacement_gradient(
-                &model.shape[e],
-                &element::gather(u, &model.mesh.tets[e]),
-            );
+            let h = element::displacement_gradient(&model.shape[e], &element::gather(u, &model.mesh.tets[e]));
             spectral_radius_sym(&((h + h.transpose()) * 0.5))
         })
         .reduce(|| 0.0, f64::max)

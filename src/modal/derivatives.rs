@@ -4,9 +4,9 @@
 use rayon::prelude::*;
 
 use super::analysis::{FineSystem, ModalBasis, ModalError};
-use crate::fem::sym_matvec;
+use crate::fem::{SparseCholesky, sym_matvec};
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct ModalDerivative {
     /// (j, k), j <= k, 0-based mode indices.
     pub pair: (usize, usize),
@@ -31,6 +31,7 @@ const MAX_PCG_ITERATIONS: usize = 500;
 pub fn modal_derivatives(
     system: &FineSystem,
     basis: &ModalBasis,
+    factor: &SparseCholesky,
     pairs: &[(usize, usize)],
 ) -> Result<Vec<ModalDerivative>, ModalError> {
     let n = system.dofs.num_free();
@@ -39,12 +40,9 @@ pub fn modal_derivatives(
     let rhs: Vec<Vec<f64>> = pairs
         .par_iter()
         .map(|&(j, k)| {
-            let d2f = system.model.second_derivative_forces(
-                &system.pattern,
-                &zero,
-                &basis.modes[j],
-                &basis.modes[k],
-            );
+            let d2f = system
+                .model
+                .second_derivative_forces(&system.pattern, &zero, &basis.modes[j], &basis.modes[k]);
             let mut b = system.dofs.restrict(&d2f);
             b.iter_mut().for_each(|x| *x = -*x);
             b
@@ -53,7 +51,7 @@ pub fn modal_derivatives(
     let rigid = &basis.rigid;
     let solutions: Vec<(Vec<f64>, f64)> = if rigid.is_empty() && basis.shift == 0.0 {
         let mut block: Vec<f64> = rhs.iter().flatten().copied().collect();
-        basis.factor.solve_block_in_place(&mut block, rhs.len());
+        factor.solve_block_in_place(&mut block, rhs.len());
         block
             .chunks(n)
             .zip(&rhs)
@@ -63,12 +61,7 @@ pub fn modal_derivatives(
             })
             .collect()
     } else {
-        rhs.iter()
-            .map(|b| {
-                let b = project_rhs(system, rigid, b);
-                projected_pcg(system, basis, &b)
-            })
-            .collect::<Result<_, _>>()?
+        rhs.iter().map(|b| solve_projected(system, factor, rigid, b)).collect()
     };
     let mut out = Vec::with_capacity(pairs.len());
     for (&pair, (x, res)) in pairs.iter().zip(solutions) {
@@ -125,24 +118,25 @@ fn project_solution(system: &FineSystem, rigid: &[Vec<f64>], x: &mut [f64]) {
     }
 }
 
-fn projected_pcg(
-    system: &FineSystem,
-    basis: &ModalBasis,
-    b: &[f64],
-) -> Result<(Vec<f64>, f64), ModalError> {
+/// Solves K0 x = b for a singular K0 with null space `rigid` (M-orthonormal
+/// free-DOF vectors): b is first projected onto range(K0), the solution is
+/// M-orthogonal to the null space. Conjugate gradients preconditioned by
+/// `factor` = (K0 − σM)⁻¹, σ < 0. Returns x and ‖K0 x − Pᵀb‖ / ‖Pᵀb‖.
+pub fn solve_projected(system: &FineSystem, factor: &SparseCholesky, rigid: &[Vec<f64>], b: &[f64]) -> (Vec<f64>, f64) {
+    let b = project_rhs(system, rigid, b);
     let n = b.len();
-    let bnorm = norm(b);
+    let bnorm = norm(&b);
     if bnorm == 0.0 {
-        return Ok((vec![0.0; n], 0.0));
+        return (vec![0.0; n], 0.0);
     }
     let precondition = |r: &[f64]| {
         let mut z = r.to_vec();
-        basis.factor.solve_in_place(&mut z);
-        project_solution(system, &basis.rigid, &mut z);
+        factor.solve_in_place(&mut z);
+        project_solution(system, rigid, &mut z);
         z
     };
     let mut x = vec![0.0; n];
-    let mut r = b.to_vec();
+    let mut r = b.clone();
     let mut z = precondition(&r);
     let mut p = z.clone();
     let mut rz = dot(&r, &z);
@@ -163,11 +157,9 @@ fn projected_pcg(
         let rz_new = dot(&r, &z);
         let beta = rz_new / rz;
         rz = rz_new;
-        p.iter_mut()
-            .zip(&z)
-            .for_each(|(pi, zi)| *pi = zi + beta * *pi);
+        p.iter_mut().zip(&z).for_each(|(pi, zi)| *pi = zi + beta * *pi);
     }
-    project_solution(system, &basis.rigid, &mut x);
-    let res = residual(system, &x, b);
-    Ok((x, res))
+    project_solution(system, rigid, &mut x);
+    let res = residual(system, &x, &b);
+    (x, res)
 }

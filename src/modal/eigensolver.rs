@@ -69,17 +69,12 @@ pub enum EigenError {
         "modal analysis: {requested} modes requested, but the model has only {dofs} degrees of freedom (the count must be smaller)"
     )]
     TooManyModes { requested: usize, dofs: usize },
-    #[error(
-        "modal analysis: Cholesky factorisation of K - sigma*M failed at shift sigma = {shift:e}: {reason}"
-    )]
+    #[error("modal analysis: Cholesky factorisation of K - sigma*M failed at shift sigma = {shift:e}: {reason}")]
     Factorization { shift: f64, reason: String },
     #[error(
         "modal analysis: Lanczos iteration did not converge after {restarts} restarts; relative residuals of the wanted modes: {residuals:?}"
     )]
-    NotConverged {
-        restarts: usize,
-        residuals: Vec<f64>,
-    },
+    NotConverged { restarts: usize, residuals: Vec<f64> },
     #[error("modal analysis: invalid input: {reason}")]
     InvalidInput { reason: String },
 }
@@ -193,10 +188,7 @@ fn validate(
         });
     }
     if !(opts.tol.is_finite() && opts.tol > 0.0) {
-        return invalid(format!(
-            "tolerance {} must be positive and finite",
-            opts.tol
-        ));
+        return invalid(format!("tolerance {} must be positive and finite", opts.tol));
     }
     if opts.shift.is_some_and(|s| !s.is_finite()) {
         return invalid("the shift must be finite".into());
@@ -207,9 +199,7 @@ fn validate(
         }
     }
     if let Some((i, d)) = diagonal(m).into_iter().enumerate().find(|e| e.1 <= 0.0) {
-        return invalid(format!(
-            "M is not positive definite: diagonal entry {i} is {d}"
-        ));
+        return invalid(format!("M is not positive definite: diagonal entry {i} is {d}"));
     }
     Ok(())
 }
@@ -247,10 +237,7 @@ fn factorize(
     m: SparseColMatRef<'_, usize, f64>,
     sigma: f64,
 ) -> Result<Llt<usize, f64>, EigenError> {
-    let fail = |reason: String| EigenError::Factorization {
-        shift: sigma,
-        reason,
-    };
+    let fail = |reason: String| EigenError::Factorization { shift: sigma, reason };
     let mut triplets = Vec::with_capacity(k.val().len() + m.val().len());
     for (a, scale) in [(k, 1.0), (m, -sigma)] {
         for j in 0..a.ncols() {
@@ -385,13 +372,7 @@ impl Basis {
     }
 }
 
-fn true_residual(
-    k: SparseColMatRef<'_, usize, f64>,
-    lambda: f64,
-    x: &[f64],
-    mx: &[f64],
-    lambda_scale: f64,
-) -> f64 {
+fn true_residual(k: SparseColMatRef<'_, usize, f64>, lambda: f64, x: &[f64], mx: &[f64], lambda_scale: f64) -> f64 {
     let kx = matvec(k, x);
     let r: Vec<f64> = kx.iter().zip(mx).map(|(a, b)| a - lambda * b).collect();
     let (nk, nm) = (norm(&kx), norm(mx));
@@ -429,10 +410,7 @@ fn lanczos(
     let mut ritz_tol = tol;
     // Converged (thetas, vectors) awaiting verification.
     let mut candidate: Option<Modes> = None;
-    let stuck = |restarts, residuals| EigenError::NotConverged {
-        restarts,
-        residuals,
-    };
+    let stuck = |restarts, residuals| EigenError::NotConverged { restarts, residuals };
     if !basis.push_random(op, &mut rng) {
         return Err(stuck(0, Vec::new()));
     }
@@ -480,11 +458,9 @@ fn lanczos(
             }
         }
 
-        let converged = (0..count).all(|i| {
-            (beta * eig.eigenvectors[(dim - 1, order[i])]).abs() <= ritz_tol * theta(i).abs()
-        });
-        let ritz: Vec<(Vec<f64>, Vec<f64>)> =
-            (0..count).map(|i| basis.combine(&coef(i)[..dim])).collect();
+        let converged =
+            (0..count).all(|i| (beta * eig.eigenvectors[(dim - 1, order[i])]).abs() <= ritz_tol * theta(i).abs());
+        let ritz: Vec<(Vec<f64>, Vec<f64>)> = (0..count).map(|i| basis.combine(&coef(i)[..dim])).collect();
         let lambda = |i: usize| sigma + 1.0 / theta(i);
         let residuals: Vec<f64> = (ritz.iter().enumerate())
             .map(|(i, (x, mx))| true_residual(op.k, lambda(i), x, mx, lambda_scale))
@@ -556,9 +532,7 @@ fn dense_lowest(
     };
     let l = dense(m).cholesky().ok_or_else(not_pd)?.l();
     let lk = l.solve_lower_triangular(&dense(k)).ok_or_else(not_pd)?;
-    let c = l
-        .solve_lower_triangular(&lk.transpose())
-        .ok_or_else(not_pd)?;
+    let c = l.solve_lower_triangular(&lk.transpose()).ok_or_else(not_pd)?;
     let eig = SymmetricEigen::new((&c + c.transpose()) * 0.5);
     let mut order: Vec<usize> = (0..c.nrows()).collect();
     order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
@@ -596,10 +570,7 @@ fn finish(
         residuals.push(true_residual(k, lambda, x, &matvec(m, x), lambda_scale));
     }
     if residuals.iter().any(|r| r.is_nan() || *r > tol) {
-        return Err(EigenError::NotConverged {
-            restarts,
-            residuals,
-        });
+        return Err(EigenError::NotConverged { restarts, residuals });
     }
     Ok((vectors, residuals))
 }
@@ -611,9 +582,7 @@ mod tests {
     type Sparse = SparseColMat<usize, f64>;
 
     fn sparse(n: usize, entries: &[(usize, usize, f64)]) -> Sparse {
-        let t: Vec<_> = (entries.iter())
-            .map(|&(i, j, v)| Triplet::new(i, j, v))
-            .collect();
+        let t: Vec<_> = (entries.iter()).map(|&(i, j, v)| Triplet::new(i, j, v)).collect();
         Sparse::try_new_from_triplets(n, n, &t).expect("valid triplets")
     }
 
@@ -661,11 +630,7 @@ mod tests {
 
     /// Independent dense oracle: all generalized eigenvalues, ascending.
     fn oracle(k: &Sparse, m: &Sparse) -> Vec<f64> {
-        let dense = |a: &Sparse| {
-            DMatrix::from_fn(a.nrows(), a.ncols(), |i, j| {
-                a.get(i, j).copied().unwrap_or(0.0)
-            })
-        };
+        let dense = |a: &Sparse| DMatrix::from_fn(a.nrows(), a.ncols(), |i, j| a.get(i, j).copied().unwrap_or(0.0));
         let l = dense(m).cholesky().expect("M SPD").l();
         let lk = l.solve_lower_triangular(&dense(k)).expect("solve");
         let c = l.solve_lower_triangular(&lk.transpose()).expect("solve");
@@ -696,21 +661,10 @@ mod tests {
         assert_eq!(res.values.len(), count);
         for (i, (&got, &want)) in res.values.iter().zip(&exact).enumerate() {
             // Relative 1e-8; absolute 1e-8 * lambda_max for (near-)zero eigenvalues.
-            let scale = if want.abs() < 1e-8 * lmax {
-                lmax
-            } else {
-                want.abs()
-            };
-            assert!(
-                (got - want).abs() <= 1e-8 * scale,
-                "eigenvalue {i}: {got} vs {want}"
-            );
+            let scale = if want.abs() < 1e-8 * lmax { lmax } else { want.abs() };
+            assert!((got - want).abs() <= 1e-8 * scale, "eigenvalue {i}: {got} vs {want}");
         }
-        assert!(
-            res.residuals.iter().all(|&r| r <= 1e-8),
-            "{:?}",
-            res.residuals
-        );
+        assert!(res.residuals.iter().all(|&r| r <= 1e-8), "{:?}", res.residuals);
         for (i, x) in res.vectors.iter().enumerate() {
             let mx = matvec(m.as_ref(), x);
             for (j, y) in res.vectors.iter().enumerate() {
@@ -723,18 +677,12 @@ mod tests {
 
     /// Number of consecutive pairs in `v` equal to relative `rel`.
     fn repeats(v: &[f64], rel: f64) -> usize {
-        v.windows(2)
-            .filter(|w| (w[1] - w[0]).abs() <= rel * w[1].abs())
-            .count()
+        v.windows(2).filter(|w| (w[1] - w[0]).abs() <= rel * w[1].abs()).count()
     }
 
     #[test]
     fn chain_and_grids_match_dense() {
-        check(
-            &grid([300, 1, 1], true, true).0,
-            &grid([300, 1, 1], true, true).1,
-            10,
-        );
+        check(&grid([300, 1, 1], true, true).0, &grid([300, 1, 1], true, true).1, 10);
         let (k, m) = grid([15, 20, 1], true, true);
         assert!(check(&k, &m, 12).shift < 0.0);
         let (k, m) = grid([7, 8, 9], true, true);
@@ -745,11 +693,7 @@ mod tests {
     fn singular_neumann_zero_mode() {
         let (k, m) = grid([12, 13, 1], false, true);
         let res = check(&k, &m, 8);
-        assert!(
-            res.values[0].abs() < 1e-10 && res.values[1] > 1e-3,
-            "{:?}",
-            res.values
-        );
+        assert!(res.values[0].abs() < 1e-10 && res.values[1] > 1e-3, "{:?}", res.values);
     }
 
     #[test]
@@ -758,11 +702,7 @@ mod tests {
         parts.extend([grid([50, 1, 1], false, true), grid([50, 1, 1], false, true)]);
         let (k, m) = blocks(&parts);
         let res = check(&k, &m, 10);
-        assert!(
-            res.values[..6].iter().all(|v| v.abs() < 1e-10),
-            "{:?}",
-            res.values
-        );
+        assert!(res.values[..6].iter().all(|v| v.abs() < 1e-10), "{:?}", res.values);
         assert!(res.values[6] > 1e-4);
     }
 
@@ -770,29 +710,16 @@ mod tests {
     fn double_eigenvalues_square_grid() {
         let (k, m) = grid([12, 12, 1], true, false);
         let exact = oracle(&k, &m);
-        assert!(
-            repeats(&exact[..8], 1e-12) >= 3,
-            "oracle doubles: {:?}",
-            &exact[..8]
-        );
-        assert_eq!(
-            repeats(&check(&k, &m, 8).values, 1e-9),
-            repeats(&exact[..8], 1e-12)
-        );
+        assert!(repeats(&exact[..8], 1e-12) >= 3, "oracle doubles: {:?}", &exact[..8]);
+        assert_eq!(repeats(&check(&k, &m, 8).values, 1e-9), repeats(&exact[..8], 1e-12));
     }
 
     #[test]
     fn triple_eigenvalues_cube() {
         let (k, m) = grid([8, 8, 8], true, false);
         let exact = oracle(&k, &m);
-        assert!(
-            (exact[1] - exact[3]).abs() < 1e-12 * exact[3],
-            "oracle triple"
-        );
-        assert_eq!(
-            repeats(&check(&k, &m, 10).values, 1e-9),
-            repeats(&exact[..10], 1e-12)
-        );
+        assert!((exact[1] - exact[3]).abs() < 1e-12 * exact[3], "oracle triple");
+        assert_eq!(repeats(&check(&k, &m, 10).values, 1e-9), repeats(&exact[..10], 1e-12));
     }
 
     #[test]
@@ -803,12 +730,7 @@ mod tests {
         assert_eq!((&a.values, &a.vectors), (&b.values, &b.vectors));
         for x in &a.vectors {
             let max = x.iter().fold(0.0f64, |acc, e| acc.max(e.abs()));
-            assert!(
-                *x.iter()
-                    .find(|e| e.abs() >= max * (1.0 - 1e-12))
-                    .expect("entry")
-                    > 0.0
-            );
+            assert!(*x.iter().find(|e| e.abs() >= max * (1.0 - 1e-12)).expect("entry") > 0.0);
         }
     }
 
@@ -823,19 +745,12 @@ mod tests {
         let (k, m) = grid([60, 1, 1], true, true);
         for count in [60, 61] {
             let err = solve(&k, &m, &opts(count)).unwrap_err();
-            assert!(
-                matches!(err, EigenError::TooManyModes { requested, dofs: 60 } if requested == count)
-            );
+            assert!(matches!(err, EigenError::TooManyModes { requested, dofs: 60 } if requested == count));
             assert!(err.to_string().contains("modal analysis"), "{err}");
         }
-        let invalid =
-            |r: Result<EigenPairs, EigenError>| matches!(r, Err(EigenError::InvalidInput { .. }));
+        let invalid = |r: Result<EigenPairs, EigenError>| matches!(r, Err(EigenError::InvalidInput { .. }));
         assert!(invalid(solve(&k, &m, &opts(0))));
-        assert!(invalid(solve(
-            &grid([61, 1, 1], true, true).0,
-            &m,
-            &opts(3)
-        )));
+        assert!(invalid(solve(&grid([61, 1, 1], true, true).0, &m, &opts(3))));
         let diag = |bad: usize, v: f64| {
             sparse(
                 60,
@@ -880,11 +795,7 @@ mod tests {
             ..opts(4)
         };
         let err = solve(&k, &m, &o).unwrap_err();
-        let EigenError::NotConverged {
-            restarts,
-            residuals,
-        } = &err
-        else {
+        let EigenError::NotConverged { restarts, residuals } = &err else {
             panic!("expected NotConverged, got {err}");
         };
         assert_eq!((*restarts, residuals.len()), (0, 4));

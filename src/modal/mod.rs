@@ -14,8 +14,8 @@ mod rigid;
 
 pub use analysis::{FineSystem, ModalBasis, ModalError, ModalOptions, modal_basis};
 pub use deformations::{
-    DEFAULT_DERIVATIVE_CUTOFF, Deformation, DeformationOptions, Source, deformation_set,
-    derivative_pairs, eigenvalue_clusters, max_element_strain,
+    DEFAULT_DERIVATIVE_CUTOFF, Deformation, DeformationOptions, Source, deformation_set, derivative_pairs,
+    eigenvalue_clusters, max_element_strain,
 };
-pub use derivatives::{ModalDerivative, modal_derivatives};
-pub use rigid::expected_rigid_modes;
+pub use derivatives::{ModalDerivative, modal_derivatives, solve_projected};
+pub use rigid::{expected_rigid_modes, rigid_body_modes};

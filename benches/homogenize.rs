@@ -1,0 +1,59 @@
+//! `homogenizer run` of bar-swing (13056 -> 702 tets, 10 modes + 55
+//! derivatives) and of its refined scaling meshes: stage medians and peak
+//! memory (VmHWM, monotonic: scenes run smallest first).
+//!
+//! cargo bench --bench homogenize            bar-swing (5 runs) + 16x16x68
+//! cargo bench --bench homogenize -- all     also 24x24x102 (352 512 tets)
+
+use homogenizer::pipeline::{Timings, run};
+use homogenizer::scenes::Scene;
+
+fn peak_rss_mib() -> f64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status
+        .lines()
+        .find(|l| l.starts_with("VmHWM:"))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|kb| kb.parse::<f64>().ok())
+        .map_or(f64::NAN, |kb| kb / 1024.0)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn main() {
+    let all = std::env::args().any(|a| a == "all");
+    let mut scenes = vec![([8, 8, 34], 5), ([16, 16, 68], 1)];
+    if all {
+        scenes.push(([24, 24, 102], 1));
+    }
+    println!("threads: {}", rayon::current_num_threads());
+    println!(
+        "| fine grid | fine tets | fem | modes | derivatives | transfer | overlaps | fit | total s | peak RSS MiB |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for (cells, runs) in scenes {
+        let job = Scene::BarSwing.job_with_fine_cells(cells);
+        let results: Vec<Timings> = (0..runs)
+            .map(|_| run(&job, None, &|_, _| {}).expect("pipeline").timings_s)
+            .collect();
+        let m = |f: fn(&Timings) -> f64| median(results.iter().map(f).collect());
+        println!(
+            "| {}x{}x{} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.0} |",
+            cells[0],
+            cells[1],
+            cells[2],
+            6 * cells[0] * cells[1] * cells[2],
+            m(|t| t.fem),
+            m(|t| t.modes),
+            m(|t| t.derivatives),
+            m(|t| t.transfer),
+            m(|t| t.overlaps),
+            m(|t| t.fit),
+            m(|t| t.total),
+            peak_rss_mib()
+        );
+    }
+}

@@ -1,0 +1,289 @@
+//! Every coarse element's tensor and density, for each `method.name`.
+
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::average::{ElementAverage, element_averages};
+use super::element_fit::{FitReport, fit_element, spectrum};
+use super::kharevych::{harmonic_displacements, kharevych_tensors};
+use super::samples::{TrainingField, normal_equations};
+use super::solve::FitError;
+use crate::fem::FemModel;
+use crate::job::{Method, MethodName, Weighting};
+use crate::material::ElasticityTensor;
+use crate::mesh::{ShapeGradients, TetMesh, shape_gradients};
+use crate::modal::{DeformationOptions, ModalBasis, ModalDerivative, ModalError, Source, deformation_set};
+use crate::transfer::{TransferMap, overlap_volumes};
+
+/// Void elements get this fraction of the mean stiffness and density, so
+/// the coarse model stays well posed (no zero-mass node) but carries nothing.
+pub const VOID_SCALE: f64 = 1e-6;
+
+#[derive(Debug, thiserror::Error)]
+pub enum HomogenizeError {
+    #[error("coarse mesh: tet {element} is degenerate")]
+    DegenerateCoarse { element: usize },
+    #[error("fit of coarse element {element}: {source}")]
+    Fit { element: usize, source: FitError },
+    #[error(transparent)]
+    Modal(#[from] ModalError),
+    #[error("{0} needs the modal basis, which was not computed")]
+    MissingBasis(&'static str),
+}
+
+/// One coarse element of a result.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CoarseElement {
+    /// Full symmetric 6x6, Voigt [xx, yy, zz, yz, xz, xy], engineering shear.
+    pub elasticity: [[f64; 6]; 6],
+    pub density: f64,
+    pub fit: FitReport,
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct HomogenizeTimings {
+    pub transfer: f64,
+    pub overlaps: f64,
+    pub fit: f64,
+}
+
+pub struct Homogenized {
+    pub elements: Vec<CoarseElement>,
+    pub warnings: Vec<String>,
+    pub timings: HomogenizeTimings,
+    /// Training deformations used (0 for `average` / `kharevych`).
+    pub deformations: usize,
+}
+
+/// Homogenizes `fine` onto `coarse`. `modal` is needed by the modal methods.
+pub fn homogenize(
+    fine: &FemModel,
+    coarse: &TetMesh,
+    method: &Method,
+    modal: Option<(&ModalBasis, &[ModalDerivative])>,
+    progress: &(dyn Fn(&str, f64) + Sync),
+) -> Result<Homogenized, HomogenizeError> {
+    let coarse_shape: Vec<ShapeGradients> = (0..coarse.num_tets())
+        .map(|p| shape_gradients(&coarse.tet_points(p)).ok_or(HomogenizeError::DegenerateCoarse { element: p }))
+        .collect::<Result<_, _>>()?;
+    let mut timings = HomogenizeTimings::default();
+    let mut warnings = Vec::new();
+
+    progress("overlaps", 0.0);
+    let t = Instant::now();
+    let overlaps = overlap_volumes(&fine.mesh, coarse);
+    timings.overlaps = t.elapsed().as_secs_f64();
+    progress("transfer", 0.0);
+    let t = Instant::now();
+    let transfer = TransferMap::new(&fine.mesh, &coarse.vertices);
+    timings.transfer = t.elapsed().as_secs_f64();
+    if transfer.outside_count() > 0 {
+        warnings.push(format!(
+            "{} coarse vertices lie outside the fine mesh: their displacements are extrapolated from the nearest fine element",
+            transfer.outside_count()
+        ));
+    }
+
+    let volumes: Vec<f64> = coarse_shape.iter().map(|s| s.volume).collect();
+    let averages = element_averages(fine, &volumes, &overlaps);
+    let t = Instant::now();
+    progress("fit", 0.0);
+    let (tensors, reports, deformations) = match method.name {
+        MethodName::Average => {
+            let reports = averages.iter().map(|a| average_report(a, "average")).collect();
+            (averages.iter().map(|a| a.tensor).collect(), reports, 0)
+        }
+        MethodName::Kharevych => {
+            let harmonic = harmonic_displacements(fine)?;
+            let matched = kharevych_tensors(fine, &coarse_shape, &coarse.tets, &overlaps, &transfer, &harmonic);
+            let mut tensors = Vec::with_capacity(matched.len());
+            let mut reports = Vec::with_capacity(matched.len());
+            for (p, (m, avg)) in matched.into_iter().zip(&averages).enumerate() {
+                match m {
+                    Ok(c) if !avg.is_void() => {
+                        reports.push(average_report_of(&c, "kharevych"));
+                        tensors.push(c);
+                    }
+                    Ok(_) => {
+                        reports.push(average_report(avg, "average"));
+                        tensors.push(avg.tensor);
+                    }
+                    Err(reason) => {
+                        warnings.push(format!(
+                            "coarse element {p}: kharevych fell back to the average: {reason}"
+                        ));
+                        reports.push(average_report(avg, "average"));
+                        tensors.push(avg.tensor);
+                    }
+                }
+            }
+            (tensors, reports, 0)
+        }
+        MethodName::NonlinearModal | MethodName::LinearModal => {
+            let (basis, derivatives) = modal.ok_or(HomogenizeError::MissingBasis("a modal method"))?;
+            let derivatives: &[ModalDerivative] = if method.name == MethodName::LinearModal {
+                &[]
+            } else {
+                derivatives
+            };
+            let fields = training_fields(fine, basis, derivatives, method);
+            let count = fields.iter().map(|f| f.samples.len()).sum();
+            let ne = normal_equations(fine, &coarse_shape, &coarse.tets, &overlaps, &transfer, &fields);
+            let done = std::sync::atomic::AtomicUsize::new(0);
+            let n = ne.len();
+            let fitted: Vec<Result<(ElasticityTensor, FitReport), HomogenizeError>> = ne
+                .par_iter()
+                .zip(&averages)
+                .enumerate()
+                .map(|(p, (ne, avg))| {
+                    let out = if avg.is_void() {
+                        Ok((avg.tensor, average_report(avg, "void")))
+                    } else {
+                        fit_element(ne, &avg.tensor, avg.spd_floor(), method.constraint)
+                            .map_err(|source| HomogenizeError::Fit { element: p, source })
+                    };
+                    let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                    if k.is_multiple_of(64) {
+                        progress("fit", k as f64 / n as f64);
+                    }
+                    out
+                })
+                .collect();
+            let mut tensors = Vec::with_capacity(n);
+            let mut reports = Vec::with_capacity(n);
+            for r in fitted {
+                let (c, rep) = r?;
+                tensors.push(c);
+                reports.push(rep);
+            }
+            (tensors, reports, count)
+        }
+    };
+    progress("fit", 1.0);
+    timings.fit = t.elapsed().as_secs_f64();
+
+    let elements = finish_elements(&averages, tensors, reports, &mut warnings);
+    Ok(Homogenized {
+        elements,
+        warnings,
+        timings,
+        deformations,
+    })
+}
+
+/// Void treatment and the result records.
+fn finish_elements(
+    averages: &[ElementAverage],
+    tensors: Vec<ElasticityTensor>,
+    reports: Vec<FitReport>,
+    warnings: &mut Vec<String>,
+) -> Vec<CoarseElement> {
+    let solid: Vec<usize> = (0..averages.len()).filter(|&p| !averages[p].is_void()).collect();
+    let mean_c = solid
+        .iter()
+        .map(|&p| averages[p].tensor.0 / averages[p].covered)
+        .sum::<nalgebra::Matrix6<f64>>()
+        / solid.len().max(1) as f64;
+    let mean_rho = solid
+        .iter()
+        .map(|&p| averages[p].density / averages[p].covered)
+        .sum::<f64>()
+        / solid.len().max(1) as f64;
+    let voids: Vec<usize> = (0..averages.len()).filter(|&p| averages[p].is_void()).collect();
+    if !voids.is_empty() {
+        warnings.push(format!(
+            "{} coarse elements overlap no fine material (first: {:?}); they get {VOID_SCALE:e} of the mean stiffness and density",
+            voids.len(),
+            &voids[..voids.len().min(10)]
+        ));
+    }
+    tensors
+        .into_iter()
+        .zip(reports)
+        .enumerate()
+        .map(|(p, (c, mut fit))| {
+            let (c, density) = if averages[p].is_void() {
+                let c = ElasticityTensor(mean_c * VOID_SCALE);
+                fit = average_report_of(&c, "void");
+                (c, mean_rho * VOID_SCALE)
+            } else {
+                (c, averages[p].density)
+            };
+            CoarseElement {
+                elasticity: c.to_rows(),
+                density,
+                fit,
+            }
+        })
+        .collect()
+}
+
+fn average_report(avg: &ElementAverage, method: &str) -> FitReport {
+    average_report_of(&avg.tensor, method)
+}
+
+fn average_report_of(c: &ElasticityTensor, method: &str) -> FitReport {
+    let (min_eigenvalue, condition_number) = spectrum(c);
+    FitReport {
+        relative_residual: None,
+        prior_relative_residual: None,
+        design_rank: 0,
+        design_condition: None,
+        min_eigenvalue,
+        condition_number,
+        constraint_active: false,
+        tikhonov_weight: 0.0,
+        eigenvalue_floor: 0.0,
+        samples: 0,
+        method: method.to_string(),
+    }
+}
+
+/// Modes and derivatives with their amplitudes and weights: paper eq. 3 or
+/// uniform, divided by level⁴ so that residuals are relative to level².
+fn training_fields<'a>(
+    fine: &FemModel,
+    basis: &'a ModalBasis,
+    derivatives: &'a [ModalDerivative],
+    method: &Method,
+) -> Vec<TrainingField<'a>> {
+    let derivative_fields: Vec<((usize, usize), &[f64])> =
+        derivatives.iter().map(|d| (d.pair, d.vector.as_slice())).collect();
+    let options = DeformationOptions {
+        strain_levels: method.strain_levels.clone(),
+        derivative_cutoff: method.derivative_cutoff,
+    };
+    let set = deformation_set(fine, &basis.eigenvalues, &basis.modes, &derivative_fields, &options);
+    let mut fields: Vec<TrainingField> = basis
+        .modes
+        .iter()
+        .map(|m| TrainingField {
+            fine: m.as_slice(),
+            samples: Vec::new(),
+        })
+        .chain(derivatives.iter().map(|d| TrainingField {
+            fine: d.vector.as_slice(),
+            samples: Vec::new(),
+        }))
+        .collect();
+    let r = basis.modes.len();
+    for d in set {
+        let index = match d.source {
+            Source::Mode(j) => j,
+            Source::Derivative(j, k) => {
+                r + derivatives
+                    .iter()
+                    .position(|x| x.pair == (j, k))
+                    .expect("derivative in the set")
+            }
+        };
+        let w = match method.weighting {
+            Weighting::Paper => d.weight,
+            Weighting::Uniform => 1.0,
+        } / d.strain_level.powi(4);
+        fields[index].samples.push((d.amplitude, w));
+    }
+    fields
+}

@@ -1,0 +1,107 @@
+//! The KMOD09 baseline (Kharevych et al. 2009, as DESIGN.md states it):
+//! six harmonic displacements of the free fine body under the six unit
+//! stress tractions t = σ⁽ᵏ⁾ n, and per coarse element the tensor that
+//! matches all 21 bilinear energies exactly: C = E_c⁻ᵀ B E_c⁻¹, with E_c the
+//! coarse (small) strains of the six fields as columns and
+//! B_kl = Σ_q (|T_q ∩ T_p| / |T_p|) ε_qᵏᵀ C_q ε_qˡ.
+
+use nalgebra::{Matrix3, Matrix6, Vector6};
+
+use crate::fem::{FemModel, element};
+use crate::material::{ElasticityTensor, strain_to_voigt, stress_from_voigt};
+use crate::mesh::ShapeGradients;
+use crate::modal::{FineSystem, ModalError, rigid_body_modes, solve_projected};
+use crate::transfer::{OverlapTable, TransferMap};
+
+/// Condition number of E_c above which the exact matching is refused for an
+/// element (it falls back to the average, with a warning).
+const MAX_STRAIN_CONDITION: f64 = 1e10;
+
+/// The six harmonic displacements (full fine DOF vectors), rigid motions
+/// removed. The body is solved free (KMOD09 homogenises the material, not
+/// the boundary conditions of a scene).
+pub fn harmonic_displacements(fine: &FemModel) -> Result<Vec<Vec<f64>>, ModalError> {
+    let system = FineSystem::new(fine.clone(), &[])?;
+    let shift = -1e-4 * system.eigenvalue_scale();
+    let factor = system.factor_shifted(shift).map_err(|e| ModalError::Factorization {
+        stage: "kharevych harmonic displacements",
+        shift,
+        reason: e.to_string(),
+    })?;
+    let rigid = rigid_body_modes(&fine.mesh, &system.dofs, &system.mass);
+    let faces = fine.mesh.boundary_faces();
+    (0..6)
+        .map(|k| {
+            let sigma: Matrix3<f64> = stress_from_voigt(&Vector6::ith(k, 1.0));
+            let mut f = vec![0.0; fine.num_dofs()];
+            for (tri, area_normal) in &faces {
+                let t = sigma * area_normal / 3.0;
+                for &v in tri {
+                    for i in 0..3 {
+                        f[3 * v + i] += t[i];
+                    }
+                }
+            }
+            let (u, residual) = solve_projected(&system, &factor, &rigid, &f);
+            if !(residual <= 1e-9) {
+                return Err(ModalError::NotConverged {
+                    stage: "kharevych harmonic displacements",
+                    residuals: vec![residual],
+                });
+            }
+            Ok(u)
+        })
+        .collect()
+}
+
+/// Small strain sym(∇u) of a tet, engineering Voigt.
+fn small_strain(sg: &ShapeGradients, u: &[nalgebra::Vector3<f64>; 4]) -> Vector6<f64> {
+    let h = element::displacement_gradient(sg, u);
+    strain_to_voigt(&((h + h.transpose()) * 0.5))
+}
+
+/// The exactly matched tensor of every coarse element, or the reason it
+/// could not be formed (ill-conditioned coarse strains).
+pub fn kharevych_tensors(
+    fine: &FemModel,
+    coarse_shape: &[ShapeGradients],
+    coarse_tets: &[[usize; 4]],
+    overlaps: &OverlapTable,
+    transfer: &TransferMap,
+    harmonic: &[Vec<f64>],
+) -> Vec<Result<ElasticityTensor, String>> {
+    let fine_strains: Vec<Vec<Vector6<f64>>> = harmonic
+        .iter()
+        .map(|u| {
+            (0..fine.mesh.num_tets())
+                .map(|q| small_strain(&fine.shape[q], &element::gather(u, &fine.mesh.tets[q])))
+                .collect()
+        })
+        .collect();
+    let coarse_u: Vec<Vec<f64>> = harmonic.iter().map(|u| transfer.apply(u)).collect();
+    let tensors: Vec<Matrix6<f64>> = fine.laws.iter().map(|l| l.tensor().0).collect();
+    (0..coarse_shape.len())
+        .map(|p| {
+            let ec = Matrix6::from_fn(|i, k| {
+                small_strain(&coarse_shape[p], &element::gather(&coarse_u[k], &coarse_tets[p]))[i]
+            });
+            let mut b = Matrix6::zeros();
+            for &(q, v) in overlaps.entries_of_coarse(p) {
+                let frac = v / coarse_shape[p].volume;
+                let eq = Matrix6::from_fn(|i, k| fine_strains[k][q][i]);
+                b += eq.transpose() * tensors[q] * eq * frac;
+            }
+            let svd = ec.svd(false, false);
+            let (smax, smin) = (svd.singular_values.max(), svd.singular_values.min());
+            if !(smin > 0.0 && smax / smin <= MAX_STRAIN_CONDITION) {
+                return Err(format!(
+                    "coarse strains of the six harmonic fields are singular (condition {:e})",
+                    smax / smin
+                ));
+            }
+            let inv = ec.try_inverse().ok_or("coarse strain matrix is singular")?;
+            let c = inv.transpose() * b * inv;
+            Ok(ElasticityTensor((c + c.transpose()) * 0.5))
+        })
+        .collect()
+}

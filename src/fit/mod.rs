@@ -1,0 +1,22 @@
+//! The per-element fit of paper §4.3 and the baselines: for every coarse
+//! element an anisotropic StVK tensor C and a density.
+//!
+//! `samples` builds each element's weighted normal equations from the
+//! training deformations; `element_fit` solves one element under the job's
+//! constraint (`solve`); `average` and `kharevych` are the baselines;
+//! `homogenize` runs the whole stage in parallel over elements.
+
+mod average;
+mod design;
+mod element_fit;
+mod homogenize;
+mod kharevych;
+mod samples;
+pub mod solve;
+
+pub use average::{ElementAverage, SPD_FLOOR_RELATIVE, VOID_FRACTION, element_averages};
+pub use design::energy_row;
+pub use element_fit::{FitReport, TIKHONOV_RELATIVE, fit_element, spectrum};
+pub use homogenize::{CoarseElement, HomogenizeError, HomogenizeTimings, Homogenized, VOID_SCALE, homogenize};
+pub use kharevych::{harmonic_displacements, kharevych_tensors};
+pub use samples::{NormalEquations, TrainingField, normal_equations};

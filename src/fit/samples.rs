@@ -1,0 +1,129 @@
+//! Training data of the per-element fits: for every coarse element p and
+//! deformation i, the design row a(e_pi) (coarse Green strain, linear in C)
+//! (Mandel form) and the target b_pi = Σ_q (|T_q ∩ T_p| / |T_p|) Ψ_q(u_i), accumulated as
+//! weighted normal equations H = Σ w a aᵀ, g = Σ w b a, s = Σ w b².
+
+use nalgebra::{Matrix3, SMatrix, SVector};
+use rayon::prelude::*;
+
+use super::design::energy_row;
+use crate::fem::{FemModel, element};
+use crate::material::{strain_to_voigt, strain_voigt_to_mandel};
+use crate::mesh::ShapeGradients;
+use crate::transfer::{OverlapTable, TransferMap};
+
+/// One training field (a mode or a modal derivative, unscaled) and the
+/// signed amplitudes α with weights at which it is used.
+pub struct TrainingField<'a> {
+    pub fine: &'a [f64],
+    /// (α, weight) pairs; the weight already includes any normalisation.
+    pub samples: Vec<(f64, f64)>,
+}
+
+/// Weighted normal equations of one coarse element.
+#[derive(Clone, Debug)]
+pub struct NormalEquations {
+    pub h: SMatrix<f64, 21, 21>,
+    pub g: SVector<f64, 21>,
+    /// Σ w b².
+    pub target_norm2: f64,
+    pub samples: usize,
+}
+
+impl NormalEquations {
+    fn zeros() -> Self {
+        Self {
+            h: SMatrix::zeros(),
+            g: SVector::zeros(),
+            target_norm2: 0.0,
+            samples: 0,
+        }
+    }
+
+    /// Σ w (a·c − b)² = cᵀHc − 2gᵀc + Σ w b².
+    pub fn weighted_residual2(&self, c: &SVector<f64, 21>) -> f64 {
+        ((c.transpose() * self.h * c)[0] - 2.0 * self.g.dot(c) + self.target_norm2).max(0.0)
+    }
+}
+
+/// Green strain E(α) = α sym(H) + α² ½ HᵀH of the displacement α u with
+/// gradient H, in Mandel form (the fit's unknowns are Ĉ).
+fn mandel_strain_at(h: &Matrix3<f64>, alpha: f64) -> nalgebra::Vector6<f64> {
+    let lin = (h + h.transpose()) * 0.5;
+    let quad = h.transpose() * h * 0.5;
+    strain_voigt_to_mandel(&strain_to_voigt(&(lin * alpha + quad * (alpha * alpha))))
+}
+
+/// One field seen by the coarse mesh: per coarse element, the energy-density
+/// target of each sample and the displacement gradient of the transferred field.
+struct FieldOnCoarse {
+    targets: Vec<Vec<f64>>,
+    gradients: Vec<Matrix3<f64>>,
+}
+
+/// Builds every coarse element's normal equations.
+///
+/// Per field (in parallel): the fine energy densities at each amplitude,
+/// gathered onto the coarse elements through the overlap table; then per
+/// coarse element (in parallel): rows from the transferred field's coarse
+/// strain. Sums run in a fixed order, so results do not depend on threads.
+pub fn normal_equations(
+    fine: &FemModel,
+    coarse_shape: &[ShapeGradients],
+    coarse_tets: &[[usize; 4]],
+    overlaps: &OverlapTable,
+    transfer: &TransferMap,
+    fields: &[TrainingField],
+) -> Vec<NormalEquations> {
+    let coarse_volume: Vec<f64> = coarse_shape.iter().map(|s| s.volume).collect();
+    let per_field: Vec<FieldOnCoarse> = fields
+        .par_iter()
+        .map(|field| {
+            let ns = field.samples.len();
+            // fine energy densities, ns per fine tet, flat
+            let mut fine_energy = vec![0.0; fine.mesh.num_tets() * ns];
+            for (q, energies) in fine_energy.chunks_mut(ns.max(1)).enumerate().take(fine.mesh.num_tets()) {
+                let h =
+                    element::displacement_gradient(&fine.shape[q], &element::gather(field.fine, &fine.mesh.tets[q]));
+                let (lin, quad) = ((h + h.transpose()) * 0.5, h.transpose() * h * 0.5);
+                for (e, &(alpha, _)) in energies.iter_mut().zip(&field.samples) {
+                    *e = fine.laws[q].energy_density(&(lin * alpha + quad * (alpha * alpha)));
+                }
+            }
+            let targets = (0..coarse_shape.len())
+                .map(|p| {
+                    let mut t = vec![0.0; ns];
+                    for &(q, v) in overlaps.entries_of_coarse(p) {
+                        let frac = v / coarse_volume[p];
+                        t.iter_mut()
+                            .zip(&fine_energy[q * ns..(q + 1) * ns])
+                            .for_each(|(ti, e)| *ti += frac * e);
+                    }
+                    t
+                })
+                .collect();
+            let coarse_u = transfer.apply(field.fine);
+            let gradients = (0..coarse_shape.len())
+                .map(|p| element::displacement_gradient(&coarse_shape[p], &element::gather(&coarse_u, &coarse_tets[p])))
+                .collect();
+            FieldOnCoarse { targets, gradients }
+        })
+        .collect();
+    (0..coarse_shape.len())
+        .into_par_iter()
+        .map(|p| {
+            let mut ne = NormalEquations::zeros();
+            for (field, on_coarse) in fields.iter().zip(&per_field) {
+                for (s, &(alpha, w)) in field.samples.iter().enumerate() {
+                    let a = energy_row(&mandel_strain_at(&on_coarse.gradients[p], alpha));
+                    let b = on_coarse.targets[p][s];
+                    ne.h += a * a.transpose() * w;
+                    ne.g += a * (w * b);
+                    ne.target_norm2 += w * b * b;
+                    ne.samples += 1;
+                }
+            }
+            ne
+        })
+        .collect()
+}

@@ -1,0 +1,206 @@
+//! The extremes of BENCHMARKS.md: each gives a finite, positive-definite
+//! result or a clear error, never NaN or a panic.
+
+mod common;
+
+use common::*;
+use homogenizer::job::{CoarseGrid, FineMesh, FixedSpec, Job, MeshSpec, Method, load_job};
+use homogenizer::material::IsotropicMaterial;
+use homogenizer::mesh::{TetMesh, grid};
+use homogenizer::pipeline::{HomogenizationResult, run};
+use nalgebra::{Matrix6, SymmetricEigen, Vector3};
+
+const SIZE: [f64; 3] = [0.1, 0.1, 0.3];
+
+fn mat(e: f64, nu: f64) -> IsotropicMaterial {
+    IsotropicMaterial {
+        youngs_modulus: e,
+        poisson_ratio: nu,
+        density: 1000.0,
+    }
+}
+
+/// A 2x2x6 bar clamped at z = 0 with alternating layers of `a` and `b`.
+fn layered_job(a: IsotropicMaterial, b: IsotropicMaterial) -> Job {
+    let mesh = grid(&unit_box(SIZE), [2, 2, 6]);
+    job_from(
+        &mesh,
+        vec![a, b],
+        Some(|mesh: &TetMesh, t: usize| ((mesh.tet_centroid(t).z / 0.05) as usize) % 2),
+    )
+}
+
+fn job_from(mesh: &TetMesh, materials: Vec<IsotropicMaterial>, pick: Option<fn(&TetMesh, usize) -> usize>) -> Job {
+    Job {
+        fine_mesh: FineMesh {
+            vertices: mesh.vertices.iter().map(|v| [v.x, v.y, v.z]).collect(),
+            tets: mesh.tets.clone(),
+            element_materials: pick.map(|f| (0..mesh.num_tets()).map(|t| f(mesh, t)).collect()),
+            materials,
+        },
+        coarse_mesh: None,
+        coarse_grid: Some(CoarseGrid { cells: [1, 1, 2] }),
+        fixed: Some(FixedSpec {
+            vertices: None,
+            bbox: Some(homogenizer::job::FixedBox {
+                min: [-1.0, -1.0, -1e-9],
+                max: [1.0, 1.0, 1e-9],
+            }),
+        }),
+        method: Method {
+            modes: 6,
+            ..Method::default()
+        },
+    }
+}
+
+/// Validates through the JSON text (as a client would send it) and runs.
+fn run_job(job: &Job) -> HomogenizationResult {
+    let (job, _warnings) = load_job(&serde_json::to_string(job).unwrap()).expect("valid job");
+    run(&job, None, &|_, _| {}).expect("pipeline runs")
+}
+
+fn assert_finite_spd(result: &HomogenizationResult, what: &str) {
+    assert!(!result.elements.is_empty());
+    for (p, e) in result.elements.iter().enumerate() {
+        let c = Matrix6::from_fn(|i, j| e.elasticity[i][j]);
+        assert!(
+            c.iter().all(|x| x.is_finite()),
+            "{what}: element {p} has non-finite entries"
+        );
+        assert!(
+            e.density.is_finite() && e.density > 0.0,
+            "{what}: element {p} density {}",
+            e.density
+        );
+        let min = SymmetricEigen::new(c).eigenvalues.min();
+        assert!(min > 0.0, "{what}: element {p} min eigenvalue {min:e}");
+    }
+    assert!(
+        result.modes.frequencies_hz.iter().all(|f| f.is_finite() && *f > 0.0),
+        "{what}: {:?}",
+        result.modes
+    );
+}
+
+#[test]
+fn stiffness_contrast_of_1e6() {
+    let result = run_job(&layered_job(mat(1e2, 0.3), mat(1e8, 0.3)));
+    assert_finite_spd(&result, "contrast 1e6");
+}
+
+#[test]
+fn nearly_incompressible_and_auxetic_materials() {
+    for nu in [0.49, 0.499, -0.5] {
+        let result = run_job(&layered_job(mat(1e6, nu), mat(1e5, nu)));
+        assert_finite_spd(&result, &format!("nu = {nu}"));
+    }
+}
+
+#[test]
+fn one_coarse_element_over_the_whole_mesh() {
+    let mut job = layered_job(mat(1e6, 0.4), mat(1e5, 0.4));
+    job.coarse_grid = None;
+    job.coarse_mesh = Some(MeshSpec {
+        vertices: vec![
+            [-0.05, -0.05, -0.05],
+            [0.4, -0.05, -0.05],
+            [-0.05, 0.4, -0.05],
+            [-0.05, -0.05, 1.2],
+        ],
+        tets: vec![[0, 1, 2, 3]],
+    });
+    let result = run_job(&job);
+    assert_eq!(result.elements.len(), 1);
+    assert_finite_spd(&result, "one coarse element");
+}
+
+#[test]
+fn coarse_mesh_larger_than_the_domain_with_void_elements() {
+    let mut job = layered_job(mat(1e6, 0.4), mat(1e5, 0.4));
+    job.coarse_grid = None;
+    let coarse = grid(
+        &homogenizer::mesh::BoundingBox {
+            min: Vector3::new(-0.05, -0.05, -0.05),
+            max: Vector3::new(0.3, 0.15, 0.35),
+        },
+        [3, 1, 2],
+    );
+    job.coarse_mesh = Some(MeshSpec {
+        vertices: coarse.vertices.iter().map(|v| [v.x, v.y, v.z]).collect(),
+        tets: coarse.tets,
+    });
+    let result = run_job(&job);
+    assert_finite_spd(&result, "large coarse mesh");
+    assert!(
+        result.warnings.iter().any(|w| w.contains("extrapolated")),
+        "{:?}",
+        result.warnings
+    );
+    assert!(
+        result.warnings.iter().any(|w| w.contains("overlap no fine material")),
+        "{:?}",
+        result.warnings
+    );
+    assert!(result.elements.iter().any(|e| e.fit.method == "void"));
+}
+
+#[test]
+fn sliver_fine_tets() {
+    let mut mesh = grid(&unit_box(SIZE), [2, 2, 6]);
+    // squash the vertex layer k = 3 onto k = 2 + 1e-4 of a cell: aspect ratio ~1e4
+    let h = SIZE[2] / 6.0;
+    for v in &mut mesh.vertices {
+        if (v.z - 3.0 * h).abs() < 1e-9 {
+            v.z = 2.0 * h + 1e-4 * h;
+        }
+    }
+    let job = job_from(&mesh, vec![mat(1e6, 0.4)], None);
+    assert_finite_spd(&run_job(&job), "slivers");
+}
+
+#[test]
+fn strain_levels_1e_8_and_1() {
+    for levels in [vec![1e-8], vec![1.0], vec![1e-8, 1.0]] {
+        let mut job = layered_job(mat(1e6, 0.4), mat(1e5, 0.4));
+        job.method.strain_levels = levels.clone();
+        assert_finite_spd(&run_job(&job), &format!("strain levels {levels:?}"));
+    }
+}
+
+#[test]
+fn free_floating_body() {
+    let mut job = layered_job(mat(1e6, 0.4), mat(1e5, 0.4));
+    job.fixed = None;
+    let result = run_job(&job);
+    assert_eq!(result.diagnostics.rigid_modes_skipped, 6);
+    assert_finite_spd(&result, "free-floating");
+}
+
+#[test]
+fn disconnected_components_duplicate_and_unreferenced_vertices() {
+    let bar = grid(&unit_box(SIZE), [1, 1, 3]);
+    let mut vertices = bar.vertices.clone();
+    let mut tets = bar.tets.clone();
+    let off = vertices.len();
+    // a second bar beside the first (its own component), not touching it
+    vertices.extend(bar.vertices.iter().map(|v| v + Vector3::new(0.2, 0.0, 0.0)));
+    tets.extend(bar.tets.iter().map(|t| t.map(|v| v + off)));
+    // a duplicate of vertex 0 and an unreferenced vertex
+    vertices.push(bar.vertices[0]);
+    vertices.push(Vector3::new(5.0, 5.0, 5.0));
+    let mesh = TetMesh::new(vertices, tets);
+    let mut job = job_from(&mesh, vec![mat(1e6, 0.4)], None);
+    job.coarse_grid = Some(CoarseGrid { cells: [2, 1, 2] });
+    let (checked, warnings) = load_job(&serde_json::to_string(&job).unwrap()).unwrap();
+    assert!(
+        warnings.iter().any(|w| w.message.contains("unreferenced")),
+        "{warnings:?}"
+    );
+    assert!(
+        warnings.iter().any(|w| w.message.contains("disconnected")),
+        "{warnings:?}"
+    );
+    let result = run(&checked, None, &|_, _| {}).unwrap();
+    assert_finite_spd(&result, "two components");
+}

@@ -1,0 +1,320 @@
+//! Homogenization end to end on small jobs: identity coarse mesh, the
+//! baselines' exact cases, invariances, constraints, the extremes.
+
+mod common;
+
+use common::*;
+use homogenizer::job::{Constraint, FineMesh, FixedSpec, Job, MeshSpec, Method, MethodName};
+use homogenizer::material::{IsotropicMaterial, bond_matrix};
+use homogenizer::mesh::{TetMesh, grid};
+use homogenizer::pipeline::{HomogenizationResult, run};
+use nalgebra::{Matrix6, Rotation3, SymmetricEigen, Vector3};
+
+fn spec(mesh: &TetMesh) -> MeshSpec {
+    MeshSpec {
+        vertices: mesh.vertices.iter().map(|v| [v.x, v.y, v.z]).collect(),
+        tets: mesh.tets.clone(),
+    }
+}
+
+/// A clamped (bottom layer fixed) bar with random materials per tet.
+fn random_job(cells: [usize; 3], size: [f64; 3], seed: u64, coarse: TetMesh, modes: usize) -> Job {
+    let mut rng = Rng::new(seed);
+    let mesh = jittered_grid(cells, size, 0.15, &mut rng);
+    let materials: Vec<IsotropicMaterial> = (0..4).map(|_| random_isotropic(&mut rng)).collect();
+    let element_materials = (0..mesh.num_tets())
+        .map(|_| (rng.uniform() * 4.0) as usize % 4)
+        .collect();
+    let fixed: Vec<usize> = (0..(cells[0] + 1) * (cells[1] + 1)).collect();
+    Job {
+        fine_mesh: FineMesh {
+            vertices: spec(&mesh).vertices,
+            tets: mesh.tets,
+            materials,
+            element_materials: Some(element_materials),
+        },
+        coarse_mesh: Some(spec(&coarse)),
+        coarse_grid: None,
+        fixed: Some(FixedSpec {
+            vertices: Some(fixed),
+            bbox: None,
+        }),
+        method: Method {
+            modes,
+            ..Method::default()
+        },
+    }
+}
+
+fn tensor(rows: &[[f64; 6]; 6]) -> Matrix6<f64> {
+    Matrix6::from_fn(|i, j| rows[i][j])
+}
+
+fn run_ok(job: &Job) -> HomogenizationResult {
+    let report = homogenizer::job::validate(job);
+    assert!(report.errors.is_empty(), "{:?}", report.errors);
+    run(job, None, &|_, _| {}).expect("pipeline runs")
+}
+
+fn assert_sane(result: &HomogenizationResult, what: &str) {
+    for (p, e) in result.elements.iter().enumerate() {
+        let c = tensor(&e.elasticity);
+        assert!(
+            c.iter().all(|x| x.is_finite()) && e.density.is_finite() && e.density > 0.0,
+            "{what}: element {p}"
+        );
+        assert!(
+            (c - c.transpose()).norm() <= 1e-12 * c.norm(),
+            "{what}: element {p} not symmetric"
+        );
+        let min = SymmetricEigen::new(c).eigenvalues.min();
+        assert!(
+            min > 0.0,
+            "{what}: element {p} not positive definite (min eigenvalue {min:e})"
+        );
+    }
+}
+
+#[test]
+fn identity_coarse_mesh_gives_back_every_fine_tensor() {
+    for constraint in [Constraint::Spd, Constraint::Paper] {
+        let mut job = random_job([2, 2, 3], [0.3, 0.3, 0.6], 1, TetMesh::new(vec![], vec![]), 6);
+        job.coarse_mesh = Some(MeshSpec {
+            vertices: job.fine_mesh.vertices.clone(),
+            tets: job.fine_mesh.tets.clone(),
+        });
+        job.method.constraint = constraint;
+        if constraint == Constraint::Paper {
+            // entries >= 0 cannot represent an auxetic material (λ < 0)
+            job.fine_mesh
+                .materials
+                .iter_mut()
+                .for_each(|m| m.poisson_ratio = m.poisson_ratio.abs());
+        }
+        let result = run_ok(&job);
+        let model = homogenizer::job::fine_model(&job).unwrap();
+        for (p, e) in result.elements.iter().enumerate() {
+            let expected = model.laws[p].tensor().0;
+            let err = (tensor(&e.elasticity) - expected).norm() / expected.norm();
+            assert!(
+                err <= 1e-6,
+                "{constraint:?}: element {p} off by {err:e}: {:?}\n{}\n{}",
+                e.fit,
+                tensor(&e.elasticity),
+                expected
+            );
+            assert!((e.density - model.densities[p]).abs() <= 1e-12 * model.densities[p]);
+        }
+    }
+}
+
+#[test]
+fn spd_results_are_positive_definite_above_their_floor() {
+    let coarse = grid(&unit_box([0.3, 0.3, 0.6]), [1, 1, 2]);
+    let job = random_job([3, 3, 6], [0.3, 0.3, 0.6], 2, coarse, 8);
+    let result = run_ok(&job);
+    assert_sane(&result, "spd");
+    for e in &result.elements {
+        assert!(
+            e.fit.min_eigenvalue >= e.fit.eigenvalue_floor * (1.0 - 1e-6),
+            "{:?}",
+            e.fit
+        );
+        assert!(e.fit.eigenvalue_floor > 0.0);
+        assert!(e.fit.relative_residual.is_some_and(|r| r.is_finite()));
+    }
+}
+
+#[test]
+fn paper_results_satisfy_the_paper_constraints() {
+    let coarse = grid(&unit_box([0.3, 0.3, 0.6]), [1, 1, 2]);
+    let mut job = random_job([3, 3, 6], [0.3, 0.3, 0.6], 3, coarse, 8);
+    job.method.constraint = Constraint::Paper;
+    let result = run_ok(&job);
+    for (p, e) in result.elements.iter().enumerate() {
+        let c = tensor(&e.elasticity);
+        let scale = c.norm();
+        assert!(
+            c.iter().all(|&x| x >= -1e-10 * scale),
+            "element {p}: negative entry in {c}"
+        );
+        assert!((c - c.transpose()).norm() <= 1e-12 * scale);
+        assert!(c.determinant().abs() > 0.0, "element {p}: singular");
+    }
+}
+
+#[test]
+fn scaling_lengths_leaves_c_unchanged_and_scaling_stiffness_scales_it() {
+    let coarse = grid(&unit_box([0.3, 0.3, 0.6]), [1, 1, 2]);
+    let base_job = random_job([2, 2, 4], [0.3, 0.3, 0.6], 4, coarse, 6);
+    let base = run_ok(&base_job);
+    for length in [1e-3, 1e3] {
+        let mut job = base_job.clone();
+        let scale_points =
+            |pts: &mut Vec<[f64; 3]>| pts.iter_mut().for_each(|p| p.iter_mut().for_each(|x| *x *= length));
+        scale_points(&mut job.fine_mesh.vertices);
+        scale_points(&mut job.coarse_mesh.as_mut().unwrap().vertices);
+        let scaled = run_ok(&job);
+        for (a, b) in base.elements.iter().zip(&scaled.elements) {
+            let err = (tensor(&a.elasticity) - tensor(&b.elasticity)).norm() / tensor(&a.elasticity).norm();
+            assert!(err <= 1e-6, "length x{length}: C changed by {err:e}");
+        }
+    }
+    let mut job = base_job.clone();
+    job.fine_mesh.materials.iter_mut().for_each(|m| m.youngs_modulus *= 1e6);
+    let stiff = run_ok(&job);
+    for (a, b) in base.elements.iter().zip(&stiff.elements) {
+        let err = (tensor(&a.elasticity) * 1e6 - tensor(&b.elasticity)).norm() / (tensor(&a.elasticity).norm() * 1e6);
+        assert!(err <= 1e-6, "E x1e6: C off by {err:e}");
+    }
+}
+
+#[test]
+fn rotating_the_problem_rotates_c_by_the_bond_matrix() {
+    let coarse = grid(&unit_box([0.3, 0.3, 0.6]), [1, 1, 2]);
+    let base_job = random_job([2, 2, 4], [0.3, 0.3, 0.6], 5, coarse, 6);
+    let base = run_ok(&base_job);
+    let rot = Rotation3::from_euler_angles(0.7, -0.4, 2.2);
+    let mut job = base_job.clone();
+    let turn = |pts: &mut Vec<[f64; 3]>| {
+        pts.iter_mut().for_each(|p| {
+            let v = rot * Vector3::from(*p);
+            *p = [v.x, v.y, v.z];
+        })
+    };
+    turn(&mut job.fine_mesh.vertices);
+    turn(&mut job.coarse_mesh.as_mut().unwrap().vertices);
+    let rotated = run_ok(&job);
+    let m = bond_matrix(rot.matrix());
+    for (p, (a, b)) in base.elements.iter().zip(&rotated.elements).enumerate() {
+        let expected = m * tensor(&a.elasticity) * m.transpose();
+        let err = (expected - tensor(&b.elasticity)).norm() / expected.norm();
+        assert!(err <= 1e-6, "element {p}: rotated C off by {err:e}");
+    }
+}
+
+fn homogeneous_bar(method: MethodName, coarse_cells: [usize; 3]) -> (Job, Matrix6<f64>) {
+    let size = [0.1, 0.1, 0.4];
+    let fine = grid(&unit_box(size), [4, 4, 12]);
+    let mat = IsotropicMaterial {
+        youngs_modulus: 1e6,
+        poisson_ratio: 0.3,
+        density: 1000.0,
+    };
+    let fixed = (0..fine.num_vertices())
+        .filter(|&v| fine.vertices[v].z > 0.4 - 1e-9)
+        .collect();
+    let job = Job {
+        fine_mesh: FineMesh {
+            vertices: spec(&fine).vertices,
+            tets: fine.tets.clone(),
+            materials: vec![mat],
+            element_materials: None,
+        },
+        coarse_mesh: None,
+        coarse_grid: Some(homogenizer::job::CoarseGrid { cells: coarse_cells }),
+        fixed: Some(FixedSpec {
+            vertices: Some(fixed),
+            bbox: None,
+        }),
+        method: Method {
+            name: method,
+            modes: 8,
+            ..Method::default()
+        },
+    };
+    (job, mat.lame().tensor().0)
+}
+
+#[test]
+fn baselines_give_back_a_homogeneous_material_exactly() {
+    for method in [MethodName::Average, MethodName::Kharevych] {
+        let (job, iso) = homogeneous_bar(method, [1, 1, 3]);
+        let result = run_ok(&job);
+        for (p, e) in result.elements.iter().enumerate() {
+            let err = (tensor(&e.elasticity) - iso).norm() / iso.norm();
+            assert!(err <= 1e-8, "{method:?}: element {p} off by {err:e}");
+        }
+    }
+}
+
+/// A homogeneous bar on a coarser grid does not come back isotropic, and
+/// should not: the training modes bend the bar, the coarse linear tets lock
+/// in bending (spurious shear in the coarse strain), so the fit softens the
+/// shear entries, while the fine strain varies inside each coarse element
+/// (energy the coarse constant strain does not see), so the fit stiffens
+/// the normal entries the modes excite. What must hold: the fit matches the
+/// fine energies better than the isotropic tensor itself (it minimises that
+/// residual, the isotropic tensor being feasible), and the deviation stays
+/// within what we measured (median 0.68 / 0.47, max 1.17 / 2.31 of ‖C_iso‖
+/// for the 1x1x3 / 2x2x6 grids).
+#[test]
+fn homogeneous_material_on_a_coarser_grid_deviates_boundedly_and_fits_better_than_isotropic() {
+    for (cells, median_bound, max_bound) in [([1, 1, 3], 0.8, 1.5), ([2, 2, 6], 0.6, 3.0)] {
+        let (job, iso) = homogeneous_bar(MethodName::NonlinearModal, cells);
+        let result = run_ok(&job);
+        assert_sane(&result, "homogeneous");
+        let mut devs: Vec<f64> = result
+            .elements
+            .iter()
+            .map(|e| (tensor(&e.elasticity) - iso).norm() / iso.norm())
+            .collect();
+        devs.sort_by(f64::total_cmp);
+        let (median, max) = (devs[devs.len() / 2], devs[devs.len() - 1]);
+        eprintln!("coarse {cells:?}: deviation from the isotropic tensor median {median:.3}, max {max:.3}");
+        assert!(
+            median <= median_bound && max <= max_bound,
+            "{cells:?}: median {median}, max {max}"
+        );
+        for (p, e) in result.elements.iter().enumerate() {
+            let (fit, prior) = (e.fit.relative_residual.unwrap(), e.fit.prior_relative_residual.unwrap());
+            assert!(
+                fit <= prior * (1.0 + 1e-6),
+                "element {p}: fit residual {fit} above the isotropic {prior}"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_cache_skips_the_fine_stages_and_changes_nothing() {
+    let coarse = grid(&unit_box([0.3, 0.3, 0.6]), [1, 1, 2]);
+    let job = random_job([2, 2, 4], [0.3, 0.3, 0.6], 6, coarse, 5);
+    let dir = std::env::temp_dir().join(format!("homogenizer-cache-{}", std::process::id()));
+    let first = run(&job, Some(&dir), &|_, _| {}).unwrap();
+    let second = run(&job, Some(&dir), &|_, _| {}).unwrap();
+    assert!(!first.diagnostics.cache_hit && second.diagnostics.cache_hit);
+    assert_eq!(first.elements, second.elements);
+    // another coarse mesh reuses the same fine stages
+    let mut other = job.clone();
+    other.coarse_mesh = Some(spec(&grid(&unit_box([0.3, 0.3, 0.6]), [2, 1, 2])));
+    assert!(run(&other, Some(&dir), &|_, _| {}).unwrap().diagnostics.cache_hit);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn flipping_the_sign_of_a_mode_changes_nothing() {
+    let coarse = grid(&unit_box([0.3, 0.3, 0.6]), [1, 1, 2]);
+    let job = random_job([2, 2, 4], [0.3, 0.3, 0.6], 8, coarse.clone(), 5);
+    let fine = homogenizer::pipeline::fine_stage(&job, None, &|_, _| {}).unwrap();
+    let (basis, derivs) = (&fine.data.basis, &fine.data.derivatives);
+    let base =
+        homogenizer::fit::homogenize(&fine.model, &coarse, &job.method, Some((basis, derivs)), &|_, _| {}).unwrap();
+    for flip in [0, 3] {
+        let mut b = basis.clone();
+        b.modes[flip].iter_mut().for_each(|x| *x = -*x);
+        let mut d = derivs.clone();
+        for x in &mut d {
+            // Φ_jk is bilinear in (ψ_j, ψ_k): it flips when exactly one index is flipped
+            if (x.pair.0 == flip) != (x.pair.1 == flip) {
+                x.vector.iter_mut().for_each(|v| *v = -*v);
+            }
+        }
+        let flipped =
+            homogenizer::fit::homogenize(&fine.model, &coarse, &job.method, Some((&b, &d)), &|_, _| {}).unwrap();
+        for (p, (a, f)) in base.elements.iter().zip(&flipped.elements).enumerate() {
+            let err = (tensor(&a.elasticity) - tensor(&f.elasticity)).norm() / tensor(&a.elasticity).norm();
+            assert!(err <= 1e-9, "mode {flip} flipped: element {p} changed by {err:e}");
+        }
+    }
+}
