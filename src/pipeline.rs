@@ -19,6 +19,10 @@ use crate::modal::{self, FineSystem, ModalBasis, ModalDerivative, ModalError, Mo
 /// Receives (stage, fraction of the stage done).
 pub type ProgressFn<'a> = &'a (dyn Fn(&str, f64) + Sync);
 
+/// Polled between and inside the long stages; `true` stops the job with
+/// `PipelineError::Cancelled`.
+pub type CancelFn<'a> = &'a (dyn Fn() -> bool + Sync);
+
 /// Bump when the cached data or how it is computed changes.
 const CACHE_FORMAT: u32 = 1;
 
@@ -30,6 +34,8 @@ pub enum PipelineError {
     Modal(#[from] ModalError),
     #[error("homogenization: {0}")]
     Homogenize(#[from] HomogenizeError),
+    #[error("cancelled during {stage}")]
+    Cancelled { stage: &'static str },
 }
 
 /// Wall times of the fine-model stages, seconds.
@@ -84,6 +90,23 @@ pub fn fine_cache_key(job: &Job) -> String {
 /// FEM, modal analysis and (for `nonlinear-modal`) modal derivatives,
 /// read from / written to `cache` when given.
 pub fn fine_stage(job: &Job, cache: Option<&Path>, progress: ProgressFn) -> Result<FineStage, PipelineError> {
+    fine_stage_cancellable(job, cache, progress, &|| false)
+}
+
+/// `fine_stage`, checking `cancelled` between its stages.
+pub fn fine_stage_cancellable(
+    job: &Job,
+    cache: Option<&Path>,
+    progress: ProgressFn,
+    cancelled: CancelFn,
+) -> Result<FineStage, PipelineError> {
+    let check = |stage: &'static str| {
+        if cancelled() {
+            Err(PipelineError::Cancelled { stage })
+        } else {
+            Ok(())
+        }
+    };
     let t = Instant::now();
     progress("fem", 0.0);
     let model = job::fine_model(job)?;
@@ -103,6 +126,7 @@ pub fn fine_stage(job: &Job, cache: Option<&Path>, progress: ProgressFn) -> Resu
     progress("fem", 1.0);
     let fem = t.elapsed().as_secs_f64();
 
+    check("fem")?;
     let t = Instant::now();
     progress("modes", 0.0);
     let (basis, factor) = modal::modal_basis(
@@ -115,6 +139,7 @@ pub fn fine_stage(job: &Job, cache: Option<&Path>, progress: ProgressFn) -> Resu
     progress("modes", 1.0);
     let modes = t.elapsed().as_secs_f64();
 
+    check("modes")?;
     let t = Instant::now();
     let pairs = match job.method.name {
         MethodName::NonlinearModal => modal::derivative_pairs(&basis.eigenvalues, job.method.derivative_cutoff),
@@ -215,8 +240,18 @@ pub struct HomogenizationResult {
 
 /// Runs a validated job end to end.
 pub fn run(job: &Job, cache: Option<&Path>, progress: ProgressFn) -> Result<HomogenizationResult, PipelineError> {
+    run_cancellable(job, cache, progress, &|| false)
+}
+
+/// `run`, polling `cancelled` between and inside the long stages.
+pub fn run_cancellable(
+    job: &Job,
+    cache: Option<&Path>,
+    progress: ProgressFn,
+    cancelled: CancelFn,
+) -> Result<HomogenizationResult, PipelineError> {
     let t = Instant::now();
-    let fine = fine_stage(job, cache, progress)?;
+    let fine = fine_stage_cancellable(job, cache, progress, cancelled)?;
     let coarse = job::coarse_mesh(job, &fine.model.mesh.bounding_box());
     let data = &fine.data;
     let h = homogenize(
@@ -225,6 +260,7 @@ pub fn run(job: &Job, cache: Option<&Path>, progress: ProgressFn) -> Result<Homo
         &job.method,
         Some((&data.basis, &data.derivatives)),
         progress,
+        cancelled,
     )?;
     let (ft, ht) = (
         if fine.cache_hit {

@@ -298,8 +298,15 @@ fn flipping_the_sign_of_a_mode_changes_nothing() {
     let job = random_job([2, 2, 4], [0.3, 0.3, 0.6], 8, coarse.clone(), 5);
     let fine = homogenizer::pipeline::fine_stage(&job, None, &|_, _| {}).unwrap();
     let (basis, derivs) = (&fine.data.basis, &fine.data.derivatives);
-    let base =
-        homogenizer::fit::homogenize(&fine.model, &coarse, &job.method, Some((basis, derivs)), &|_, _| {}).unwrap();
+    let base = homogenizer::fit::homogenize(
+        &fine.model,
+        &coarse,
+        &job.method,
+        Some((basis, derivs)),
+        &|_, _| {},
+        &|| false,
+    )
+    .unwrap();
     for flip in [0, 3] {
         let mut b = basis.clone();
         b.modes[flip].iter_mut().for_each(|x| *x = -*x);
@@ -311,10 +318,24 @@ fn flipping_the_sign_of_a_mode_changes_nothing() {
             }
         }
         let flipped =
-            homogenizer::fit::homogenize(&fine.model, &coarse, &job.method, Some((&b, &d)), &|_, _| {}).unwrap();
+            homogenizer::fit::homogenize(&fine.model, &coarse, &job.method, Some((&b, &d)), &|_, _| {}, &|| false)
+                .unwrap();
         for (p, (a, f)) in base.elements.iter().zip(&flipped.elements).enumerate() {
             let err = (tensor(&a.elasticity) - tensor(&f.elasticity)).norm() / tensor(&a.elasticity).norm();
             assert!(err <= 1e-9, "mode {flip} flipped: element {p} changed by {err:e}");
         }
+    }
+}
+
+#[test]
+fn a_cancelled_job_stops_with_a_cancelled_error() {
+    let coarse = grid(&unit_box([0.3, 0.3, 0.6]), [1, 1, 2]);
+    let job = random_job([2, 2, 4], [0.3, 0.3, 0.6], 9, coarse, 4);
+    let calls = std::sync::atomic::AtomicUsize::new(0);
+    // cancel at the third poll: after the fine stages started
+    let cancelled = || calls.fetch_add(1, std::sync::atomic::Ordering::SeqCst) >= 2;
+    match homogenizer::pipeline::run_cancellable(&job, None, &|_, _| {}, &cancelled) {
+        Err(e) => assert!(e.to_string().contains("cancelled during"), "{e}"),
+        Ok(_) => panic!("a cancelled job must not produce a result"),
     }
 }

@@ -31,6 +31,8 @@ pub enum HomogenizeError {
     Modal(#[from] ModalError),
     #[error("{0} needs the modal basis, which was not computed")]
     MissingBasis(&'static str),
+    #[error("cancelled during {stage}")]
+    Cancelled { stage: &'static str },
 }
 
 /// One coarse element of a result.
@@ -64,7 +66,15 @@ pub fn homogenize(
     method: &Method,
     modal: Option<(&ModalBasis, &[ModalDerivative])>,
     progress: &(dyn Fn(&str, f64) + Sync),
+    cancelled: &(dyn Fn() -> bool + Sync),
 ) -> Result<Homogenized, HomogenizeError> {
+    let check = |stage: &'static str| {
+        if cancelled() {
+            Err(HomogenizeError::Cancelled { stage })
+        } else {
+            Ok(())
+        }
+    };
     let coarse_shape: Vec<ShapeGradients> = (0..coarse.num_tets())
         .map(|p| shape_gradients(&coarse.tet_points(p)).ok_or(HomogenizeError::DegenerateCoarse { element: p }))
         .collect::<Result<_, _>>()?;
@@ -75,6 +85,7 @@ pub fn homogenize(
     let t = Instant::now();
     let overlaps = overlap_volumes(&fine.mesh, coarse);
     timings.overlaps = t.elapsed().as_secs_f64();
+    check("overlaps")?;
     progress("transfer", 0.0);
     let t = Instant::now();
     let transfer = TransferMap::new(&fine.mesh, &coarse.vertices);
@@ -89,6 +100,7 @@ pub fn homogenize(
     let volumes: Vec<f64> = coarse_shape.iter().map(|s| s.volume).collect();
     let averages = element_averages(fine, &volumes, &overlaps);
     let t = Instant::now();
+    check("transfer")?;
     progress("fit", 0.0);
     let (tensors, reports, deformations) = match method.name {
         MethodName::Average => {
@@ -138,6 +150,7 @@ pub fn homogenize(
                 .zip(&averages)
                 .enumerate()
                 .map(|(p, (ne, avg))| {
+                    check("fit")?;
                     let out = if avg.is_void() {
                         Ok((avg.tensor, average_report(avg, "void")))
                     } else {
