@@ -16,6 +16,8 @@
 //! - [`transfer`]: point location, interpolation/extrapolation of fine
 //!   displacements to coarse nodes, exact fine/coarse overlap volumes.
 //! - [`fit`]: per-element constrained fits of C, the baselines, densities.
+//! - [`validate`]: coarse against fine: frequency errors (MAC-paired),
+//!   static and trajectory errors.
 //! - [`fd`]: finite-difference checks used by tests (library code so every
 //!   test shares one implementation).
 //!
@@ -40,3 +42,4 @@ pub mod modal;
 pub mod pipeline;
 pub mod scenes;
 pub mod transfer;
+pub mod validate;

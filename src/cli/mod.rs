@@ -6,6 +6,7 @@ mod check;
 mod modes;
 mod progress;
 mod run;
+mod validate;
 
 pub use progress::StageBar;
 
@@ -40,6 +41,8 @@ pub enum Command {
     Run(PipelineArgs),
     /// Compute the fine model's modes and modal derivatives and write them as JSON.
     Modes(PipelineArgs),
+    /// Accuracy of a result against its job's fine model (frequency errors).
+    Validate(validate::ValidateArgs),
     /// Print a built-in benchmark scene as a complete job.
     Example {
         #[arg(value_enum)]
@@ -77,6 +80,7 @@ pub fn main() -> i32 {
         Command::Check { job, json } => check::run(&job, json),
         Command::Run(args) => run::run(&args),
         Command::Modes(args) => modes::run(&args),
+        Command::Validate(args) => validate::run(&args),
         Command::Example { scene } => write_json(&scene.job(), None),
     };
     match outcome {

@@ -1,0 +1,144 @@
+//! `freq_err`: the coarse model's lowest eigenfrequencies against the fine
+//! model's, modes paired by the modal assurance criterion.
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use super::metrics::{frequency_error, mac_pairing};
+use crate::fem::{FemModel, sym_matvec};
+use crate::job::{self, Job};
+use crate::material::{ElasticityTensor, StvkLaw};
+use crate::mesh::TetMesh;
+use crate::modal::{FineSystem, ModalBasis, ModalOptions, modal_basis};
+use crate::pipeline::{HomogenizationResult, PipelineError};
+use crate::transfer::TransferMap;
+
+/// BENCHMARKS.md: the first 10 modes.
+pub const FREQUENCY_MODES: usize = 10;
+
+/// Coarse modes computed beyond the fine ones, so a fine mode can find its
+/// partner even when the coarse spectrum is ordered differently.
+const EXTRA_COARSE_MODES: usize = 5;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FrequencyPair {
+    pub fine_mode: usize,
+    pub coarse_mode: usize,
+    pub mac: f64,
+    pub fine_hz: f64,
+    pub coarse_hz: f64,
+    pub relative_error: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FrequencyReport {
+    pub pairs: Vec<FrequencyPair>,
+    pub mean: f64,
+    pub max: f64,
+}
+
+/// The coarse FE model of a result: its mesh, one anisotropic law and
+/// density per element.
+pub fn coarse_model(result: &HomogenizationResult) -> Result<FemModel, crate::fem::FemError> {
+    let mesh = TetMesh::new(
+        result.coarse_mesh.vertices.iter().map(|p| Vector3::from(*p)).collect(),
+        result.coarse_mesh.tets.clone(),
+    );
+    let laws = result
+        .elements
+        .iter()
+        .map(|e| StvkLaw::Anisotropic(ElasticityTensor::from_rows(&e.elasticity)))
+        .collect();
+    let densities = result.elements.iter().map(|e| e.density).collect();
+    FemModel::new(mesh, laws, densities)
+}
+
+/// The fine model's modes used as the reference (computed afresh: the
+/// validation needs `FREQUENCY_MODES` whatever the job's mode count).
+pub fn fine_reference(job: &Job, modes: usize) -> Result<(FemModel, ModalBasis), PipelineError> {
+    let model = job::fine_model(job)?;
+    let system = FineSystem::new(model, &job::fixed_vertices(job))?;
+    let (basis, _) = modal_basis(
+        &system,
+        &ModalOptions {
+            modes,
+            ..ModalOptions::default()
+        },
+    )?;
+    Ok((system.model, basis))
+}
+
+/// Frequency errors of `coarse` (fixed by the job's boundary) against the
+/// fine reference modes.
+pub fn frequency_report(
+    job: &Job,
+    fine: &FemModel,
+    fine_basis: &ModalBasis,
+    coarse: &FemModel,
+) -> Result<FrequencyReport, PipelineError> {
+    let fixed = job::fixed_vertices_of(job.fixed.as_ref(), &coarse.mesh, false);
+    let system = FineSystem::new(coarse.clone(), &fixed)?;
+    let n_fine = fine_basis.modes.len();
+    let available = system.dofs.num_free().saturating_sub(7);
+    let n_coarse = (n_fine + EXTRA_COARSE_MODES).min(available).max(n_fine);
+    let (coarse_basis, _) = modal_basis(
+        &system,
+        &ModalOptions {
+            modes: n_coarse,
+            ..ModalOptions::default()
+        },
+    )?;
+    let transfer = TransferMap::new(&fine.mesh, &coarse.mesh.vertices);
+    let n = system.dofs.num_free();
+    let m_coarse: Vec<Vec<f64>> = coarse_basis
+        .modes
+        .iter()
+        .map(|c| {
+            let mut mc = vec![0.0; n];
+            sym_matvec(&system.mass, &system.dofs.restrict(c), &mut mc);
+            mc
+        })
+        .collect();
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let mac: Vec<Vec<f64>> = fine_basis
+        .modes
+        .iter()
+        .map(|f| {
+            let phi = system.dofs.restrict(&transfer.apply(f));
+            let mut m_phi = vec![0.0; n];
+            sym_matvec(&system.mass, &phi, &mut m_phi);
+            let phi_norm = dot(&phi, &m_phi);
+            coarse_basis
+                .modes
+                .iter()
+                .zip(&m_coarse)
+                .map(|(c, mc)| {
+                    let c_norm = dot(&system.dofs.restrict(c), mc);
+                    let cross = dot(&phi, mc);
+                    if phi_norm > 0.0 && c_norm > 0.0 {
+                        cross * cross / (phi_norm * c_norm)
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let pairing = mac_pairing(&mac);
+    let (fine_hz, coarse_all) = (fine_basis.frequencies_hz(), coarse_basis.frequencies_hz());
+    let coarse_hz: Vec<f64> = pairing.iter().map(|&(j, _)| coarse_all[j]).collect();
+    let (mean, max) = frequency_error(&fine_hz, &coarse_hz);
+    let pairs = pairing
+        .iter()
+        .enumerate()
+        .map(|(i, &(j, m))| FrequencyPair {
+            fine_mode: i,
+            coarse_mode: j,
+            mac: m,
+            fine_hz: fine_hz[i],
+            coarse_hz: coarse_all[j],
+            relative_error: (coarse_all[j] - fine_hz[i]).abs() / fine_hz[i],
+        })
+        .collect();
+    Ok(FrequencyReport { pairs, mean, max })
+}
