@@ -47,6 +47,9 @@ pub enum Command {
     Example {
         #[arg(value_enum)]
         scene: Scene,
+        /// Fine grid NXxNYxNZ (default 8x8x34; the scaling scenes use 16x16x68 and 24x24x102).
+        #[arg(long, value_parser = parse_cells)]
+        fine_cells: Option<[usize; 3]>,
     },
 }
 
@@ -65,6 +68,23 @@ pub struct PipelineArgs {
     pub quiet: bool,
 }
 
+/// Parses "NXxNYxNZ" (each >= 1).
+pub fn parse_cells(text: &str) -> Result<[usize; 3], String> {
+    let parts: Vec<&str> = text.split(['x', 'X']).collect();
+    let bad = || format!("expected NXxNYxNZ with positive integers, got {text:?}");
+    if parts.len() != 3 {
+        return Err(bad());
+    }
+    let mut cells = [0; 3];
+    for (c, p) in cells.iter_mut().zip(parts) {
+        *c = p.trim().parse().map_err(|_| bad())?;
+        if *c == 0 {
+            return Err(bad());
+        }
+    }
+    Ok(cells)
+}
+
 /// Exit status of a failed command.
 pub enum Failure {
     /// Invalid input (exit 2).
@@ -81,7 +101,9 @@ pub fn main() -> i32 {
         Command::Run(args) => run::run(&args),
         Command::Modes(args) => modes::run(&args),
         Command::Validate(args) => validate::run(&args),
-        Command::Example { scene } => write_json(&scene.job(), None),
+        Command::Example { scene, fine_cells } => {
+            write_json(&scene.job_with_fine_cells(fine_cells.unwrap_or(crate::scenes::BAR_FINE_CELLS)), None)
+        }
     };
     match outcome {
         Ok(()) => 0,

@@ -18,6 +18,9 @@ struct Diagnostics {
     derivative_residuals: Vec<f64>,
     rigid_modes_skipped: usize,
     shift: f64,
+    /// Of the modes stage: the factorisation of K0 − σM and the Lanczos iteration.
+    factorization_s: f64,
+    iteration_s: f64,
     timings_s: FineTimings,
 }
 
@@ -59,6 +62,8 @@ pub fn run(args: &PipelineArgs) -> Result<(), Failure> {
             derivative_residuals: derivatives.iter().map(|d| d.residual).collect(),
             rigid_modes_skipped: basis.rigid.len(),
             shift: basis.shift,
+            factorization_s: basis.factorization_s,
+            iteration_s: basis.iteration_s,
             timings_s: stage.data.timings.clone(),
         },
     };
