@@ -2,7 +2,7 @@
 
 use nalgebra::Vector3;
 
-use crate::job::{CoarseGrid, FineMesh, FixedBox, FixedSpec, Job, Method};
+use crate::job::{CoarseGrid, FineMesh, FixedBox, FixedSpec, Hold, HoldRotation, Job, LoadCase, Method, Rayleigh};
 use crate::material::IsotropicMaterial;
 use crate::mesh::{BoundingBox, TetMesh, grid};
 
@@ -81,9 +81,70 @@ impl Scene {
                 }),
             }),
             method: Method::default(),
+            validation: Some(self.load_case()),
         }
     }
 }
+
+impl Scene {
+    /// The scene's load case (BENCHMARKS.md): bar-swing lifts the bottom face
+    /// by (0.10, 0, 0.03) m, bar-twist turns it 90° about the bar's axis and
+    /// moves it −0.034 m along z; both are released at t = 0 and run 1 s with
+    /// Δt = 1 ms and C = 0.001 K. bar-sag is static under sideways gravity.
+    pub fn load_case(self) -> LoadCase {
+        let eps = 1e-6;
+        let bottom = FixedBox {
+            min: [-eps, -eps, -eps],
+            max: [BAR_SIZE[0] + eps, BAR_SIZE[1] + eps, eps],
+        };
+        let (hold, gravity, duration_s) = match self {
+            Scene::BarSwing => (
+                Some(Hold {
+                    bbox: bottom,
+                    translation: [0.10, 0.0, 0.03],
+                    rotation: None,
+                }),
+                [0.0, 0.0, -9.81],
+                1.0,
+            ),
+            Scene::BarTwist => (
+                Some(Hold {
+                    bbox: bottom,
+                    translation: [0.0, 0.0, -0.034],
+                    rotation: Some(HoldRotation {
+                        point: [0.04, 0.04, 0.0],
+                        axis: [0.0, 0.0, 1.0],
+                        angle_deg: 90.0,
+                    }),
+                }),
+                [0.0, 0.0, -9.81],
+                1.0,
+            ),
+            Scene::BarSag => (None, [-9.81, 0.0, 0.0], 0.0),
+        };
+        LoadCase {
+            gravity,
+            hold,
+            duration_s,
+            time_step_s: 1e-3,
+            rayleigh: Rayleigh {
+                mass: 0.0,
+                stiffness: 0.001,
+            },
+            probes: PROBES.to_vec(),
+        }
+    }
+}
+
+/// Probe points of BENCHMARKS.md.
+pub const PROBES: [[f64; 3]; 6] = [
+    [0.04, 0.04, 0.0],
+    [0.04, 0.04, 0.085],
+    [0.04, 0.04, 0.17],
+    [0.04, 0.04, 0.255],
+    [0.0, 0.0, 0.0],
+    [0.08, 0.08, 0.0],
+];
 
 pub fn bar_box() -> BoundingBox {
     BoundingBox {

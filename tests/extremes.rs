@@ -51,6 +51,7 @@ fn job_from(mesh: &TetMesh, materials: Vec<IsotropicMaterial>, pick: Option<fn(&
             modes: 6,
             ..Method::default()
         },
+        validation: None,
     }
 }
 

@@ -43,6 +43,7 @@ fn random_job(cells: [usize; 3], size: [f64; 3], seed: u64, coarse: TetMesh, mod
             modes,
             ..Method::default()
         },
+        validation: None,
     }
 }
 
@@ -222,6 +223,7 @@ fn homogeneous_bar(method: MethodName, coarse_cells: [usize; 3]) -> (Job, Matrix
             modes: 8,
             ..Method::default()
         },
+        validation: None,
     };
     (job, mat.lame().tensor().0)
 }

@@ -404,3 +404,47 @@ fn examples_are_valid_and_round_trip() {
         assert!(warnings.is_empty());
     }
 }
+
+#[test]
+fn validation_section_problems_name_their_fields() {
+    let mut v = base();
+    v["validation"] = json!({"probes": [[0.1, 0.1, 0.1]], "time_step_s": 0.0, "duration_s": 1.0,
+        "rayleigh": {"stiffness": -1.0}, "hold": {"box": {"min": [7, 7, 7], "max": [8, 8, 8]}}});
+    let errors: Vec<String> = validate(&parse(&v)).errors.iter().map(|p| p.to_string()).collect();
+    for field in [
+        "validation.time_step_s:",
+        "validation.rayleigh.stiffness:",
+        "validation.hold.box:",
+    ] {
+        assert!(
+            errors.iter().any(|e| e.starts_with(field)),
+            "{field} missing in {errors:?}"
+        );
+    }
+    v["validation"] = json!({"probes": []});
+    let errors: Vec<String> = validate(&parse(&v)).errors.iter().map(|p| p.to_string()).collect();
+    assert!(errors.iter().any(|e| e.starts_with("validation.probes:")), "{errors:?}");
+    v["validation"] = json!({"probes": [[0, 0, 0]], "gravity": [0, 0, -9.81], "duratio_s": 1});
+    assert!(
+        parse_job(&v.to_string())
+            .unwrap_err()
+            .message
+            .contains("unknown field `duratio_s`")
+    );
+}
+
+#[test]
+fn scene_load_cases_follow_benchmarks_md() {
+    use nalgebra::Vector3;
+    let swing = Scene::BarSwing.job().validation.unwrap();
+    assert!(swing.is_dynamic() && swing.steps() == 1000 && swing.rayleigh.stiffness == 0.001);
+    let hold = swing.hold.as_ref().unwrap();
+    assert!((hold.displacement(&Vector3::new(0.03, 0.05, 0.0)) - Vector3::new(0.10, 0.0, 0.03)).norm() < 1e-15);
+    let twist = Scene::BarTwist.job().validation.unwrap();
+    let d = twist.hold.as_ref().unwrap().displacement(&Vector3::zeros());
+    // (0, 0) turned 90° about (0.04, 0.04) lands on (0.08, 0), then −0.034 m along z
+    assert!((d - Vector3::new(0.08, 0.0, -0.034)).norm() < 1e-15, "{d}");
+    let sag = Scene::BarSag.job().validation.unwrap();
+    assert!(!sag.is_dynamic() && sag.hold.is_none() && sag.gravity == [-9.81, 0.0, 0.0]);
+    assert_eq!(sag.probes.len(), 6);
+}

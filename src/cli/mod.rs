@@ -101,9 +101,10 @@ pub fn main() -> i32 {
         Command::Run(args) => run::run(&args),
         Command::Modes(args) => modes::run(&args),
         Command::Validate(args) => validate::run(&args),
-        Command::Example { scene, fine_cells } => {
-            write_json(&scene.job_with_fine_cells(fine_cells.unwrap_or(crate::scenes::BAR_FINE_CELLS)), None)
-        }
+        Command::Example { scene, fine_cells } => write_json(
+            &scene.job_with_fine_cells(fine_cells.unwrap_or(crate::scenes::BAR_FINE_CELLS)),
+            None,
+        ),
     };
     match outcome {
         Ok(()) => 0,

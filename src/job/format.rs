@@ -26,6 +26,9 @@ pub struct Job {
     pub fixed: Option<FixedSpec>,
     #[serde(default)]
     pub method: Method,
+    /// An optional load case for `homogenizer validate` (see `load_case`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub validation: Option<super::load_case::LoadCase>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

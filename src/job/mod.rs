@@ -6,6 +6,7 @@
 
 mod build;
 mod format;
+mod load_case;
 mod parse;
 mod summary;
 mod validate;
@@ -15,6 +16,7 @@ pub use format::{
     CoarseGrid, Constraint, DEFAULT_MODES, DEFAULT_STRAIN_LEVELS, FineMesh, FixedBox, FixedSpec, Job, MeshSpec, Method,
     MethodName, Weighting,
 };
+pub use load_case::{Hold, HoldRotation, LoadCase, Rayleigh};
 pub use parse::{ParseError, parse_job};
 pub use summary::{JobSummary, MaterialUse, summarize};
 pub use validate::{MAX_PROBLEMS, Problem, Report, validate};

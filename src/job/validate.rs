@@ -109,6 +109,9 @@ pub fn validate(job: &Job) -> Report {
     }
     check_fixed(&mut c, job, fine_ok);
     check_method(&mut c, job);
+    if let Some(case) = &job.validation {
+        check_load_case(&mut c, job, case);
+    }
     c.finish()
 }
 
@@ -334,6 +337,79 @@ fn check_method(c: &mut Collector, job: &Job) {
                 format!("method.strain_levels[{i}]"),
                 format!("must lie in (0, 1], got {s}"),
             );
+        }
+    }
+}
+
+fn check_load_case(c: &mut Collector, job: &Job, case: &super::LoadCase) {
+    if case.gravity.iter().any(|g| !g.is_finite()) {
+        c.error(
+            "validation.gravity",
+            format!("non-finite component in {:?}", case.gravity),
+        );
+    }
+    if !(case.duration_s.is_finite() && (0.0..=100.0).contains(&case.duration_s)) {
+        c.error(
+            "validation.duration_s",
+            format!("must lie in [0, 100] s, got {}", case.duration_s),
+        );
+    }
+    if !(case.time_step_s.is_finite() && case.time_step_s > 0.0) {
+        c.error(
+            "validation.time_step_s",
+            format!("must be > 0, got {}", case.time_step_s),
+        );
+    } else if case.duration_s > 0.0 && case.duration_s / case.time_step_s > 1e6 {
+        c.error(
+            "validation.time_step_s",
+            format!(
+                "{} s over {} s is more than 1e6 steps",
+                case.time_step_s, case.duration_s
+            ),
+        );
+    }
+    for (name, v) in [("mass", case.rayleigh.mass), ("stiffness", case.rayleigh.stiffness)] {
+        if !(v.is_finite() && v >= 0.0) {
+            c.error(
+                format!("validation.rayleigh.{name}"),
+                format!("must be finite and >= 0, got {v}"),
+            );
+        }
+    }
+    if case.probes.is_empty() {
+        c.error("validation.probes", "give at least one probe point");
+    }
+    for (i, p) in case.probes.iter().enumerate() {
+        if p.iter().any(|x| !x.is_finite()) {
+            c.error(
+                format!("validation.probes[{i}]"),
+                format!("non-finite coordinate {p:?}"),
+            );
+        }
+    }
+    if let Some(hold) = &case.hold {
+        let b = &hold.bbox;
+        if b.min
+            .iter()
+            .chain(&b.max)
+            .chain(&hold.translation)
+            .any(|x| !x.is_finite())
+        {
+            c.error("validation.hold", "non-finite bound or translation");
+        } else if !job.fine_mesh.vertices.iter().any(|p| b.contains(p)) {
+            c.error(
+                "validation.hold.box",
+                format!("contains no vertex of the fine mesh (min {:?}, max {:?})", b.min, b.max),
+            );
+        }
+        if let Some(r) = &hold.rotation {
+            let n = r.axis.iter().map(|a| a * a).sum::<f64>().sqrt();
+            if !(n.is_finite() && n > 0.0) || !r.angle_deg.is_finite() || r.point.iter().any(|x| !x.is_finite()) {
+                c.error(
+                    "validation.hold.rotation",
+                    format!("axis must be non-zero and finite, angle finite: {r:?}"),
+                );
+            }
         }
     }
 }
