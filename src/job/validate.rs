@@ -404,7 +404,7 @@ fn check_load_case(c: &mut Collector, job: &Job, case: &super::LoadCase) {
         }
         if let Some(r) = &hold.rotation {
             let n = r.axis.iter().map(|a| a * a).sum::<f64>().sqrt();
-            if !(n.is_finite() && n > 0.0) || !r.angle_deg.is_finite() || r.point.iter().any(|x| !x.is_finite()) {
+            if !(n.is_finite() && n > 0.0 && r.angle_deg.is_finite()) || r.point.iter().any(|x| !x.is_finite()) {
                 c.error(
                     "validation.hold.rotation",
                     format!("axis must be non-zero and finite, angle finite: {r:?}"),
