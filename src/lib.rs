@@ -19,6 +19,10 @@
 //! - [`fd`]: finite-difference checks used by tests (library code so every
 //!   test shares one implementation).
 //!
+//! Files:
+//! - [`formats`]: mesh import (Vega `.veg`/`.bou`, Gmsh `.msh`, TetGen) and
+//!   export (`.vtu` for ParaView), errors with file and line.
+//!
 //! Jobs and scenes:
 //! - [`job`]: the JSON job format (version 1), its validation, and the
 //!   conversion of a valid job into FE models.
@@ -33,6 +37,7 @@ pub mod cli;
 pub mod fd;
 pub mod fem;
 pub mod fit;
+pub mod formats;
 pub mod job;
 pub mod material;
 pub mod mesh;

@@ -283,6 +283,7 @@ pub fn run_cancellable(
         coarse_mesh: MeshSpec {
             vertices: coarse.vertices.iter().map(|v| [v.x, v.y, v.z]).collect(),
             tets: coarse.tets.clone(),
+            ..MeshSpec::default()
         },
         elements: h.elements,
         modes: ModesSummary::of(&data.basis),

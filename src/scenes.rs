@@ -68,6 +68,7 @@ impl Scene {
                 tets: mesh.tets,
                 materials: vec![STIFF, SOFT],
                 element_materials: Some(element_materials),
+                ..FineMesh::default()
             },
             coarse_mesh: None,
             coarse_grid: Some(CoarseGrid {

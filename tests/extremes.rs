@@ -37,6 +37,7 @@ fn job_from(mesh: &TetMesh, materials: Vec<IsotropicMaterial>, pick: Option<fn(&
             tets: mesh.tets.clone(),
             element_materials: pick.map(|f| (0..mesh.num_tets()).map(|t| f(mesh, t)).collect()),
             materials,
+            ..FineMesh::default()
         },
         coarse_mesh: None,
         coarse_grid: Some(CoarseGrid { cells: [1, 1, 2] }),
@@ -109,6 +110,7 @@ fn one_coarse_element_over_the_whole_mesh() {
             [-0.05, -0.05, 1.2],
         ],
         tets: vec![[0, 1, 2, 3]],
+        ..MeshSpec::default()
     });
     let result = run_job(&job);
     assert_eq!(result.elements.len(), 1);
@@ -129,6 +131,7 @@ fn coarse_mesh_larger_than_the_domain_with_void_elements() {
     job.coarse_mesh = Some(MeshSpec {
         vertices: coarse.vertices.iter().map(|v| [v.x, v.y, v.z]).collect(),
         tets: coarse.tets,
+        ..MeshSpec::default()
     });
     let result = run_job(&job);
     assert_finite_spd(&result, "large coarse mesh");

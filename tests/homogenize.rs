@@ -14,6 +14,7 @@ fn spec(mesh: &TetMesh) -> MeshSpec {
     MeshSpec {
         vertices: mesh.vertices.iter().map(|v| [v.x, v.y, v.z]).collect(),
         tets: mesh.tets.clone(),
+        ..MeshSpec::default()
     }
 }
 
@@ -32,6 +33,7 @@ fn random_job(cells: [usize; 3], size: [f64; 3], seed: u64, coarse: TetMesh, mod
             tets: mesh.tets,
             materials,
             element_materials: Some(element_materials),
+            ..FineMesh::default()
         },
         coarse_mesh: Some(spec(&coarse)),
         coarse_grid: None,
@@ -82,6 +84,7 @@ fn identity_coarse_mesh_gives_back_every_fine_tensor() {
         job.coarse_mesh = Some(MeshSpec {
             vertices: job.fine_mesh.vertices.clone(),
             tets: job.fine_mesh.tets.clone(),
+            ..MeshSpec::default()
         });
         job.method.constraint = constraint;
         if constraint == Constraint::Paper {
@@ -210,6 +213,7 @@ fn homogeneous_bar(method: MethodName, coarse_cells: [usize; 3]) -> (Job, Matrix
             tets: fine.tets.clone(),
             materials: vec![mat],
             element_materials: None,
+            ..FineMesh::default()
         },
         coarse_mesh: None,
         coarse_grid: Some(homogenizer::job::CoarseGrid { cells: coarse_cells }),

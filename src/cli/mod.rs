@@ -3,6 +3,8 @@
 //! 1 on numerical failure.
 
 mod check;
+mod export;
+mod job;
 mod modes;
 mod progress;
 mod run;
@@ -39,7 +41,11 @@ pub enum Command {
     /// Homogenize: the whole pipeline; writes the result JSON.
     Run(PipelineArgs),
     /// Compute the fine model's modes and modal derivatives and write them as JSON.
-    Modes(PipelineArgs),
+    Modes(ModesArgs),
+    /// Build a job from mesh files (.veg/.bou, .msh, TetGen) and print it as JSON.
+    Job(job::JobArgs),
+    /// Write a result's coarse mesh and tensors as VTK XML (.vtu) for ParaView.
+    Export(export::ExportArgs),
     /// Print a built-in benchmark scene as a complete job.
     Example {
         #[arg(value_enum)]
@@ -62,6 +68,16 @@ pub struct PipelineArgs {
     pub quiet: bool,
 }
 
+/// `modes`: the pipeline arguments plus an optional viewer file.
+#[derive(clap::Args, Debug)]
+pub struct ModesArgs {
+    #[command(flatten)]
+    pub pipeline: PipelineArgs,
+    /// Also write the fine mesh with every mode and modal derivative as point data (.vtu).
+    #[arg(long)]
+    pub vtk: Option<PathBuf>,
+}
+
 /// Exit status of a failed command.
 pub enum Failure {
     /// Invalid input (exit 2).
@@ -77,6 +93,8 @@ pub fn main() -> i32 {
         Command::Check { job, json } => check::run(&job, json),
         Command::Run(args) => run::run(&args),
         Command::Modes(args) => modes::run(&args),
+        Command::Job(args) => job::run(&args),
+        Command::Export(args) => export::run(&args),
         Command::Example { scene } => write_json(&scene.job(), None),
     };
     match outcome {

@@ -1,9 +1,11 @@
 //! `homogenizer modes JOB.json --out BASIS.json`: the fine model's modal
-//! basis (modes and modal derivatives) for inspection.
+//! basis (modes and modal derivatives) for inspection; `--vtk OUT.vtu` also
+//! writes them as point data on the fine mesh for ParaView.
 
 use serde::Serialize;
 
-use super::{Failure, PipelineArgs, StageBar, read_job, write_json};
+use super::{Failure, ModesArgs, StageBar, read_job, write_json};
+use crate::formats::vtu;
 use crate::pipeline::{FineTimings, fine_stage};
 
 #[derive(Serialize)]
@@ -30,7 +32,8 @@ struct Basis<'a> {
     diagnostics: Diagnostics,
 }
 
-pub fn run(args: &PipelineArgs) -> Result<(), Failure> {
+pub fn run(modes_args: &ModesArgs) -> Result<(), Failure> {
+    let args = &modes_args.pipeline;
     let (job_path, out, cache, quiet) = (
         args.job.as_path(),
         args.out.as_deref(),
@@ -63,6 +66,23 @@ pub fn run(args: &PipelineArgs) -> Result<(), Failure> {
         },
     };
     write_json(&doc, out)?;
+    if let Some(path) = &modes_args.vtk {
+        let mut fields: Vec<vtu::PointVectors> = basis
+            .modes
+            .iter()
+            .enumerate()
+            .map(|(i, m)| vtu::PointVectors {
+                name: format!("mode_{i}"),
+                values: m,
+            })
+            .collect();
+        fields.extend(derivatives.iter().map(|d| vtu::PointVectors {
+            name: format!("derivative_{}_{}", d.pair.0, d.pair.1),
+            values: &d.vector,
+        }));
+        let f = &job.fine_mesh;
+        super::export::write_text(path, &vtu::write(&f.vertices, &f.tets, &fields, &[]))?;
+    }
     if !quiet {
         let f = basis.frequencies_hz();
         eprintln!(

@@ -1,8 +1,11 @@
 //! Serde types of the job JSON, version 1. Every optional field has its
 //! default documented here and in README.md.
 
+use std::collections::BTreeMap;
+
 use serde::{Deserialize, Serialize};
 
+use crate::formats::MeshFormat;
 use crate::material::IsotropicMaterial;
 
 /// Default number of modes (`method.modes`).
@@ -28,24 +31,55 @@ pub struct Job {
     pub method: Method,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// The fine mesh: explicit (`vertices`, `tets`) or a file's text (`format`,
+/// `data`), which `load_job` imports into the explicit form before anything
+/// else sees the job (see `job::resolve_imports` for the material rules).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FineMesh {
-    /// Positions in metres.
+    /// Positions in metres. Absent when `format` is given.
+    #[serde(default)]
     pub vertices: Vec<[f64; 3]>,
-    /// 0-based vertex indices, positive orientation.
+    /// 0-based vertex indices, positive orientation. Absent when `format` is given.
+    #[serde(default)]
     pub tets: Vec<[usize; 4]>,
+    /// Required unless a `.veg` supplies them.
+    #[serde(default)]
     pub materials: Vec<IsotropicMaterial>,
     /// One index into `materials` per tet; may be omitted with one material.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub element_materials: Option<Vec<usize>>,
+    /// The file format of `data`: `veg`, `msh` or `tetgen`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub format: Option<MeshFormat>,
+    /// The mesh file's text (`tetgen`: the `.node` file).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub data: Option<String>,
+    /// Further files by name: what a `.veg` `*INCLUDE`s, or for `tetgen`
+    /// the `.ele` text under the name `ele`. Never paths on the server.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub files: Option<BTreeMap<String, String>>,
+    /// Group -> index into `materials`: a Gmsh physical group or TetGen
+    /// region attribute (as a string, e.g. `"2"`) or a Vega material name.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub group_materials: Option<BTreeMap<String, usize>>,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// A mesh without materials (the coarse mesh, a result's mesh): explicit,
+/// or a file's text imported at load time like the fine mesh's.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MeshSpec {
+    #[serde(default)]
     pub vertices: Vec<[f64; 3]>,
+    #[serde(default)]
     pub tets: Vec<[usize; 4]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub format: Option<MeshFormat>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub data: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub files: Option<BTreeMap<String, String>>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

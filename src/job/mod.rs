@@ -7,6 +7,7 @@
 mod build;
 mod format;
 mod parse;
+mod resolve;
 mod summary;
 mod validate;
 
@@ -16,6 +17,7 @@ pub use format::{
     MethodName, Weighting,
 };
 pub use parse::{ParseError, parse_job};
+pub use resolve::{TETGEN_ELE, apply_materials, import_mesh, resolve_imports};
 pub use summary::{JobSummary, MaterialUse, summarize};
 pub use validate::{MAX_PROBLEMS, Problem, Report, validate};
 
@@ -29,9 +31,11 @@ pub enum JobError {
     Invalid(Vec<Problem>),
 }
 
-/// Parses and validates; returns the job with its warnings.
+/// Parses, imports mesh files given as text (`format` + `data`) into the
+/// explicit form, and validates; returns the job with its warnings.
 pub fn load_job(text: &str) -> Result<(Job, Vec<Problem>), JobError> {
-    let job = parse_job(text)?;
+    let mut job = parse_job(text)?;
+    resolve_imports(&mut job).map_err(JobError::Invalid)?;
     let report = validate(&job);
     if report.errors.is_empty() {
         Ok((job, report.warnings))

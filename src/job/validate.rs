@@ -83,6 +83,16 @@ impl Collector {
 pub fn validate(job: &Job) -> Report {
     let mut c = Collector::default();
     let fine = &job.fine_mesh;
+    if fine.format.is_some() || job.coarse_mesh.as_ref().is_some_and(|m| m.format.is_some()) {
+        c.error(
+            if fine.format.is_some() {
+                "fine_mesh.format"
+            } else {
+                "coarse_mesh.format"
+            },
+            "mesh file not imported yet: job::load_job (or job::resolve_imports) converts it to vertices/tets",
+        );
+    }
     let fine_ok = check_mesh(&mut c, "fine_mesh", &fine.vertices, &fine.tets);
     check_materials(&mut c, job);
     match (&job.coarse_mesh, &job.coarse_grid) {
@@ -90,7 +100,7 @@ pub fn validate(job: &Job) -> Report {
         (None, None) => c.error("coarse_mesh", "missing: give coarse_mesh or coarse_grid"),
         _ => {}
     }
-    if let Some(MeshSpec { vertices, tets }) = &job.coarse_mesh {
+    if let Some(MeshSpec { vertices, tets, .. }) = &job.coarse_mesh {
         check_mesh(&mut c, "coarse_mesh", vertices, tets);
     }
     if let Some(grid) = &job.coarse_grid {
