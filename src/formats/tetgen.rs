@@ -2,9 +2,9 @@
 //! Numbering is 0- or 1-based, as the first point's number says (TetGen's
 //! own rule); the `.ele` must use the same base. The first element attribute
 //! (TetGen's region attribute, `-A`) is the tet's group; it must be an
-//! integer. 10-node tets keep their 4 corners. TetGen writes tets with
-//! negative orientation in our convention (its orient3d sign), so those are
-//! swapped into positive ones.
+//! integer. 10-node tets keep their 4 corners. TetGen's orientation
+//! convention (the sign of its orient3d) need not match ours, so every
+//! negatively oriented tet has its last two vertices swapped.
 
 use std::collections::HashMap;
 
