@@ -17,10 +17,10 @@ pub fn read(file: &str, text: &str, num_vertices: Option<usize>) -> Result<Vec<u
             if v == 0 {
                 return Err(l.error("vertex number 0: .bou numbers are 1-based"));
             }
-            if let Some(n) = num_vertices {
-                if v > n {
-                    return Err(l.error(format!("vertex {v} does not exist (the mesh has {n} vertices)")));
-                }
+            if let Some(n) = num_vertices
+                && v > n
+            {
+                return Err(l.error(format!("vertex {v} does not exist (the mesh has {n} vertices)")));
             }
             out.push(v - 1);
         }

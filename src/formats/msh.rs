@@ -247,14 +247,14 @@ pub fn read(file: &str, text: &str) -> Result<ImportedMesh, FormatError> {
                         }
                         let group = if ntags > 0 { e.num(&ef, 3, "physical tag")? } else { 0 };
                         let first = 3 + ntags;
-                        if let Some(nn) = nodes_of_type(ty) {
-                            if ef.len() != first + nn {
-                                return Err(e.error(format!(
-                                    "element type {ty} with {ntags} tags has {} fields, expected {}",
-                                    ef.len(),
-                                    first + nn
-                                )));
-                            }
+                        if let Some(nn) = nodes_of_type(ty)
+                            && ef.len() != first + nn
+                        {
+                            return Err(e.error(format!(
+                                "element type {ty} with {ntags} tags has {} fields, expected {}",
+                                ef.len(),
+                                first + nn
+                            )));
                         }
                         if ty == TET4 {
                             tet(&e, &ef, first, group)?;

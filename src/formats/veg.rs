@@ -144,10 +144,10 @@ fn parse(mut cur: Cursor) -> Result<ImportedMesh, FormatError> {
                 let count_line = cur.expect("the element count line `M 4 0`")?;
                 let f = count_line.fields();
                 let m: usize = count_line.num(&f, 0, "element count")?;
-                if let Some(per) = f.get(1) {
-                    if *per != "4" {
-                        return Err(count_line.error(format!("{per} vertices per element: a TET has 4")));
-                    }
+                if let Some(per) = f.get(1)
+                    && *per != "4"
+                {
+                    return Err(count_line.error(format!("{per} vertices per element: a TET has 4")));
                 }
                 while cur.peek().is_some_and(|l| !is_section(l)) {
                     let l = cur.next_line().expect("peeked");

@@ -42,10 +42,10 @@ pub fn resolve_imports(job: &mut Job) -> Result<(), Vec<Problem>> {
     if let Err(p) = resolve_fine(&mut job.fine_mesh) {
         problems.push(p);
     }
-    if let Some(coarse) = &mut job.coarse_mesh {
-        if let Err(p) = resolve_coarse(coarse) {
-            problems.push(p);
-        }
+    if let Some(coarse) = &mut job.coarse_mesh
+        && let Err(p) = resolve_coarse(coarse)
+    {
+        problems.push(p);
     }
     if problems.is_empty() { Ok(()) } else { Err(problems) }
 }
