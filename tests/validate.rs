@@ -14,6 +14,7 @@ fn identity_coarse_mesh_has_the_fine_frequencies() {
     job.coarse_mesh = Some(MeshSpec {
         vertices: job.fine_mesh.vertices.clone(),
         tets: job.fine_mesh.tets.clone(),
+        ..MeshSpec::default()
     });
     let result = run(&job, None, &|_, _| {}).unwrap();
     let (fine, basis) = fine_reference(&job, 6).unwrap();

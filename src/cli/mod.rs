@@ -3,6 +3,8 @@
 //! 1 on numerical failure.
 
 mod check;
+mod export;
+mod job;
 mod modes;
 mod progress;
 mod run;
@@ -40,9 +42,13 @@ pub enum Command {
     /// Homogenize: the whole pipeline; writes the result JSON.
     Run(PipelineArgs),
     /// Compute the fine model's modes and modal derivatives and write them as JSON.
-    Modes(PipelineArgs),
+    Modes(ModesArgs),
     /// Accuracy of a result against its job's fine model (frequency errors).
     Validate(validate::ValidateArgs),
+    /// Build a job from mesh files (.veg/.bou, .msh, TetGen) and print it as JSON.
+    Job(job::JobArgs),
+    /// Write a result's coarse mesh and tensors as VTK XML (.vtu) for ParaView.
+    Export(export::ExportArgs),
     /// Print a built-in benchmark scene as a complete job.
     Example {
         #[arg(value_enum)]
@@ -85,6 +91,16 @@ pub fn parse_cells(text: &str) -> Result<[usize; 3], String> {
     Ok(cells)
 }
 
+/// `modes`: the pipeline arguments plus an optional viewer file.
+#[derive(clap::Args, Debug)]
+pub struct ModesArgs {
+    #[command(flatten)]
+    pub pipeline: PipelineArgs,
+    /// Also write the fine mesh with every mode and modal derivative as point data (.vtu).
+    #[arg(long)]
+    pub vtk: Option<PathBuf>,
+}
+
 /// Exit status of a failed command.
 pub enum Failure {
     /// Invalid input (exit 2).
@@ -101,6 +117,8 @@ pub fn main() -> i32 {
         Command::Run(args) => run::run(&args),
         Command::Modes(args) => modes::run(&args),
         Command::Validate(args) => validate::run(&args),
+        Command::Job(args) => job::run(&args),
+        Command::Export(args) => export::run(&args),
         Command::Example { scene, fine_cells } => write_json(
             &scene.job_with_fine_cells(fine_cells.unwrap_or(crate::scenes::BAR_FINE_CELLS)),
             None,

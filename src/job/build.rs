@@ -52,3 +52,31 @@ pub fn coarse_mesh(job: &Job, fine_box: &BoundingBox) -> TetMesh {
         (None, None) => TetMesh::new(Vec::new(), Vec::new()),
     }
 }
+
+/// Fixed vertices of a coarse mesh: a box fixes the coarse vertices inside
+/// it; a fine vertex list (e.g. a Vega .bou) fixes, for every listed fine
+/// vertex, the nearest coarse vertex, so the coarse model is held where the
+/// fine one is. Sorted, unique.
+pub fn coarse_fixed_vertices(job: &Job, coarse: &TetMesh) -> Vec<usize> {
+    let Some(spec) = &job.fixed else { return Vec::new() };
+    if spec.bbox.is_some() || coarse.num_vertices() == 0 {
+        return fixed_vertices_of(Some(spec), coarse, false);
+    }
+    let fine = fine_mesh(job);
+    let mut out: Vec<usize> = fixed_vertices(job)
+        .iter()
+        .map(|&v| {
+            let p = fine.vertices[v];
+            (0..coarse.num_vertices())
+                .min_by(|&a, &b| {
+                    (coarse.vertices[a] - p)
+                        .norm()
+                        .total_cmp(&(coarse.vertices[b] - p).norm())
+                })
+                .expect("coarse mesh has vertices")
+        })
+        .collect();
+    out.sort_unstable();
+    out.dedup();
+    out
+}

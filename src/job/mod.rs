@@ -8,16 +8,18 @@ mod build;
 mod format;
 mod load_case;
 mod parse;
+mod resolve;
 mod summary;
 mod validate;
 
-pub use build::{coarse_mesh, fine_mesh, fine_model, fixed_vertices, fixed_vertices_of};
+pub use build::{coarse_fixed_vertices, coarse_mesh, fine_mesh, fine_model, fixed_vertices, fixed_vertices_of};
 pub use format::{
     CoarseGrid, Constraint, DEFAULT_MODES, DEFAULT_STRAIN_LEVELS, FineMesh, FixedBox, FixedSpec, Job, MeshSpec, Method,
     MethodName, Weighting,
 };
 pub use load_case::{Hold, HoldRotation, LoadCase, Rayleigh};
 pub use parse::{ParseError, parse_job};
+pub use resolve::{TETGEN_ELE, apply_materials, import_mesh, resolve_imports};
 pub use summary::{JobSummary, MaterialUse, summarize};
 pub use validate::{MAX_PROBLEMS, Problem, Report, validate};
 
@@ -31,9 +33,11 @@ pub enum JobError {
     Invalid(Vec<Problem>),
 }
 
-/// Parses and validates; returns the job with its warnings.
+/// Parses, imports mesh files given as text (`format` + `data`) into the
+/// explicit form, and validates; returns the job with its warnings.
 pub fn load_job(text: &str) -> Result<(Job, Vec<Problem>), JobError> {
-    let job = parse_job(text)?;
+    let mut job = parse_job(text)?;
+    resolve_imports(&mut job).map_err(JobError::Invalid)?;
     let report = validate(&job);
     if report.errors.is_empty() {
         Ok((job, report.warnings))

@@ -55,7 +55,7 @@ pub fn summarize(job: &Job, warnings: Vec<Problem>) -> JobSummary {
     let bbox = mesh.bounding_box();
     let fixed = build::fixed_vertices(job);
     let coarse = build::coarse_mesh(job, &bbox);
-    let fixed_coarse = build::fixed_vertices_of(job.fixed.as_ref(), &coarse, false);
+    let fixed_coarse = build::coarse_fixed_vertices(job, &coarse);
     JobSummary {
         fine_vertices: mesh.num_vertices(),
         fine_tets: mesh.num_tets(),

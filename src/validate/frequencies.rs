@@ -76,7 +76,7 @@ pub fn frequency_report(
     fine_basis: &ModalBasis,
     coarse: &FemModel,
 ) -> Result<FrequencyReport, PipelineError> {
-    let fixed = job::fixed_vertices_of(job.fixed.as_ref(), &coarse.mesh, false);
+    let fixed = job::coarse_fixed_vertices(job, &coarse.mesh);
     let system = FineSystem::new(coarse.clone(), &fixed)?;
     let n_fine = fine_basis.modes.len();
     let available = system.dofs.num_free().saturating_sub(7);
