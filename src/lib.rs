@@ -16,6 +16,8 @@
 //! - [`transfer`]: point location, interpolation/extrapolation of fine
 //!   displacements to coarse nodes, exact fine/coarse overlap volumes.
 //! - [`fit`]: per-element constrained fits of C, the baselines, densities.
+//! - [`simulate`]: static equilibrium (load stepping, held vertices) and
+//!   backward-Euler dynamics of fine and coarse models, for validation.
 //! - [`fd`]: finite-difference checks used by tests (library code so every
 //!   test shares one implementation).
 //!
@@ -39,4 +41,5 @@ pub mod mesh;
 pub mod modal;
 pub mod pipeline;
 pub mod scenes;
+pub mod simulate;
 pub mod transfer;

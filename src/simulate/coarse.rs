@@ -1,0 +1,35 @@
+//! The coarse FE model of a homogenization result: the result's coarse
+//! mesh with one anisotropic StVK law (its 6x6 tensor) and density per element.
+
+use nalgebra::Vector3;
+
+use crate::fem::{FemError, FemModel};
+use crate::job::{self, Job};
+use crate::material::{ElasticityTensor, StvkLaw};
+use crate::mesh::TetMesh;
+use crate::pipeline::HomogenizationResult;
+
+pub fn coarse_model(result: &HomogenizationResult) -> Result<FemModel, FemError> {
+    let spec = &result.coarse_mesh;
+    let mesh = TetMesh::new(spec.vertices.iter().map(|p| Vector3::from(*p)).collect(), spec.tets.clone());
+    if result.elements.len() != mesh.num_tets() {
+        return Err(FemError::WrongLength {
+            field: "elements",
+            got: result.elements.len(),
+            expected: mesh.num_tets(),
+        });
+    }
+    let laws = result
+        .elements
+        .iter()
+        .map(|e| StvkLaw::Anisotropic(ElasticityTensor::from_rows(&e.elasticity)))
+        .collect();
+    let densities = result.elements.iter().map(|e| e.density).collect();
+    FemModel::new(mesh, laws, densities)
+}
+
+/// The job's fixed region on the coarse mesh (a box applies to every mesh;
+/// a fine vertex list fixes nothing on the coarse mesh).
+pub fn coarse_fixed_vertices(job: &Job, coarse: &TetMesh) -> Vec<usize> {
+    job::fixed_vertices_of(job.fixed.as_ref(), coarse, false)
+}

@@ -1,0 +1,215 @@
+//! Newton's method on an energy over the free DOFs of a `Level`, shared by
+//! statics (Π = W − fᵀu) and backward Euler (the incremental potential).
+//!
+//! Each iteration factors the Hessian with the level's symbolic analysis. If
+//! the Cholesky fails (the tangent is indefinite), the Hessian is rebuilt
+//! with every element stiffness projected onto the PSD cone, and the solve
+//! keeps projecting until it ends; if even that fails, a growing multiple of
+//! the mean diagonal is added. The step is then a descent direction and a
+//! backtracking line search (Armijo on the energy; once energy differences
+//! are at roundoff, a decrease of the residual norm) makes every accepted
+//! step decrease the energy.
+
+use super::system::{Level, dot, norm};
+use crate::fem::{CholeskyError, SparseCholesky, SymmetricSparse};
+
+/// When a Newton solve has converged, and how hard it may try.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NewtonOptions {
+    /// Converged when ‖r‖ ≤ rtol · scale + atol: r is the residual (force
+    /// imbalance, N) on the free DOFs and scale the sum of the norms of its
+    /// terms (statics: ‖f_int‖ over all DOFs, reactions included, + ‖f_ext‖;
+    /// dynamics: those + ‖M(u − ũ)/Δt²‖ + ‖C(u − uₙ)/Δt‖).
+    pub rtol: f64,
+    /// Absolute floor of the tolerance (N).
+    pub atol: f64,
+    /// Newton iterations (factorisations + solves) allowed per solve.
+    pub max_iterations: usize,
+    /// Halvings of the step length allowed per iteration.
+    pub max_line_search: usize,
+}
+
+impl Default for NewtonOptions {
+    fn default() -> Self {
+        Self {
+            rtol: 1e-8,
+            atol: 0.0,
+            max_iterations: 30,
+            max_line_search: 20,
+        }
+    }
+}
+
+/// An energy, its gradient on the free DOFs and the magnitude of its terms.
+pub(crate) struct Eval {
+    pub value: f64,
+    /// Sum of the magnitudes of the energy's terms (for roundoff tests).
+    pub value_scale: f64,
+    pub gradient: Vec<f64>,
+    /// The tolerance scale of `NewtonOptions::rtol`.
+    pub scale: f64,
+}
+
+pub(crate) trait Objective {
+    /// At the full DOF vector `u`.
+    fn evaluate(&self, u: &[f64]) -> Eval;
+    /// The Hessian at `u` on the level's pattern, element stiffnesses
+    /// projected onto the PSD cone when `project`.
+    fn hessian(&self, u: &[f64], project: bool, out: &mut SymmetricSparse);
+}
+
+/// Counters of one solve.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub(crate) struct Outcome {
+    pub iterations: usize,
+    /// Iterations whose Hessian needed the PSD projection.
+    pub projected: usize,
+    /// Iterations whose Hessian needed a diagonal shift on top.
+    pub regularized: usize,
+    pub factorizations: usize,
+    /// Last residual norm.
+    pub residual: f64,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) enum Failure {
+    NotConverged,
+    NonFinite,
+    Factorization(String),
+}
+
+/// A factorisation already computed for the first iteration.
+pub(crate) struct Prefactored {
+    pub factor: SparseCholesky,
+    pub projected: bool,
+    pub regularized: bool,
+}
+
+/// Factors the Hessian that `assemble(project, out)` builds: unprojected
+/// first unless `project`, then projected, then shifted.
+pub(crate) fn factor_with_fallback(
+    level: &Level,
+    work: &mut SymmetricSparse,
+    mut assemble: impl FnMut(bool, &mut SymmetricSparse),
+    project: bool,
+    out: &mut Outcome,
+) -> Result<Prefactored, Failure> {
+    let mut projected = project;
+    assemble(projected, work);
+    out.factorizations += 1;
+    let mut result = SparseCholesky::factor(&level.symbolic, work);
+    if matches!(result, Err(CholeskyError::NotPositiveDefinite { .. })) && !projected {
+        projected = true;
+        assemble(true, work);
+        out.factorizations += 1;
+        result = SparseCholesky::factor(&level.symbolic, work);
+    }
+    let mut regularized = false;
+    if matches!(result, Err(CholeskyError::NotPositiveDefinite { .. })) {
+        let diag = diagonal_slots(work);
+        let mean = diag.iter().map(|&s| work.val()[s].abs()).sum::<f64>() / diag.len().max(1) as f64;
+        let mut shift = 1e-8 * mean;
+        let base: Vec<f64> = diag.iter().map(|&s| work.val()[s]).collect();
+        for _ in 0..5 {
+            for (&s, &b) in diag.iter().zip(&base) {
+                work.val_mut()[s] = b + shift;
+            }
+            out.factorizations += 1;
+            result = SparseCholesky::factor(&level.symbolic, work);
+            regularized = true;
+            if result.is_ok() {
+                break;
+            }
+            shift *= 100.0;
+        }
+    }
+    match result {
+        Ok(factor) => Ok(Prefactored {
+            factor,
+            projected,
+            regularized,
+        }),
+        Err(e) => Err(Failure::Factorization(e.to_string())),
+    }
+}
+
+fn diagonal_slots(a: &SymmetricSparse) -> Vec<usize> {
+    let col_ptr = a.symbolic().col_ptr();
+    (0..a.ncols())
+        .map(|j| {
+            let rows = a.symbolic().row_idx_of_col_raw(j);
+            col_ptr[j] + rows.iter().position(|&r| r == j).expect("diagonal in pattern")
+        })
+        .collect()
+}
+
+/// Minimises `obj` over the free DOFs of `level`, starting from (and
+/// updating) the full vector `u`; constrained entries of `u` stay as given.
+pub(crate) fn minimise(
+    obj: &impl Objective,
+    level: &Level,
+    u: &mut [f64],
+    opts: &NewtonOptions,
+    work: &mut SymmetricSparse,
+    mut first: Option<Prefactored>,
+) -> (Outcome, Result<(), Failure>) {
+    let mut out = Outcome::default();
+    let mut sticky = false;
+    let mut ev = obj.evaluate(u);
+    let mut trial = u.to_vec();
+    loop {
+        let r = norm(&ev.gradient);
+        out.residual = r;
+        if !r.is_finite() || !ev.value.is_finite() {
+            return (out, Err(Failure::NonFinite));
+        }
+        if r <= opts.rtol * ev.scale + opts.atol {
+            return (out, Ok(()));
+        }
+        if out.iterations >= opts.max_iterations {
+            return (out, Err(Failure::NotConverged));
+        }
+        let pre = match first.take() {
+            Some(p) => p,
+            None => match factor_with_fallback(level, work, |p, m| obj.hessian(u, p, m), sticky, &mut out) {
+                Ok(p) => p,
+                Err(f) => return (out, Err(f)),
+            },
+        };
+        out.iterations += 1;
+        sticky |= pre.projected;
+        out.projected += pre.projected as usize;
+        out.regularized += pre.regularized as usize;
+        let mut d = ev.gradient.clone();
+        pre.factor.solve_in_place(&mut d);
+        d.iter_mut().for_each(|x| *x = -*x);
+        if d.iter().any(|x| !x.is_finite()) {
+            return (out, Err(Failure::NonFinite));
+        }
+        let slope = dot(&ev.gradient, &d);
+        let mut alpha = 1.0;
+        let mut accepted = None;
+        for _ in 0..=opts.max_line_search {
+            trial.copy_from_slice(u);
+            for (k, dk) in d.iter().enumerate() {
+                trial[level.dofs.full_index(k)] += alpha * dk;
+            }
+            let next = obj.evaluate(&trial);
+            let finite = next.value.is_finite() && next.gradient.iter().all(|x| x.is_finite());
+            let armijo = next.value <= ev.value + 1e-4 * alpha * slope;
+            let roundoff = next.value - ev.value <= 1e-12 * ev.value_scale.max(next.value_scale);
+            if finite && (armijo || (roundoff && norm(&next.gradient) < r)) {
+                accepted = Some(next);
+                break;
+            }
+            alpha *= 0.5;
+        }
+        match accepted {
+            Some(next) => {
+                u.copy_from_slice(&trial);
+                ev = next;
+            }
+            None => return (out, Err(Failure::NotConverged)),
+        }
+    }
+}
