@@ -18,13 +18,17 @@ const WARMUP: usize = 20;
 const MEASURED: usize = 41;
 
 fn bottom(mesh: &homogenizer::mesh::TetMesh) -> Vec<usize> {
-    (0..mesh.num_vertices()).filter(|&v| mesh.vertices[v].z <= 1e-6).collect()
+    (0..mesh.num_vertices())
+        .filter(|&v| mesh.vertices[v].z <= 1e-6)
+        .collect()
 }
 
 fn bench(name: &str, sim: &Simulator) {
     let t = Instant::now();
     let held = Held::uniform(bottom(&sim.model().mesh), [0.10, 0.0, 0.03]);
-    let (u0, st) = sim.static_solve(&held, &StaticOptions::default()).expect("static solve");
+    let (u0, st) = sim
+        .static_solve(&held, &StaticOptions::default())
+        .expect("static solve");
     println!(
         "{name}: {} tets, {} free DOFs; static solve {:.2} s ({} load steps, {} Newton iterations, {} projected)",
         sim.model().mesh.num_tets(),
@@ -45,7 +49,7 @@ fn bench(name: &str, sim: &Simulator) {
         sim.step(&mut state, WARMUP + k, &mut ws, &mut stats).expect("step");
     }
     println!(
-        "{name}: one step median {:.2} ms, mean {:.2} ms (steps {}..{}); Newton iterations per step {:.2} (max {}), factorisations {}, projected steps {}",
+        "{name}: one step median {:.2} ms, mean {:.2} ms (steps {}..{}); Newton iterations per step {:.2} (max {}), factorisations {}, projected steps {}, substeps {}",
         stats.median_step_s * 1e3,
         stats.mean_step_s * 1e3,
         WARMUP + 1,
@@ -53,7 +57,8 @@ fn bench(name: &str, sim: &Simulator) {
         stats.newton_iterations as f64 / stats.steps as f64,
         stats.max_newton_iterations,
         stats.factorizations,
-        stats.projected_steps
+        stats.projected_steps,
+        stats.substeps
     );
 }
 
@@ -66,7 +71,11 @@ fn main() {
         let cache = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("homogenizer-cache");
         let t = Instant::now();
         let result = homogenizer::pipeline::run(&job, Some(&cache), &|_, _| {}).expect("pipeline");
-        println!("pipeline::run (all threads, cache {}) {:.1} s", cache.display(), t.elapsed().as_secs_f64());
+        println!(
+            "pipeline::run (all threads, cache {}) {:.1} s",
+            cache.display(),
+            t.elapsed().as_secs_f64()
+        );
         let model = coarse_model(&result).expect("coarse model");
         let fixed = coarse_fixed_vertices(&job, &model.mesh);
         (model, fixed)

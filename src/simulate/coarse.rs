@@ -11,7 +11,10 @@ use crate::pipeline::HomogenizationResult;
 
 pub fn coarse_model(result: &HomogenizationResult) -> Result<FemModel, FemError> {
     let spec = &result.coarse_mesh;
-    let mesh = TetMesh::new(spec.vertices.iter().map(|p| Vector3::from(*p)).collect(), spec.tets.clone());
+    let mesh = TetMesh::new(
+        spec.vertices.iter().map(|p| Vector3::from(*p)).collect(),
+        spec.tets.clone(),
+    );
     if result.elements.len() != mesh.num_tets() {
         return Err(FemError::WrongLength {
             field: "elements",

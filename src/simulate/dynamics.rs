@@ -5,14 +5,20 @@
 //! M/Δt² + C/Δt + K(u').
 //!
 //! Rayleigh damping C = a M + b Kₙ with Kₙ the tangent stiffness at the
-//! state uₙ at the start of the step, held fixed during the step. Then Φ is
-//! a true potential (exact Newton, an energy for the line search) and the
-//! damping force b Kₙ v' dissipates b v'ᵀKₙv' ≥ 0 for PSD Kₙ. Vega FEM uses K
-//! at the current Newton iterate instead; the two differ by O(Δt) within a
-//! step. The Newton iteration starts from u' = uₙ, so its first Hessian
-//! is built from Kₙ at no extra assembly; when that Hessian is not positive
-//! definite, Kₙ is replaced by its per-element PSD projection (for the
-//! damping as well).
+//! state uₙ at the start of the step (assembled once per step, held fixed
+//! during the step). Then Φ is a true potential (an energy for the line
+//! search, a symmetric Hessian) and the damping force b Kₙ v' dissipates
+//! b v'ᵀKₙv' ≥ 0 where Kₙ is PSD; Kₙ is not projected, so where StVK's
+//! tangent is indefinite (compression) that term can locally add energy.
+//! Vega FEM uses K at the current Newton iterate instead; the two differ by
+//! O(Δt) within a step. The Newton iteration starts at ũ.
+//!
+//! Factorisations are reused across iterations and steps (a lagged-Jacobian
+//! Newton method) while they contract the residual by
+//! `NewtonOptions::contraction` per iteration; a change of Δt (step
+//! halving) always refactors. The Hessian of a factorisation is
+//! M/Δt² + C/Δt + K(u') at the iterate where it was made, with K projected
+//! per element onto the PSD cone when that Hessian fails Cholesky.
 //!
 //! A step that fails is split into two half steps, recursively up to
 //! `SimSettings::max_step_halvings`; the observer sees full steps only.
@@ -20,9 +26,9 @@
 use std::time::Instant;
 
 use super::SimError;
-use super::newton::{Eval, Failure, Objective, Outcome, factor_with_fallback, minimise};
+use super::newton::{Eval, Failure, Objective, Outcome, minimise};
 use super::system::{Simulator, dot, norm};
-use crate::fem::{SymmetricSparse, sym_matvec};
+use crate::fem::{SparseCholesky, SymmetricSparse, sym_matvec};
 
 /// A state of the dynamics: full DOF vectors (fixed DOFs keep their
 /// displacement and have zero velocity).
@@ -43,12 +49,12 @@ pub struct DynamicsStats {
     pub newton_iterations: usize,
     /// Most Newton iterations of one (sub)step.
     pub max_newton_iterations: usize,
-    /// Newton iterations whose Hessian needed the PSD projection.
-    pub projected_iterations: usize,
-    /// Full steps with at least one projected iteration.
+    /// Factorisations whose Hessian needed the PSD projection.
+    pub projected_factorizations: usize,
+    /// Full steps with at least one projected factorisation.
     pub projected_steps: usize,
-    /// Newton iterations that needed a diagonal shift on top.
-    pub regularized_iterations: usize,
+    /// Factorisations that needed a diagonal shift on top.
+    pub regularized_factorizations: usize,
     pub factorizations: usize,
     /// Mean and median wall time of one full step (s).
     pub mean_step_s: f64,
@@ -60,8 +66,8 @@ impl DynamicsStats {
     fn add(&mut self, o: &Outcome) {
         self.newton_iterations += o.iterations;
         self.max_newton_iterations = self.max_newton_iterations.max(o.iterations);
-        self.projected_iterations += o.projected;
-        self.regularized_iterations += o.regularized;
+        self.projected_factorizations += o.projected;
+        self.regularized_factorizations += o.regularized;
         self.factorizations += o.factorizations;
     }
 
@@ -80,6 +86,8 @@ impl DynamicsStats {
 pub struct Workspace {
     k_n: SymmetricSparse,
     work: SymmetricSparse,
+    /// The kept factorisation and the Δt of its Hessian.
+    factor: Option<(SparseCholesky, f64)>,
 }
 
 struct StepObjective<'a> {
@@ -90,6 +98,9 @@ struct StepObjective<'a> {
     predicted: Vec<f64>,
     start: Vec<f64>,
     load: Vec<f64>,
+    /// ‖M vₙ‖/Δt: a term of the residual before it cancels against
+    /// M(u' − uₙ)/Δt², part of the tolerance scale (roundoff floor).
+    momentum: f64,
 }
 
 impl Objective for StepObjective<'_> {
@@ -126,7 +137,7 @@ impl Objective for StepObjective<'_> {
             value: inertia + damping + w - work,
             value_scale: inertia.abs() + damping.abs() + w.abs() + work.abs(),
             gradient,
-            scale: norm(&mx) / (dt * dt) + norm(&cy) / dt + norm(&f) + norm(&self.load),
+            scale: norm(&mx) / (dt * dt) + norm(&cy) / dt + norm(&f) + norm(&self.load) + self.momentum,
         }
     }
 
@@ -144,6 +155,7 @@ impl Simulator {
         Workspace {
             k_n: self.level.pattern.zeros(),
             work: self.level.pattern.zeros(),
+            factor: None,
         }
     }
 
@@ -179,10 +191,10 @@ impl Simulator {
         stats: &mut DynamicsStats,
     ) -> Result<(), SimError> {
         let t0 = Instant::now();
-        let projected_before = stats.projected_iterations;
+        let projected_before = stats.projected_factorizations;
         self.advance(state, self.settings.dt, step, 0, ws, stats)?;
         stats.steps += 1;
-        stats.projected_steps += (stats.projected_iterations > projected_before) as usize;
+        stats.projected_steps += (stats.projected_factorizations > projected_before) as usize;
         stats.step_times_s.push(t0.elapsed().as_secs_f64());
         stats.finish();
         Ok(())
@@ -225,40 +237,40 @@ impl Simulator {
     /// One backward Euler step of size `dt`; `state` changes only on success.
     fn try_step(&self, state: &mut State, dt: f64, ws: &mut Workspace) -> (Outcome, Result<(), Failure>) {
         let dofs = &self.level.dofs;
-        let (cm, ck) = self.hessian_coefficients(dt);
-        let mut outcome = Outcome::default();
-        let Workspace { k_n, work } = ws;
-        self.stiffness_into(&self.level, &state.u, false, k_n);
-        // the first Hessian, at u' = uₙ: (1 + b/Δt) Kₙ + (1/Δt² + a/Δt) M
-        let assemble = |project: bool, out: &mut SymmetricSparse| {
-            if project {
-                self.stiffness_into(&self.level, &state.u, true, k_n);
-            }
-            for ((h, m), k) in out.val_mut().iter_mut().zip(self.mass.val()).zip(k_n.val()) {
-                *h = cm * m + (1.0 + ck) * k;
-            }
-        };
-        let first = match factor_with_fallback(&self.level, work, assemble, false, &mut outcome) {
-            Ok(p) => p,
-            Err(f) => return (outcome, Err(f)),
-        };
+        let Workspace { k_n, work, factor } = ws;
+        if self.settings.damping_stiffness != 0.0 {
+            self.stiffness_into(&self.level, &state.u, false, k_n);
+        }
+        let mut kept = factor.take().filter(|(_, fdt)| *fdt == dt).map(|(f, _)| f);
         let start = dofs.restrict(&state.u);
         let vf = dofs.restrict(&state.v);
+        let predicted: Vec<f64> = start.iter().zip(&vf).map(|(u, v)| u + dt * v).collect();
+        let mut mv = vec![0.0; vf.len()];
+        sym_matvec(&self.mass, &vf, &mut mv);
         let objective = StepObjective {
             sim: self,
             k_n,
             dt,
-            predicted: start.iter().zip(&vf).map(|(u, v)| u + dt * v).collect(),
+            predicted,
             load: dofs.restrict(&self.load),
             start,
+            momentum: norm(&mv) / dt,
         };
         let mut u = state.u.clone();
-        let (inner, result) = minimise(&objective, &self.level, &mut u, &self.settings.newton, work, Some(first));
-        outcome.iterations = inner.iterations;
-        outcome.projected = inner.projected;
-        outcome.regularized = inner.regularized;
-        outcome.factorizations += inner.factorizations;
-        outcome.residual = inner.residual;
+        for (k, p) in objective.predicted.iter().enumerate() {
+            u[dofs.full_index(k)] = *p;
+        }
+        let reuse = self.settings.reuse_factorization;
+        let (outcome, result) = minimise(
+            &objective,
+            &self.level,
+            &mut u,
+            &self.settings.newton,
+            work,
+            &mut kept,
+            reuse,
+        );
+        *factor = kept.map(|f| (f, dt));
         if result.is_ok() {
             let mut v = vec![0.0; u.len()];
             for k in 0..dofs.num_free() {

@@ -19,7 +19,7 @@ pub struct NewtonOptions {
     /// Converged when ‖r‖ ≤ rtol · scale + atol: r is the residual (force
     /// imbalance, N) on the free DOFs and scale the sum of the norms of its
     /// terms (statics: ‖f_int‖ over all DOFs, reactions included, + ‖f_ext‖;
-    /// dynamics: those + ‖M(u − ũ)/Δt²‖ + ‖C(u − uₙ)/Δt‖).
+    /// dynamics: those + ‖M(u − ũ)/Δt²‖ + ‖C(u − uₙ)/Δt‖ + ‖M vₙ‖/Δt).
     pub rtol: f64,
     /// Absolute floor of the tolerance (N).
     pub atol: f64,
@@ -27,6 +27,10 @@ pub struct NewtonOptions {
     pub max_iterations: usize,
     /// Halvings of the step length allowed per iteration.
     pub max_line_search: usize,
+    /// With factorisation reuse: an iteration that reduces the residual norm
+    /// by less than this factor (or needs a line search) makes the next
+    /// iteration refactor at its own iterate.
+    pub contraction: f64,
 }
 
 impl Default for NewtonOptions {
@@ -36,6 +40,7 @@ impl Default for NewtonOptions {
             atol: 0.0,
             max_iterations: 30,
             max_line_search: 20,
+            contraction: 0.2,
         }
     }
 }
@@ -62,9 +67,9 @@ pub(crate) trait Objective {
 #[derive(Clone, Debug, Default, PartialEq)]
 pub(crate) struct Outcome {
     pub iterations: usize,
-    /// Iterations whose Hessian needed the PSD projection.
+    /// Factorisations that needed the PSD projection.
     pub projected: usize,
-    /// Iterations whose Hessian needed a diagonal shift on top.
+    /// Factorisations that needed a diagonal shift on top.
     pub regularized: usize,
     pub factorizations: usize,
     /// Last residual norm.
@@ -145,18 +150,27 @@ fn diagonal_slots(a: &SymmetricSparse) -> Vec<usize> {
 
 /// Minimises `obj` over the free DOFs of `level`, starting from (and
 /// updating) the full vector `u`; constrained entries of `u` stay as given.
+///
+/// `factor` is the factorisation to start with (none: factor at `u`). With
+/// `reuse`, a factorisation is kept for later iterations (and, through
+/// `factor`, later solves: a chord / lagged Newton method) while each
+/// iteration contracts the residual by `opts.contraction` or better;
+/// without, every iteration refactors (Newton's method).
 pub(crate) fn minimise(
     obj: &impl Objective,
     level: &Level,
     u: &mut [f64],
     opts: &NewtonOptions,
     work: &mut SymmetricSparse,
-    mut first: Option<Prefactored>,
+    factor: &mut Option<SparseCholesky>,
+    reuse: bool,
 ) -> (Outcome, Result<(), Failure>) {
     let mut out = Outcome::default();
-    let mut sticky = false;
     let mut ev = obj.evaluate(u);
     let mut trial = u.to_vec();
+    if !reuse {
+        *factor = None;
+    }
     loop {
         let r = norm(&ev.gradient);
         out.residual = r;
@@ -169,19 +183,20 @@ pub(crate) fn minimise(
         if out.iterations >= opts.max_iterations {
             return (out, Err(Failure::NotConverged));
         }
-        let pre = match first.take() {
-            Some(p) => p,
-            None => match factor_with_fallback(level, work, |p, m| obj.hessian(u, p, m), sticky, &mut out) {
-                Ok(p) => p,
+        let fresh = factor.is_none();
+        if fresh {
+            match factor_with_fallback(level, work, |p, m| obj.hessian(u, p, m), false, &mut out) {
+                Ok(p) => {
+                    out.projected += p.projected as usize;
+                    out.regularized += p.regularized as usize;
+                    *factor = Some(p.factor);
+                }
                 Err(f) => return (out, Err(f)),
-            },
-        };
+            }
+        }
         out.iterations += 1;
-        sticky |= pre.projected;
-        out.projected += pre.projected as usize;
-        out.regularized += pre.regularized as usize;
         let mut d = ev.gradient.clone();
-        pre.factor.solve_in_place(&mut d);
+        factor.as_ref().expect("factored").solve_in_place(&mut d);
         d.iter_mut().for_each(|x| *x = -*x);
         if d.iter().any(|x| !x.is_finite()) {
             return (out, Err(Failure::NonFinite));
@@ -206,9 +221,15 @@ pub(crate) fn minimise(
         }
         match accepted {
             Some(next) => {
+                let slow = alpha < 1.0 || norm(&next.gradient) > opts.contraction * r;
+                if !reuse || slow {
+                    *factor = None;
+                }
                 u.copy_from_slice(&trial);
                 ev = next;
             }
+            // a stale factorisation may be the culprit: refactor and retry
+            None if !fresh => *factor = None,
             None => return (out, Err(Failure::NotConverged)),
         }
     }

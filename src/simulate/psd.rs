@@ -23,7 +23,12 @@ pub fn project_psd(k: &Matrix12) -> Matrix12 {
 
 /// Whether the element stiffness at `u` is PSD by the sufficient test
 /// (PSD tensor, `material_psd`, and PSD stress S).
-pub fn stiffness_is_psd(sg: &ShapeGradients, law: &StvkLaw, material_psd: bool, u: &[nalgebra::Vector3<f64>; 4]) -> bool {
+pub fn stiffness_is_psd(
+    sg: &ShapeGradients,
+    law: &StvkLaw,
+    material_psd: bool,
+    u: &[nalgebra::Vector3<f64>; 4],
+) -> bool {
     if !material_psd {
         return false;
     }
@@ -42,9 +47,18 @@ pub fn stiffness_is_psd(sg: &ShapeGradients, law: &StvkLaw, material_psd: bool, 
 
 /// The element stiffness at `u`, projected onto the PSD cone unless the
 /// sufficient test shows it already is PSD.
-pub fn projected_stiffness(sg: &ShapeGradients, law: &StvkLaw, material_psd: bool, u: &[nalgebra::Vector3<f64>; 4]) -> Matrix12 {
+pub fn projected_stiffness(
+    sg: &ShapeGradients,
+    law: &StvkLaw,
+    material_psd: bool,
+    u: &[nalgebra::Vector3<f64>; 4],
+) -> Matrix12 {
     let k = element::stiffness(sg, law, u);
-    if stiffness_is_psd(sg, law, material_psd, u) { k } else { project_psd(&k) }
+    if stiffness_is_psd(sg, law, material_psd, u) {
+        k
+    } else {
+        project_psd(&k)
+    }
 }
 
 #[cfg(test)]
@@ -83,7 +97,11 @@ mod tests {
         let u = [0.0, 0.0, 0.1, 1.0].map(|z| Vector3::new(0.0, 0.0, -0.5 * z));
         let k = element::stiffness(&sg, &law, &u);
         assert!(!stiffness_is_psd(&sg, &law, true, &u));
-        assert!(min_eigenvalue(&k) < -1e-3 * k.norm(), "expected indefinite, got {}", min_eigenvalue(&k));
+        assert!(
+            min_eigenvalue(&k) < -1e-3 * k.norm(),
+            "expected indefinite, got {}",
+            min_eigenvalue(&k)
+        );
         let p = projected_stiffness(&sg, &law, true, &u);
         assert!(min_eigenvalue(&p) > -1e-10 * k.norm());
         // projecting a PSD matrix changes nothing; the test at rest passes

@@ -6,9 +6,9 @@
 
 use std::time::Instant;
 
+use super::SimError;
 use super::newton::{Eval, Failure, NewtonOptions, Objective, minimise};
 use super::system::{Level, Simulator, norm};
-use super::SimError;
 use crate::fem::SymmetricSparse;
 
 /// Vertices held at prescribed displacements: Dirichlet DOFs with given
@@ -71,7 +71,8 @@ pub struct StaticStats {
     pub newton_iterations: usize,
     /// Most Newton iterations of one increment.
     pub max_newton_iterations: usize,
-    /// Newton iterations whose tangent needed the PSD projection.
+    /// Newton iterations whose tangent needed the PSD projection (every
+    /// iteration factors its own tangent).
     pub projected_iterations: usize,
     /// Newton iterations that needed a diagonal shift on top.
     pub regularized_iterations: usize,
@@ -137,7 +138,9 @@ impl Simulator {
             return Err(SimError::Invalid(format!("held vertex {v} does not exist or is fixed")));
         }
         if held.displacements.iter().flatten().any(|x| !x.is_finite()) || opts.load_steps == 0 {
-            return Err(SimError::Invalid("non-finite held displacement or zero load steps".into()));
+            return Err(SimError::Invalid(
+                "non-finite held displacement or zero load steps".into(),
+            ));
         }
         let own;
         let level = if held.is_empty() {
@@ -154,7 +157,11 @@ impl Simulator {
         let mut previous: Option<(f64, Vec<f64>)> = None;
         let (mut lambda, mut increment) = (0.0, 1.0 / opts.load_steps as f64);
         while lambda < 1.0 {
-            let target = if lambda + increment > 1.0 - 1e-12 { 1.0 } else { lambda + increment };
+            let target = if lambda + increment > 1.0 - 1e-12 {
+                1.0
+            } else {
+                lambda + increment
+            };
             // predictor: linear extrapolation of the free DOFs from the last two solutions
             let mut trial = u.clone();
             if let Some((lp, up)) = &previous {
@@ -174,7 +181,7 @@ impl Simulator {
                 level,
                 load: self.load.iter().map(|f| target * f).collect(),
             };
-            let (outcome, result) = minimise(&objective, level, &mut trial, &opts.newton, &mut work, None);
+            let (outcome, result) = minimise(&objective, level, &mut trial, &opts.newton, &mut work, &mut None, false);
             stats.newton_iterations += outcome.iterations;
             stats.max_newton_iterations = stats.max_newton_iterations.max(outcome.iterations);
             stats.projected_iterations += outcome.projected;

@@ -24,6 +24,10 @@ pub struct SimSettings {
     pub newton: NewtonOptions,
     /// How often a failing time step may be split in two (recursively).
     pub max_step_halvings: usize,
+    /// Keep a factorisation across Newton iterations and time steps while
+    /// it contracts the residual fast enough (`NewtonOptions::contraction`);
+    /// `false`: refactor every iteration (plain Newton).
+    pub reuse_factorization: bool,
 }
 
 impl Default for SimSettings {
@@ -36,6 +40,7 @@ impl Default for SimSettings {
             damping_stiffness: 1e-3,
             newton: NewtonOptions::default(),
             max_step_halvings: 4,
+            reuse_factorization: true,
         }
     }
 }
