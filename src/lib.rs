@@ -16,6 +16,8 @@
 //! - [`transfer`]: point location, interpolation/extrapolation of fine
 //!   displacements to coarse nodes, exact fine/coarse overlap volumes.
 //! - [`fit`]: per-element constrained fits of C, the baselines, densities.
+//! - [`simulate`]: static equilibrium (load stepping, held vertices) and
+//!   backward-Euler dynamics of fine and coarse models, for validation.
 //! - [`validate`]: coarse against fine: frequency errors (MAC-paired),
 //!   static and trajectory errors.
 //! - [`fd`]: finite-difference checks used by tests (library code so every
@@ -46,5 +48,6 @@ pub mod mesh;
 pub mod modal;
 pub mod pipeline;
 pub mod scenes;
+pub mod simulate;
 pub mod transfer;
 pub mod validate;

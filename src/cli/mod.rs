@@ -2,12 +2,14 @@
 //! calls the library, prints. Exit status 0 on success, 2 on invalid input,
 //! 1 on numerical failure.
 
+mod bench;
 mod check;
 mod export;
 mod job;
 mod modes;
 mod progress;
 mod run;
+mod sweep;
 mod validate;
 
 pub use progress::StageBar;
@@ -49,6 +51,10 @@ pub enum Command {
     Job(job::JobArgs),
     /// Write a result's coarse mesh and tensors as VTK XML (.vtu) for ParaView.
     Export(export::ExportArgs),
+    /// The paper's Table 1 with accuracy columns for a scene, every method side by side.
+    Bench(bench::BenchArgs),
+    /// The speed/accuracy trade of a scene: CSV, JSON and SVG plots.
+    Sweep(sweep::SweepArgs),
     /// Print a built-in benchmark scene as a complete job.
     Example {
         #[arg(value_enum)]
@@ -117,6 +123,8 @@ pub fn main() -> i32 {
         Command::Run(args) => run::run(&args),
         Command::Modes(args) => modes::run(&args),
         Command::Validate(args) => validate::run(&args),
+        Command::Bench(args) => bench::run(&args),
+        Command::Sweep(args) => sweep::run(&args),
         Command::Job(args) => job::run(&args),
         Command::Export(args) => export::run(&args),
         Command::Example { scene, fine_cells } => write_json(

@@ -7,7 +7,10 @@ use serde::Serialize;
 
 use super::{Failure, read_job};
 use crate::pipeline::HomogenizationResult;
-use crate::validate::{FREQUENCY_MODES, FrequencyReport, coarse_model, fine_reference, frequency_report};
+use crate::validate::bench::{load_case_errors, on_one_thread};
+use crate::validate::{
+    FREQUENCY_MODES, FrequencyReport, coarse_model, fine_reference, frequency_report, simulate_case,
+};
 
 #[derive(clap::Args, Debug)]
 pub struct ValidateArgs {
@@ -21,6 +24,18 @@ pub struct ValidateArgs {
 #[derive(Serialize)]
 struct Report {
     frequencies: FrequencyReport,
+    /// Present when the job carries a `validation` load case.
+    load_case: Option<LoadCaseReport>,
+}
+
+#[derive(Serialize)]
+struct LoadCaseReport {
+    static_err: Option<f64>,
+    traj_err: Option<f64>,
+    fine_step_ms: Option<f64>,
+    coarse_step_ms: Option<f64>,
+    fine_static_s: f64,
+    coarse_static_s: f64,
 }
 
 pub fn run(args: &ValidateArgs) -> Result<(), Failure> {
@@ -38,7 +53,28 @@ pub fn run(args: &ValidateArgs) -> Result<(), Failure> {
     let (fine, basis) = fine_reference(&job, FREQUENCY_MODES).map_err(|e| runtime(&e))?;
     let coarse = coarse_model(&result).map_err(|e| Failure::Input(format!("{}: {e}", args.result.display())))?;
     let frequencies = frequency_report(&job, &fine, &basis, &coarse).map_err(|e| runtime(&e))?;
-    let report = Report { frequencies };
+    let load_case = match &job.validation {
+        None => None,
+        Some(case) => {
+            let fine_fixed = crate::job::fixed_vertices(&job);
+            let coarse_fixed = crate::job::coarse_fixed_vertices(&job, &coarse.mesh);
+            let f = on_one_thread(|| simulate_case(&fine, &fine_fixed, case))
+                .map_err(|e| runtime(&format!("fine model: {e}")))?;
+            let c = on_one_thread(|| simulate_case(&coarse, &coarse_fixed, case))
+                .map_err(|e| runtime(&format!("coarse model: {e}")))?;
+            let (static_err, traj_err) = load_case_errors(&f, &c, case.is_dynamic());
+            let step = |r: &crate::validate::Recorded| case.is_dynamic().then_some(r.step_ms);
+            Some(LoadCaseReport {
+                static_err,
+                traj_err,
+                fine_step_ms: step(&f),
+                coarse_step_ms: step(&c),
+                fine_static_s: f.static_s,
+                coarse_static_s: c.static_s,
+            })
+        }
+    };
+    let report = Report { frequencies, load_case };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report).map_err(|e| runtime(&e))?);
         return Ok(());
@@ -60,6 +96,20 @@ pub fn run(args: &ValidateArgs) -> Result<(), Failure> {
         100.0 * report.frequencies.mean,
         100.0 * report.frequencies.max
     );
+    if let Some(l) = &report.load_case {
+        let ms = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2} ms"));
+        if let Some(e) = l.static_err {
+            println!("static_err: {e:.4}");
+        }
+        if let Some(e) = l.traj_err {
+            println!("traj_err: {e:.4}");
+        }
+        println!(
+            "step time (one thread): fine {}, coarse {}",
+            ms(l.fine_step_ms),
+            ms(l.coarse_step_ms)
+        );
+    }
     Ok(())
 }
 

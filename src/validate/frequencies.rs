@@ -1,16 +1,13 @@
 //! `freq_err`: the coarse model's lowest eigenfrequencies against the fine
 //! model's, modes paired by the modal assurance criterion.
 
-use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use super::metrics::{frequency_error, mac_pairing};
 use crate::fem::{FemModel, sym_matvec};
 use crate::job::{self, Job};
-use crate::material::{ElasticityTensor, StvkLaw};
-use crate::mesh::TetMesh;
 use crate::modal::{FineSystem, ModalBasis, ModalOptions, modal_basis};
-use crate::pipeline::{HomogenizationResult, PipelineError};
+use crate::pipeline::PipelineError;
 use crate::transfer::TransferMap;
 
 /// BENCHMARKS.md: the first 10 modes.
@@ -35,22 +32,6 @@ pub struct FrequencyReport {
     pub pairs: Vec<FrequencyPair>,
     pub mean: f64,
     pub max: f64,
-}
-
-/// The coarse FE model of a result: its mesh, one anisotropic law and
-/// density per element.
-pub fn coarse_model(result: &HomogenizationResult) -> Result<FemModel, crate::fem::FemError> {
-    let mesh = TetMesh::new(
-        result.coarse_mesh.vertices.iter().map(|p| Vector3::from(*p)).collect(),
-        result.coarse_mesh.tets.clone(),
-    );
-    let laws = result
-        .elements
-        .iter()
-        .map(|e| StvkLaw::Anisotropic(ElasticityTensor::from_rows(&e.elasticity)))
-        .collect();
-    let densities = result.elements.iter().map(|e| e.density).collect();
-    FemModel::new(mesh, laws, densities)
 }
 
 /// The fine model's modes used as the reference (computed afresh: the
