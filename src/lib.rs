@@ -28,6 +28,8 @@
 //!
 //! Front ends:
 //! - [`cli`]: the `homogenizer` command line (thin; calls the library).
+//! - [`service`]: the HTTP job service (`homogenizer serve`); its own module
+//!   tree, which the numerics never import.
 
 pub mod cli;
 pub mod fd;
@@ -39,4 +41,5 @@ pub mod mesh;
 pub mod modal;
 pub mod pipeline;
 pub mod scenes;
+pub mod service;
 pub mod transfer;

@@ -1,0 +1,600 @@
+//! The HTTP API (see openapi.yaml): routes, handlers, the auth and
+//! request-id middleware.
+
+use std::collections::HashMap;
+use std::convert::Infallible;
+use std::sync::Arc;
+use std::time::Instant;
+
+use axum::Router;
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{DefaultBodyLimit, MatchedPath, Path, Query, Request, State};
+use axum::http::{HeaderMap, HeaderValue, Method, StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use serde::Serialize;
+use sha2::{Digest, Sha256};
+use subtle::ConstantTimeEq;
+use tracing::{Instrument, info, info_span};
+
+use super::AppState;
+use super::error::ApiError;
+use super::events::JobEvent;
+use super::store::{Insert, JobRow, Status};
+use crate::job::{Job, Problem, parse_job, validate};
+
+/// Every (method, path) the router serves; tests check it against openapi.yaml.
+pub const ROUTES: &[(&str, &str)] = &[
+    ("POST", "/v1/jobs"),
+    ("GET", "/v1/jobs"),
+    ("GET", "/v1/jobs/{id}"),
+    ("DELETE", "/v1/jobs/{id}"),
+    ("GET", "/v1/jobs/{id}/result"),
+    ("GET", "/v1/jobs/{id}/events"),
+    ("GET", "/healthz"),
+    ("GET", "/readyz"),
+    ("GET", "/metrics"),
+];
+
+/// Longest accepted Idempotency-Key.
+const MAX_KEY_LEN: usize = 200;
+/// Page size of the job list: default and largest.
+const DEFAULT_LIMIT: u32 = 20;
+const MAX_LIMIT: u32 = 100;
+
+pub fn router(state: Arc<AppState>) -> Router {
+    let v1 = Router::new()
+        .route("/v1/jobs", get(list_jobs).post(submit))
+        .route("/v1/jobs/{id}", get(get_job).delete(cancel_job))
+        .route("/v1/jobs/{id}/result", get(get_result))
+        .route("/v1/jobs/{id}/events", get(events))
+        .route_layer(middleware::from_fn_with_state(state.clone(), auth));
+    Router::new()
+        .merge(v1)
+        .route("/healthz", get(healthz))
+        .route("/readyz", get(readyz))
+        .route("/metrics", get(metrics))
+        .fallback(no_route)
+        .method_not_allowed_fallback(method_not_allowed)
+        .layer(DefaultBodyLimit::max(state.config.max_body_bytes))
+        .layer(middleware::from_fn_with_state(state.clone(), request_id))
+        .with_state(state)
+}
+
+/// A request id (the client's X-Request-Id when it is sane, else a new
+/// UUID) on a tracing span around the request and on the response.
+async fn request_id(State(state): State<Arc<AppState>>, request: Request, next: Next) -> Response {
+    let id = request
+        .headers()
+        .get("x-request-id")
+        .and_then(|v| v.to_str().ok())
+        .filter(|v| !v.is_empty() && v.len() <= 64 && v.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-'))
+        .map_or_else(|| uuid::Uuid::new_v4().to_string(), str::to_string);
+    let route = request
+        .extensions()
+        .get::<MatchedPath>()
+        .map_or_else(|| "unmatched".to_string(), |p| p.as_str().to_string());
+    let (method, path) = (request.method().clone(), request.uri().path().to_string());
+    let span = info_span!("request", request_id = %id, %method, path);
+    let start = Instant::now();
+    let mut response = next.run(request).instrument(span.clone()).await;
+    let status = response.status().as_u16();
+    span.in_scope(|| {
+        info!(status, ms = start.elapsed().as_secs_f64() * 1e3, "request done");
+    });
+    state.metrics.request(&format!("{method} {route}"), status);
+    if let Ok(v) = HeaderValue::from_str(&id) {
+        response.headers_mut().insert("x-request-id", v);
+    }
+    response
+}
+
+/// With a token configured: `Authorization: Bearer <token>`, compared in
+/// constant time (of SHA-256 digests, so not even the length leaks).
+async fn auth(State(state): State<Arc<AppState>>, request: Request, next: Next) -> Result<Response, ApiError> {
+    if let Some(expected) = &state.token_digest {
+        let given = request
+            .headers()
+            .get(header::AUTHORIZATION)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.strip_prefix("Bearer "))
+            .ok_or_else(|| ApiError::unauthorized("missing 'Authorization: Bearer <token>' header"))?;
+        let digest = Sha256::digest(given.trim().as_bytes());
+        if !bool::from(digest.as_slice().ct_eq(expected.as_slice())) {
+            return Err(ApiError::unauthorized("invalid bearer token"));
+        }
+    }
+    Ok(next.run(request).await)
+}
+
+async fn no_route(method: Method, uri: axum::http::Uri) -> ApiError {
+    ApiError::new(
+        StatusCode::NOT_FOUND,
+        "no-such-route",
+        "Not found",
+        format!("no route {method} {}", uri.path()),
+    )
+}
+
+async fn method_not_allowed(method: Method, uri: axum::http::Uri) -> ApiError {
+    ApiError::new(
+        StatusCode::METHOD_NOT_ALLOWED,
+        "method-not-allowed",
+        "Method not allowed",
+        format!("{method} is not allowed on {}", uri.path()),
+    )
+}
+
+/// An RFC 3339 UTC timestamp (millisecond precision) of unix milliseconds.
+pub fn rfc3339(ms: i64) -> String {
+    let (secs, millis) = (ms.div_euclid(1000), ms.rem_euclid(1000));
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    // civil from days (H. Hinnant)
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}.{millis:03}Z",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60
+    )
+}
+
+#[derive(Serialize)]
+pub struct JobError {
+    pub code: String,
+    pub message: String,
+}
+
+#[derive(Serialize)]
+pub struct JobTimings {
+    /// Seconds from submission to the start of the (last) run.
+    pub queued_s: Option<f64>,
+    /// Seconds of the (last) run, once finished.
+    pub run_s: Option<f64>,
+    /// The pipeline's `timings_s` of a succeeded job.
+    pub stages: Option<serde_json::Value>,
+}
+
+/// A job's status as the API shows it.
+#[derive(Serialize)]
+pub struct JobView {
+    pub id: String,
+    pub status: Status,
+    pub stage: Option<String>,
+    pub progress: f64,
+    pub attempts: i64,
+    pub cancel_requested: bool,
+    pub created_at: String,
+    pub started_at: Option<String>,
+    pub finished_at: Option<String>,
+    pub updated_at: String,
+    pub error: Option<JobError>,
+    pub timings: JobTimings,
+    pub warnings: Vec<Problem>,
+}
+
+impl From<JobRow> for JobView {
+    fn from(r: JobRow) -> Self {
+        let secs = |a: Option<i64>, b: Option<i64>| a.zip(b).map(|(a, b)| (b - a) as f64 / 1e3);
+        JobView {
+            timings: JobTimings {
+                queued_s: secs(Some(r.created_at), r.started_at),
+                run_s: if r.status.is_terminal() {
+                    secs(r.started_at, r.finished_at)
+                } else {
+                    None
+                },
+                stages: r.timings,
+            },
+            error: r.error_code.map(|code| JobError {
+                code,
+                message: r.error_message.unwrap_or_default(),
+            }),
+            id: r.id,
+            status: r.status,
+            stage: r.stage,
+            progress: r.progress,
+            attempts: r.attempts,
+            cancel_requested: r.cancel_requested,
+            created_at: rfc3339(r.created_at),
+            started_at: r.started_at.map(rfc3339),
+            finished_at: r.finished_at.map(rfc3339),
+            updated_at: rfc3339(r.updated_at),
+            warnings: r.warnings,
+        }
+    }
+}
+
+fn json<T: Serialize>(status: StatusCode, value: &T) -> Response {
+    let body = serde_json::to_string(value).expect("views serialise");
+    (status, [(header::CONTENT_TYPE, "application/json")], body).into_response()
+}
+
+fn job_response(status: StatusCode, row: JobRow) -> Response {
+    let location = format!("/v1/jobs/{}", row.id);
+    let mut response = json(status, &JobView::from(row));
+    if let Ok(v) = HeaderValue::from_str(&location) {
+        response.headers_mut().insert(header::LOCATION, v);
+    }
+    response
+}
+
+/// Job ids are UUIDs; anything else is refused before the database sees it.
+fn parse_id(id: &str) -> Result<String, ApiError> {
+    uuid::Uuid::try_parse(id)
+        .map(|u| u.hyphenated().to_string())
+        .map_err(|_| ApiError::bad_request(format!("job id '{}' is not a UUID", truncate(id, 80))))
+}
+
+fn truncate(s: &str, n: usize) -> String {
+    if s.chars().count() <= n {
+        s.to_string()
+    } else {
+        format!("{}…", s.chars().take(n).collect::<String>())
+    }
+}
+
+async fn find(state: &AppState, id: &str) -> Result<JobRow, ApiError> {
+    state
+        .store
+        .get(id)
+        .await?
+        .ok_or_else(|| ApiError::not_found(format!("no job with id {id}")))
+}
+
+/// Tets of the fine mesh plus tets of the coarse mesh or grid.
+fn element_count(job: &Job) -> usize {
+    let coarse = match (&job.coarse_mesh, &job.coarse_grid) {
+        (Some(mesh), _) => mesh.tets.len(),
+        (None, Some(grid)) => grid.cells.iter().fold(6usize, |acc, &n| acc.saturating_mul(n)),
+        (None, None) => 0,
+    };
+    job.fine_mesh.tets.len().saturating_add(coarse)
+}
+
+/// Parses and validates a job body (CPU work: called on a blocking thread).
+fn check_job(body: &[u8], max_elements: usize) -> Result<Vec<Problem>, ApiError> {
+    let text = std::str::from_utf8(body).map_err(|e| {
+        ApiError::malformed_job(Problem {
+            field: "job".into(),
+            message: format!("the body is not UTF-8 ({e})"),
+        })
+    })?;
+    let job = parse_job(text).map_err(|e| {
+        ApiError::malformed_job(Problem {
+            field: if e.path.is_empty() || e.path == "." {
+                "job".into()
+            } else {
+                e.path.clone()
+            },
+            message: format!("line {}, column {}: {}", e.line, e.column, e.message),
+        })
+    })?;
+    let elements = element_count(&job);
+    if elements > max_elements {
+        return Err(ApiError::invalid_job(vec![Problem {
+            field: "fine_mesh.tets".into(),
+            message: format!(
+                "the job has {elements} elements (fine plus coarse tets); this server accepts at most {max_elements}"
+            ),
+        }]));
+    }
+    let report = validate(&job);
+    if report.errors.is_empty() {
+        Ok(report.warnings)
+    } else {
+        Err(ApiError::invalid_job(report.errors))
+    }
+}
+
+async fn submit(
+    State(state): State<Arc<AppState>>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<Response, ApiError> {
+    if *state.stop.borrow() {
+        return Err(ApiError::unavailable("the server is shutting down; submit again later"));
+    }
+    if let Some(ct) = headers.get(header::CONTENT_TYPE) {
+        let ct = ct
+            .to_str()
+            .unwrap_or("")
+            .split(';')
+            .next()
+            .unwrap_or("")
+            .trim()
+            .to_ascii_lowercase();
+        if ct != "application/json" && !ct.ends_with("+json") {
+            return Err(ApiError::new(
+                StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                "unsupported-media-type",
+                "Unsupported media type",
+                format!("Content-Type '{ct}' is not application/json"),
+            ));
+        }
+    }
+    let key = match headers.get("idempotency-key") {
+        None => None,
+        Some(v) => {
+            let key = v
+                .to_str()
+                .ok()
+                .filter(|k| !k.is_empty() && k.len() <= MAX_KEY_LEN)
+                .ok_or_else(|| {
+                    ApiError::bad_request(format!(
+                        "Idempotency-Key must be 1 to {MAX_KEY_LEN} visible ASCII characters"
+                    ))
+                })?;
+            Some(key.to_string())
+        }
+    };
+    let body = body.map_err(|e| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            ApiError::new(
+                StatusCode::PAYLOAD_TOO_LARGE,
+                "payload-too-large",
+                "Payload too large",
+                format!(
+                    "the request body exceeds this server's limit of {} bytes",
+                    state.config.max_body_bytes
+                ),
+            )
+        } else {
+            ApiError::bad_request(format!("cannot read the request body: {e}"))
+        }
+    })?;
+    if body.is_empty() {
+        return Err(ApiError::malformed_job(Problem {
+            field: "job".into(),
+            message: "the body is empty; send the job JSON".into(),
+        }));
+    }
+    let max_elements = state.config.max_elements;
+    let warnings = tokio::task::spawn_blocking(move || check_job(&body, max_elements).map(|w| (w, body)))
+        .await
+        .map_err(|e| ApiError::internal(format!("validation failed: {e}")))?;
+    let (warnings, body) = warnings?;
+    let text = std::str::from_utf8(&body).expect("checked");
+    let id = uuid::Uuid::new_v4().to_string();
+    match state
+        .store
+        .insert(&id, text, key.as_deref(), &warnings, state.config.queue_capacity)
+        .await?
+    {
+        Insert::Created(row) => {
+            info!(job_id = %row.id, "job accepted");
+            state.metrics.submitted();
+            state.wake.notify_one();
+            Ok(job_response(StatusCode::ACCEPTED, row))
+        }
+        Insert::Existing(row) => {
+            info!(job_id = %row.id, "repeated idempotency key: existing job");
+            Ok(job_response(StatusCode::OK, row))
+        }
+        Insert::QueueFull => {
+            state.metrics.queue_full();
+            Err(ApiError {
+                retry_after: Some(5),
+                ..ApiError::new(
+                    StatusCode::TOO_MANY_REQUESTS,
+                    "queue-full",
+                    "Queue full",
+                    format!(
+                        "the queue holds its capacity of {} jobs; retry later",
+                        state.config.queue_capacity
+                    ),
+                )
+            })
+        }
+    }
+}
+
+async fn get_job(State(state): State<Arc<AppState>>, Path(id): Path<String>) -> Result<Response, ApiError> {
+    let id = parse_id(&id)?;
+    Ok(json(StatusCode::OK, &JobView::from(find(&state, &id).await?)))
+}
+
+async fn get_result(State(state): State<Arc<AppState>>, Path(id): Path<String>) -> Result<Response, ApiError> {
+    let id = parse_id(&id)?;
+    let row = find(&state, &id).await?;
+    if row.status != Status::Succeeded {
+        let why = match (&row.status, &row.error_message) {
+            (Status::Queued | Status::Running, _) => "; poll GET /v1/jobs/{id} until it has succeeded".to_string(),
+            (_, Some(message)) => format!(" ({message}); it has no result"),
+            _ => "; it has no result".to_string(),
+        };
+        return Err(ApiError::conflict(format!("job {id} is {}{why}", row.status.as_str())));
+    }
+    let result = state
+        .store
+        .result(&id)
+        .await?
+        .ok_or_else(|| ApiError::internal(format!("job {id} succeeded but its result is missing")))?;
+    Ok((StatusCode::OK, [(header::CONTENT_TYPE, "application/json")], result).into_response())
+}
+
+async fn cancel_job(State(state): State<Arc<AppState>>, Path(id): Path<String>) -> Result<Response, ApiError> {
+    let id = parse_id(&id)?;
+    let row = find(&state, &id).await?;
+    if row.status == Status::Queued && state.store.cancel_queued(&id).await? {
+        info!(job_id = %id, "queued job cancelled");
+        state.metrics.finished(Status::Cancelled, None);
+        state.events.publish(JobEvent::Status { id: id.clone() });
+        return Ok(json(StatusCode::OK, &JobView::from(find(&state, &id).await?)));
+    }
+    // queued a moment ago may be running now
+    if state.store.request_cancel(&id).await? {
+        state.running.cancel(&id);
+        info!(job_id = %id, "cancel of a running job requested");
+        return Ok(json(StatusCode::ACCEPTED, &JobView::from(find(&state, &id).await?)));
+    }
+    let row = find(&state, &id).await.unwrap_or(row);
+    Err(ApiError::conflict(format!(
+        "job {id} is {}; only queued or running jobs can be cancelled",
+        row.status.as_str()
+    )))
+}
+
+#[derive(Serialize)]
+struct JobList {
+    jobs: Vec<JobView>,
+    next_cursor: Option<String>,
+}
+
+async fn list_jobs(
+    State(state): State<Arc<AppState>>,
+    query: Result<Query<HashMap<String, String>>, axum::extract::rejection::QueryRejection>,
+) -> Result<Response, ApiError> {
+    let Query(params) = query.map_err(|e| ApiError::bad_request(format!("bad query string: {e}")))?;
+    if let Some(unknown) = params
+        .keys()
+        .find(|k| !["status", "limit", "cursor"].contains(&k.as_str()))
+    {
+        return Err(ApiError::bad_request(format!(
+            "unknown query parameter '{}' (known: status, limit, cursor)",
+            truncate(unknown, 40)
+        )));
+    }
+    let status = params
+        .get("status")
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse::<Status>())
+        .transpose()
+        .map_err(|e| ApiError::bad_request(format!("status: {}", truncate(&e, 120))))?;
+    let limit = match params.get("limit") {
+        None => DEFAULT_LIMIT,
+        Some(l) => l
+            .parse::<u32>()
+            .ok()
+            .filter(|l| (1..=MAX_LIMIT).contains(l))
+            .ok_or_else(|| {
+                ApiError::bad_request(format!(
+                    "limit: '{}' is not an integer in 1..={MAX_LIMIT}",
+                    truncate(l, 40)
+                ))
+            })?,
+    };
+    let before = params
+        .get("cursor")
+        .filter(|c| !c.is_empty())
+        .map(|c| {
+            c.strip_prefix('j')
+                .and_then(|n| n.parse::<i64>().ok())
+                .filter(|&n| n > 0)
+                .ok_or_else(|| {
+                    ApiError::bad_request(format!(
+                        "cursor: '{}' is not a cursor this server returned",
+                        truncate(c, 40)
+                    ))
+                })
+        })
+        .transpose()?;
+    let mut rows = state.store.list(status, before, limit + 1).await?;
+    let next_cursor = if rows.len() > limit as usize {
+        rows.truncate(limit as usize);
+        rows.last().map(|r| format!("j{}", r.seq))
+    } else {
+        None
+    };
+    let jobs = rows.into_iter().map(JobView::from).collect();
+    Ok(json(StatusCode::OK, &JobList { jobs, next_cursor }))
+}
+
+#[derive(Serialize)]
+struct ProgressData<'a> {
+    stage: &'a str,
+    progress: f64,
+}
+
+fn job_event(row: JobRow) -> Event {
+    Event::default()
+        .event("job")
+        .data(serde_json::to_string(&JobView::from(row)).expect("views serialise"))
+}
+
+/// Server-sent events: `job` (the whole status; first, and at every status
+/// change) and `progress` ({stage, progress}); the stream ends after the job
+/// event of a finished job.
+async fn events(State(state): State<Arc<AppState>>, Path(id): Path<String>) -> Result<Response, ApiError> {
+    let id = parse_id(&id)?;
+    let mut rx = state.events.subscribe(); // before the snapshot: nothing is missed
+    let row = find(&state, &id).await?;
+    let (tx, out) = tokio::sync::mpsc::channel::<Event>(64);
+    let mut stop = state.stop.subscribe();
+    tokio::spawn(
+        async move {
+            let terminal = row.status.is_terminal();
+            if tx.send(job_event(row)).await.is_err() || terminal {
+                return;
+            }
+            loop {
+                tokio::select! {
+                    event = rx.recv() => match event {
+                        Ok(JobEvent::Progress { id: j, stage, progress }) if j == id => {
+                            let data = serde_json::to_string(&ProgressData { stage: &stage, progress }).expect("serialises");
+                            if tx.send(Event::default().event("progress").data(data)).await.is_err() {
+                                return;
+                            }
+                        }
+                        Ok(JobEvent::Status { id: j }) if j == id => {
+                            let Ok(Some(row)) = state.store.get(&id).await else { return };
+                            let terminal = row.status.is_terminal();
+                            if tx.send(job_event(row)).await.is_err() || terminal {
+                                return;
+                            }
+                        }
+                        Ok(_) | Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {}
+                        Err(tokio::sync::broadcast::error::RecvError::Closed) => return,
+                    },
+                    _ = async { let _ = stop.wait_for(|s| *s).await; } => return,
+                    _ = tx.closed() => return,
+                }
+            }
+        }
+        .in_current_span(),
+    );
+    let stream = futures_util::stream::unfold(out, |mut rx| async move {
+        rx.recv().await.map(|e| (Ok::<_, Infallible>(e), rx))
+    });
+    Ok(Sse::new(stream).keep_alive(KeepAlive::default()).into_response())
+}
+
+async fn healthz() -> Response {
+    json(StatusCode::OK, &serde_json::json!({"status": "ok"}))
+}
+
+async fn readyz(State(state): State<Arc<AppState>>) -> Result<Response, ApiError> {
+    if *state.stop.borrow() {
+        return Err(ApiError::unavailable("shutting down"));
+    }
+    state
+        .store
+        .ping()
+        .await
+        .map_err(|e| ApiError::unavailable(format!("database: {e}")))?;
+    Ok(json(StatusCode::OK, &serde_json::json!({"status": "ready"})))
+}
+
+async fn metrics(State(state): State<Arc<AppState>>) -> Result<Response, ApiError> {
+    let counts = state.store.counts().await?;
+    let text = state
+        .metrics
+        .render(&counts, state.config.queue_capacity, state.config.workers);
+    Ok((
+        StatusCode::OK,
+        [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
+        text,
+    )
+        .into_response())
+}

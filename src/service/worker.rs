@@ -1,0 +1,254 @@
+//! Workers: take the oldest queued job, run the pipeline on a blocking
+//! thread inside a bounded rayon pool, write progress throttled, store the
+//! result durably, publish events.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use tokio::task::JoinHandle;
+use tracing::{Instrument, error, info, info_span, warn};
+
+use super::AppState;
+use super::events::JobEvent;
+use super::store::{JobRow, Status};
+use crate::job::parse_job;
+use crate::pipeline::{self, PipelineError};
+
+/// What stops a running job: a user's DELETE, or shutdown after the grace period.
+#[derive(Default)]
+pub struct Flags {
+    pub cancel: AtomicBool,
+    pub abort: AtomicBool,
+}
+
+/// Flags of the jobs running in this process, by id. The lock is held only
+/// for map operations, never across an await.
+#[derive(Default)]
+pub struct Running {
+    map: Mutex<HashMap<String, Arc<Flags>>>,
+}
+
+impl Running {
+    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<String, Arc<Flags>>> {
+        self.map.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn insert(&self, id: &str) -> Arc<Flags> {
+        let flags = Arc::new(Flags::default());
+        self.lock().insert(id.to_string(), flags.clone());
+        flags
+    }
+
+    fn remove(&self, id: &str) {
+        self.lock().remove(id);
+    }
+
+    /// Sets the cancel flag of a running job; false if it does not run here.
+    pub fn cancel(&self, id: &str) -> bool {
+        match self.lock().get(id) {
+            Some(flags) => {
+                flags.cancel.store(true, Ordering::SeqCst);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Stops every running job (shutdown): they are re-queued.
+    pub fn abort_all(&self) -> usize {
+        let map = self.lock();
+        for flags in map.values() {
+            flags.abort.store(true, Ordering::SeqCst);
+        }
+        map.len()
+    }
+
+    pub fn len(&self) -> usize {
+        self.lock().len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Starts `config.workers` workers, each with its own rayon pool.
+pub fn spawn_all(state: &Arc<AppState>) -> anyhow::Result<Vec<JoinHandle<()>>> {
+    let threads = state.config.threads_per_job();
+    (0..state.config.workers)
+        .map(|w| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .thread_name(move |i| format!("job-{w}-{i}"))
+                .build()?;
+            let state = state.clone();
+            Ok(tokio::spawn(worker(w, state, Arc::new(pool))))
+        })
+        .collect()
+}
+
+async fn worker(index: u32, state: Arc<AppState>, pool: Arc<rayon::ThreadPool>) {
+    let mut stop = state.stop.subscribe();
+    info!(worker = index, threads = pool.current_num_threads(), "worker started");
+    loop {
+        if *stop.borrow() {
+            break;
+        }
+        match state.store.claim().await {
+            Ok(Some((row, text))) => {
+                let span = info_span!("job", job_id = %row.id, attempt = row.attempts, worker = index);
+                run_one(&state, &pool, row, text).instrument(span).await;
+            }
+            Ok(None) => {
+                tokio::select! {
+                    _ = state.wake.notified() => {}
+                    _ = stop.changed() => {}
+                    _ = tokio::time::sleep(Duration::from_millis(500)) => {}
+                }
+            }
+            Err(e) => {
+                error!(worker = index, error = %e, "cannot take a job");
+                tokio::time::sleep(Duration::from_secs(1)).await;
+            }
+        }
+    }
+    info!(worker = index, "worker stopped");
+}
+
+/// What the progress callback shares with the async side.
+struct Live {
+    stage: String,
+    progress: f64,
+    stage_started: Instant,
+    last_publish: Instant,
+    dirty: bool,
+}
+
+/// Least time between two published progress events of one job.
+const PUBLISH_INTERVAL: Duration = Duration::from_millis(50);
+
+async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, row: JobRow, text: String) {
+    let id = row.id.clone();
+    info!("job started");
+    state.events.publish(JobEvent::Status { id: id.clone() });
+    let flags = state.running.insert(&id);
+    // a DELETE between the claim and the line above only reached the database
+    let requested = row.cancel_requested || matches!(state.store.get(&id).await, Ok(Some(r)) if r.cancel_requested);
+    if requested {
+        flags.cancel.store(true, Ordering::SeqCst);
+    }
+    let live = Arc::new(Mutex::new(Live {
+        stage: String::new(),
+        progress: 0.0,
+        stage_started: Instant::now(),
+        last_publish: Instant::now() - PUBLISH_INTERVAL,
+        dirty: false,
+    }));
+    let handle = {
+        let (state, pool, flags, live, id) = (state.clone(), pool.clone(), flags.clone(), live.clone(), id.clone());
+        let span = tracing::Span::current();
+        tokio::task::spawn_blocking(move || -> Result<Result<(String, String), PipelineError>, String> {
+            let _entered = span.enter();
+            let job = parse_job(&text).map_err(|e| format!("the stored job does not parse: {e}"))?;
+            let progress = |stage: &str, fraction: f64| {
+                let mut l = live.lock().unwrap_or_else(|p| p.into_inner());
+                let changed = l.stage != stage;
+                if changed {
+                    if !l.stage.is_empty() {
+                        state.metrics.stage(&l.stage, l.stage_started.elapsed().as_secs_f64());
+                    }
+                    l.stage = stage.to_string();
+                    l.stage_started = Instant::now();
+                }
+                l.progress = fraction.clamp(0.0, 1.0);
+                l.dirty = true;
+                if changed || l.last_publish.elapsed() >= PUBLISH_INTERVAL {
+                    l.last_publish = Instant::now();
+                    state.events.publish(JobEvent::Progress {
+                        id: id.clone(),
+                        stage: l.stage.clone(),
+                        progress: l.progress,
+                    });
+                }
+            };
+            let cancelled = || flags.cancel.load(Ordering::SeqCst) || flags.abort.load(Ordering::SeqCst);
+            let result =
+                pool.install(|| pipeline::run_cancellable(&job, state.config.cache.as_deref(), &progress, &cancelled));
+            let l = live.lock().unwrap_or_else(|p| p.into_inner());
+            if !l.stage.is_empty() {
+                state.metrics.stage(&l.stage, l.stage_started.elapsed().as_secs_f64());
+            }
+            Ok(result.map(|r| {
+                let text = serde_json::to_string(&r).expect("results serialise");
+                let timings = serde_json::to_string(&r.timings_s).expect("timings serialise");
+                (text, timings)
+            }))
+        })
+    };
+    tokio::pin!(handle);
+    let mut tick = tokio::time::interval(Duration::from_millis(state.config.progress_interval_ms.max(10)));
+    let outcome = loop {
+        tokio::select! {
+            done = &mut handle => break done,
+            _ = tick.tick() => {
+                let snapshot = {
+                    let mut l = live.lock().unwrap_or_else(|p| p.into_inner());
+                    let s = (l.dirty && !l.stage.is_empty()).then(|| (l.stage.clone(), l.progress));
+                    l.dirty = false;
+                    s
+                };
+                if let Some((stage, progress)) = snapshot
+                    && let Err(e) = state.store.progress(&id, &stage, progress).await
+                {
+                    warn!(error = %e, "cannot write progress");
+                }
+            }
+        }
+    };
+    state.running.remove(&id);
+    let stored = match outcome {
+        Ok(Ok(Ok((result, timings)))) => {
+            info!("job succeeded");
+            state.metrics.finished(Status::Succeeded, None);
+            state.store.succeed(&id, &result, &timings).await
+        }
+        Ok(Ok(Err(PipelineError::Cancelled { stage })))
+            if flags.abort.load(Ordering::SeqCst) && !flags.cancel.load(Ordering::SeqCst) =>
+        {
+            info!(stage, "job stopped by shutdown; re-queued");
+            state.store.requeue(&id).await
+        }
+        Ok(Ok(Err(e))) => {
+            let (status, code) = match &e {
+                PipelineError::Cancelled { .. } => (Status::Cancelled, "cancelled"),
+                PipelineError::Fem(_) => (Status::Failed, "fine_model"),
+                PipelineError::Modal(_) => (Status::Failed, "modal_analysis"),
+                PipelineError::Homogenize(_) => (Status::Failed, "homogenization"),
+            };
+            let message = e.to_string();
+            info!(status = status.as_str(), code, error = %message, "job ended");
+            state
+                .metrics
+                .finished(status, (status == Status::Failed).then_some(code));
+            state.store.finish(&id, status, code, &message).await
+        }
+        Ok(Err(message)) => {
+            error!(error = %message, "job failed");
+            state.metrics.finished(Status::Failed, Some("invalid_job"));
+            state.store.finish(&id, Status::Failed, "invalid_job", &message).await
+        }
+        Err(join) => {
+            let message = format!("internal error: the pipeline panicked ({join})");
+            error!(error = %message, "job failed");
+            state.metrics.finished(Status::Failed, Some("internal"));
+            state.store.finish(&id, Status::Failed, "internal", &message).await
+        }
+    };
+    if let Err(e) = stored {
+        // the row stays 'running': the next start re-queues it
+        error!(error = %e, "cannot store the job's outcome");
+    }
+    state.events.publish(JobEvent::Status { id });
+}
