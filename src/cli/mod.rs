@@ -6,6 +6,8 @@ mod check;
 mod modes;
 mod progress;
 mod run;
+mod serve;
+mod submit;
 
 pub use progress::StageBar;
 
@@ -40,6 +42,14 @@ pub enum Command {
     Run(PipelineArgs),
     /// Compute the fine model's modes and modal derivatives and write them as JSON.
     Modes(PipelineArgs),
+    /// Run the HTTP job service (see README.md, openapi.yaml).
+    Serve(crate::service::ServeConfig),
+    /// Submit a job to a service; --wait follows it and downloads the result.
+    Submit(submit::SubmitArgs),
+    /// Print a service job's status JSON.
+    Status(submit::JobIdArgs),
+    /// Download a service job's result JSON.
+    Fetch(submit::JobIdArgs),
     /// Print a built-in benchmark scene as a complete job.
     Example {
         #[arg(value_enum)]
@@ -77,6 +87,10 @@ pub fn main() -> i32 {
         Command::Check { job, json } => check::run(&job, json),
         Command::Run(args) => run::run(&args),
         Command::Modes(args) => modes::run(&args),
+        Command::Serve(config) => serve::run(&config),
+        Command::Submit(args) => submit::submit(&args),
+        Command::Status(args) => submit::status(&args),
+        Command::Fetch(args) => submit::fetch(&args),
         Command::Example { scene } => write_json(&scene.job(), None),
     };
     match outcome {

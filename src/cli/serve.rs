@@ -1,0 +1,59 @@
+//! `homogenizer serve`: the HTTP job service (see `crate::service`).
+
+use super::Failure;
+use crate::service::{self, ServeConfig};
+
+pub fn run(config: &ServeConfig) -> Result<(), Failure> {
+    init_logging(config.log_json);
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .thread_name("http")
+        .build()
+        .map_err(|e| Failure::Runtime(format!("cannot start the async runtime: {e}")))?;
+    runtime.block_on(async {
+        let listener = tokio::net::TcpListener::bind(config.bind)
+            .await
+            .map_err(|e| Failure::Runtime(format!("--bind {}: {e}", config.bind)))?;
+        let addr = listener.local_addr().map_err(|e| Failure::Runtime(e.to_string()))?;
+        // the first stdout line: scripts (and tests) read the port from it
+        println!("listening on http://{addr}");
+        service::serve(listener, config.clone(), shutdown_signal())
+            .await
+            .map_err(|e| Failure::Runtime(format!("{e:#}")))
+    })
+}
+
+fn init_logging(json: bool) {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,sqlx=warn"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    let _ = if json {
+        builder.json().try_init()
+    } else {
+        builder.try_init()
+    };
+}
+
+/// SIGTERM or Ctrl-C.
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = term => {}
+    }
+}

@@ -1,0 +1,205 @@
+//! The service's client: `homogenizer submit JOB.json --server URL [--wait]
+//! [--out RESULT.json]`, `homogenizer status ID`, `homogenizer fetch ID`.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use reqwest::StatusCode;
+use reqwest::blocking::{Client, RequestBuilder, Response};
+use serde_json::Value;
+
+use super::{Failure, StageBar};
+
+#[derive(clap::Args, Debug)]
+pub struct ServerArgs {
+    /// Base URL of the job service.
+    #[arg(long, env = "HOMOGENIZER_SERVER", default_value = "http://127.0.0.1:8080")]
+    pub server: String,
+    /// Bearer token of the service.
+    #[arg(long, env = "HOMOGENIZER_API_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct SubmitArgs {
+    pub job: PathBuf,
+    #[command(flatten)]
+    pub server: ServerArgs,
+    /// Wait for the job (progress bar on stderr), then print or write its result.
+    #[arg(long)]
+    pub wait: bool,
+    /// Write the result here (atomically); implies --wait.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Idempotency-Key header: resubmitting with the same key returns the same job.
+    #[arg(long)]
+    pub idempotency_key: Option<String>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct JobIdArgs {
+    /// Job id (as printed by submit).
+    pub id: String,
+    #[command(flatten)]
+    pub server: ServerArgs,
+    /// Output file (fetch only; default: stdout), written atomically.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+struct Api {
+    client: Client,
+    base: String,
+    token: Option<String>,
+}
+
+impl Api {
+    fn new(args: &ServerArgs) -> Result<Self, Failure> {
+        let client = Client::builder()
+            .timeout(Duration::from_secs(600))
+            .build()
+            .map_err(|e| Failure::Runtime(format!("HTTP client: {e}")))?;
+        Ok(Self {
+            client,
+            base: args.server.trim_end_matches('/').to_string(),
+            token: args.token.clone(),
+        })
+    }
+
+    fn auth(&self, request: RequestBuilder) -> RequestBuilder {
+        match &self.token {
+            Some(t) => request.bearer_auth(t),
+            None => request,
+        }
+    }
+
+    fn send(&self, request: RequestBuilder) -> Result<Response, Failure> {
+        let response = self
+            .auth(request)
+            .send()
+            .map_err(|e| Failure::Runtime(format!("{}: {e}", self.base)))?;
+        if response.status().is_success() {
+            Ok(response)
+        } else {
+            Err(problem(response))
+        }
+    }
+
+    fn job(&self, id: &str) -> Result<Value, Failure> {
+        let response = self.send(self.client.get(format!("{}/v1/jobs/{id}", self.base)))?;
+        response
+            .json()
+            .map_err(|e| Failure::Runtime(format!("bad status answer: {e}")))
+    }
+
+    fn result(&self, id: &str) -> Result<String, Failure> {
+        let response = self.send(self.client.get(format!("{}/v1/jobs/{id}/result", self.base)))?;
+        response
+            .text()
+            .map_err(|e| Failure::Runtime(format!("cannot read the result: {e}")))
+    }
+}
+
+/// A problem+json answer as a failure: 4xx is the input's fault (exit 2).
+fn problem(response: Response) -> Failure {
+    let status = response.status();
+    let body: Value = response.json().unwrap_or(Value::Null);
+    let mut msg = format!(
+        "{} {}: {}",
+        status.as_u16(),
+        body["title"]
+            .as_str()
+            .unwrap_or(status.canonical_reason().unwrap_or("")),
+        body["detail"].as_str().unwrap_or("")
+    );
+    if let Some(errors) = body["errors"].as_array().filter(|e| e.len() > 1) {
+        for e in errors {
+            msg.push_str(&format!(
+                "\n  {}: {}",
+                e["field"].as_str().unwrap_or(""),
+                e["message"].as_str().unwrap_or("")
+            ));
+        }
+    }
+    if status.is_client_error() && status != StatusCode::TOO_MANY_REQUESTS {
+        Failure::Input(msg)
+    } else {
+        Failure::Runtime(msg)
+    }
+}
+
+fn write_text(text: &str, out: Option<&Path>) -> Result<(), Failure> {
+    match out {
+        None => {
+            println!("{text}");
+            Ok(())
+        }
+        Some(path) => {
+            let tmp = path.with_extension("tmp");
+            std::fs::write(&tmp, text)
+                .and_then(|_| std::fs::rename(&tmp, path))
+                .map_err(|e| Failure::Runtime(format!("{}: {e}", path.display())))
+        }
+    }
+}
+
+pub fn submit(args: &SubmitArgs) -> Result<(), Failure> {
+    let text =
+        std::fs::read_to_string(&args.job).map_err(|e| Failure::Input(format!("{}: {e}", args.job.display())))?;
+    let api = Api::new(&args.server)?;
+    let mut request = api
+        .client
+        .post(format!("{}/v1/jobs", api.base))
+        .header("content-type", "application/json")
+        .body(text);
+    if let Some(key) = &args.idempotency_key {
+        request = request.header("idempotency-key", key);
+    }
+    let accepted: Value = api
+        .send(request)?
+        .json()
+        .map_err(|e| Failure::Runtime(format!("bad submit answer: {e}")))?;
+    let id = accepted["id"].as_str().unwrap_or_default().to_string();
+    if !(args.wait || args.out.is_some()) {
+        println!("{accepted}");
+        return Ok(());
+    }
+    if !args.quiet {
+        eprintln!("job {id} accepted");
+    }
+    let bar = StageBar::new(args.quiet);
+    let status = loop {
+        let job = api.job(&id)?;
+        let status = job["status"].as_str().unwrap_or("").to_string();
+        if let Some(stage) = job["stage"].as_str() {
+            bar.update(stage, job["progress"].as_f64().unwrap_or(0.0));
+        }
+        if matches!(status.as_str(), "succeeded" | "failed" | "cancelled") {
+            break job;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    bar.finish();
+    match status["status"].as_str() {
+        Some("succeeded") => write_text(&api.result(&id)?, args.out.as_deref()),
+        other => Err(Failure::Runtime(format!(
+            "job {id} {}: {}: {}",
+            other.unwrap_or("?"),
+            status["error"]["code"].as_str().unwrap_or(""),
+            status["error"]["message"].as_str().unwrap_or("")
+        ))),
+    }
+}
+
+pub fn status(args: &JobIdArgs) -> Result<(), Failure> {
+    let job = Api::new(&args.server)?.job(&args.id)?;
+    write_text(&job.to_string(), args.out.as_deref())
+}
+
+pub fn fetch(args: &JobIdArgs) -> Result<(), Failure> {
+    let result = Api::new(&args.server)?.result(&args.id)?;
+    write_text(&result, args.out.as_deref())
+}
