@@ -3,12 +3,365 @@ info:
   title: homogenizer
   version: 0.1.0
   description: >
-    The HTTP job service is not implemented yet (it lands with the service
-    issue); this file holds the job schema that the CLI already accepts, so
-    that clients can validate against it. No paths are served today.
-paths: {}
+    The homogenizer job service (`homogenizer serve`). Submit the job JSON of
+    the CLI; it is validated, committed to the database and run by a worker
+    through the same pipeline as `homogenizer run`; the result is the CLI's
+    result JSON. Every error is application/problem+json (Problem). With a
+    token configured, every /v1 route needs `Authorization: Bearer <token>`.
+security:
+  - bearer: []
+paths:
+  /v1/jobs:
+    post:
+      summary: Submit a job
+      operationId: submitJob
+      parameters:
+        - {$ref: '#/components/parameters/IdempotencyKey'}
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: {$ref: '#/components/schemas/Job'}
+      responses:
+        '202':
+          description: Accepted and queued (committed to the database).
+          headers:
+            Location: {description: '/v1/jobs/{id}', schema: {type: string}}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/JobStatus'}
+        '200':
+          description: A repeated Idempotency-Key; the job it created.
+          headers:
+            Location: {description: '/v1/jobs/{id}', schema: {type: string}}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/JobStatus'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '413': {$ref: '#/components/responses/TooLarge'}
+        '415': {$ref: '#/components/responses/Problem'}
+        '422': {$ref: '#/components/responses/Invalid'}
+        '429':
+          description: The queue is full.
+          headers:
+            Retry-After: {description: seconds, schema: {type: integer}}
+          content:
+            application/problem+json:
+              schema: {$ref: '#/components/schemas/Problem'}
+        '503': {$ref: '#/components/responses/Problem'}
+    get:
+      summary: List jobs, newest first
+      operationId: listJobs
+      parameters:
+        - {name: status, in: query, schema: {$ref: '#/components/schemas/Status'}}
+        - {name: limit, in: query, schema: {type: integer, minimum: 1, maximum: 100, default: 20}}
+        - {name: cursor, in: query, description: next_cursor of the previous page, schema: {type: string}}
+      responses:
+        '200':
+          description: A page of jobs.
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/JobList'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+  /v1/jobs/{id}:
+    parameters:
+      - {$ref: '#/components/parameters/JobId'}
+    get:
+      summary: A job's status
+      operationId: getJob
+      responses:
+        '200':
+          description: The job.
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/JobStatus'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '404': {$ref: '#/components/responses/NotFound'}
+    delete:
+      summary: Cancel a queued or running job
+      operationId: cancelJob
+      responses:
+        '200':
+          description: The queued job is cancelled.
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/JobStatus'}
+        '202':
+          description: The running job is asked to stop (cancel_requested); it ends as cancelled shortly.
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/JobStatus'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '404': {$ref: '#/components/responses/NotFound'}
+        '409': {$ref: '#/components/responses/Conflict'}
+  /v1/jobs/{id}/result:
+    parameters:
+      - {$ref: '#/components/parameters/JobId'}
+    get:
+      summary: The result of a succeeded job (the CLI's result JSON)
+      operationId: getResult
+      responses:
+        '200':
+          description: The result.
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Result'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '404': {$ref: '#/components/responses/NotFound'}
+        '409': {$ref: '#/components/responses/Conflict'}
+  /v1/jobs/{id}/events:
+    parameters:
+      - {$ref: '#/components/parameters/JobId'}
+    get:
+      summary: Server-sent events of the job
+      description: >
+        `event: job` (data: JobStatus) first and at every status change;
+        `event: progress` (data: ProgressEvent) while it runs. The stream
+        ends after the job event of a finished job.
+      operationId: jobEvents
+      responses:
+        '200':
+          description: An event stream.
+          content:
+            text/event-stream:
+              schema: {type: string}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '404': {$ref: '#/components/responses/NotFound'}
+  /healthz:
+    get:
+      summary: Liveness
+      operationId: healthz
+      security: []
+      responses:
+        '200':
+          description: The process serves.
+          content:
+            application/json:
+              schema: {type: object, required: [status], properties: {status: {const: ok}}}
+  /readyz:
+    get:
+      summary: Readiness (database reachable, not shutting down)
+      operationId: readyz
+      security: []
+      responses:
+        '200':
+          description: Ready.
+          content:
+            application/json:
+              schema: {type: object, required: [status], properties: {status: {const: ready}}}
+        '503': {$ref: '#/components/responses/Problem'}
+  /metrics:
+    get:
+      summary: Prometheus metrics (text exposition)
+      operationId: metrics
+      security: []
+      responses:
+        '200':
+          description: >
+            homogenizer_queue_depth, homogenizer_jobs{status},
+            homogenizer_stage_duration_seconds{stage} (histogram),
+            homogenizer_job_failures_total{code}, homogenizer_jobs_finished_total{status},
+            homogenizer_submissions_total, homogenizer_queue_full_total,
+            homogenizer_http_requests_total{route,status}.
+          content:
+            text/plain:
+              schema: {type: string}
 components:
+  securitySchemes:
+    bearer: {type: http, scheme: bearer}
+  parameters:
+    JobId:
+      name: id
+      in: path
+      required: true
+      schema: {type: string, format: uuid}
+    IdempotencyKey:
+      name: Idempotency-Key
+      in: header
+      required: false
+      description: A repeated key returns the job it created (200) instead of a new one.
+      schema: {type: string, minLength: 1, maxLength: 200}
+  responses:
+    Problem:
+      description: A problem.
+      content:
+        application/problem+json:
+          schema: {$ref: '#/components/schemas/Problem'}
+    BadRequest:
+      description: Malformed request (the job does not parse, bad id, bad query parameter).
+      content:
+        application/problem+json:
+          schema: {$ref: '#/components/schemas/Problem'}
+    Unauthorized:
+      description: Missing or wrong bearer token.
+      content:
+        application/problem+json:
+          schema: {$ref: '#/components/schemas/Problem'}
+    NotFound:
+      description: No such job.
+      content:
+        application/problem+json:
+          schema: {$ref: '#/components/schemas/Problem'}
+    Conflict:
+      description: The job is not in a state that allows this (no result yet, already finished).
+      content:
+        application/problem+json:
+          schema: {$ref: '#/components/schemas/Problem'}
+    TooLarge:
+      description: The body exceeds --max-body-bytes.
+      content:
+        application/problem+json:
+          schema: {$ref: '#/components/schemas/Problem'}
+    Invalid:
+      description: The job parses but does not validate (every problem listed), or exceeds --max-elements.
+      content:
+        application/problem+json:
+          schema: {$ref: '#/components/schemas/Problem'}
   schemas:
+    Problem:
+      type: object
+      description: RFC 9457 problem details.
+      required: [type, title, status, detail]
+      properties:
+        type: {type: string, description: '/problems/<kind>'}
+        title: {type: string}
+        status: {type: integer, minimum: 400, maximum: 599}
+        detail: {type: string}
+        errors:
+          type: array
+          description: Every problem of an invalid job.
+          items:
+            type: object
+            additionalProperties: false
+            required: [field, message]
+            properties:
+              field: {type: string, description: 'JSON path, e.g. fine_mesh.tets[12]'}
+              message: {type: string}
+    FieldProblem:
+      type: object
+      additionalProperties: false
+      required: [field, message]
+      properties:
+        field: {type: string}
+        message: {type: string}
+    Status:
+      type: string
+      enum: [queued, running, succeeded, failed, cancelled]
+    Timestamp: {type: string, format: date-time}
+    NullableTimestamp: {type: [string, 'null'], format: date-time}
+    JobStatus:
+      type: object
+      additionalProperties: false
+      required: [id, status, stage, progress, attempts, cancel_requested, created_at, started_at, finished_at, updated_at, error, timings, warnings]
+      properties:
+        id: {type: string, format: uuid}
+        status: {$ref: '#/components/schemas/Status'}
+        stage: {type: [string, 'null'], description: 'fem, modes, derivatives, overlaps, transfer, fit'}
+        progress: {type: number, minimum: 0, maximum: 1, description: fraction of the current stage}
+        attempts: {type: integer, minimum: 0, description: runs started (a crash re-queues; a clean shutdown does not count)}
+        cancel_requested: {type: boolean}
+        created_at: {$ref: '#/components/schemas/Timestamp'}
+        started_at: {$ref: '#/components/schemas/NullableTimestamp'}
+        finished_at: {$ref: '#/components/schemas/NullableTimestamp'}
+        updated_at: {$ref: '#/components/schemas/Timestamp'}
+        error:
+          oneOf:
+            - type: 'null'
+            - type: object
+              additionalProperties: false
+              required: [code, message]
+              properties:
+                code: {type: string, enum: [cancelled, fine_model, modal_analysis, homogenization, too_many_attempts, invalid_job, internal]}
+                message: {type: string}
+        timings:
+          type: object
+          additionalProperties: false
+          required: [queued_s, run_s, stages]
+          properties:
+            queued_s: {type: [number, 'null']}
+            run_s: {type: [number, 'null']}
+            stages:
+              oneOf:
+                - type: 'null'
+                - $ref: '#/components/schemas/Timings'
+        warnings: {type: array, items: {$ref: '#/components/schemas/FieldProblem'}}
+    JobList:
+      type: object
+      additionalProperties: false
+      required: [jobs, next_cursor]
+      properties:
+        jobs: {type: array, items: {$ref: '#/components/schemas/JobStatus'}}
+        next_cursor: {type: [string, 'null']}
+    ProgressEvent:
+      type: object
+      additionalProperties: false
+      required: [stage, progress]
+      properties:
+        stage: {type: string}
+        progress: {type: number, minimum: 0, maximum: 1}
+    Timings:
+      type: object
+      additionalProperties: false
+      required: [fem, modes, derivatives, transfer, overlaps, fit, total]
+      properties:
+        fem: {type: number}
+        modes: {type: number}
+        derivatives: {type: number}
+        transfer: {type: number}
+        overlaps: {type: number}
+        fit: {type: number}
+        total: {type: number}
+    Matrix6:
+      type: array
+      minItems: 6
+      maxItems: 6
+      items: {type: array, minItems: 6, maxItems: 6, items: {type: number}}
+    Result:
+      type: object
+      description: The CLI's result JSON (`homogenizer run`), byte for byte.
+      additionalProperties: false
+      required: [coarse_mesh, elements, modes, timings_s, warnings, diagnostics]
+      properties:
+        coarse_mesh:
+          type: object
+          additionalProperties: false
+          required: [vertices, tets]
+          properties:
+            vertices: {type: array, items: {$ref: '#/components/schemas/Vec3'}}
+            tets: {$ref: '#/components/schemas/Tets'}
+        elements:
+          type: array
+          description: One per coarse tet, in input order.
+          items:
+            type: object
+            additionalProperties: false
+            required: [elasticity, density, fit]
+            properties:
+              elasticity: {$ref: '#/components/schemas/Matrix6'}
+              density: {type: number}
+              fit: {type: object, description: the per-element fit report (residuals, ranks, constraint)}
+        modes:
+          type: object
+          additionalProperties: false
+          required: [eigenvalues, frequencies_hz]
+          properties:
+            eigenvalues: {type: array, items: {type: number}}
+            frequencies_hz: {type: array, items: {type: number}}
+        timings_s: {$ref: '#/components/schemas/Timings'}
+        warnings: {type: array, items: {type: string}}
+        diagnostics:
+          type: object
+          required: [method, cache_hit, cache_key]
+          properties:
+            method: {type: string}
+            cache_hit: {type: boolean}
+            cache_key: {type: string}
     Vec3:
       type: array
       items: {type: number}
@@ -76,3 +429,5 @@ components:
             modes: {type: integer, minimum: 1, default: 10}
             strain_levels: {type: array, items: {type: number, exclusiveMinimum: 0, maximum: 1}, default: [0.01, 0.1, 0.3]}
             constraint: {type: string, enum: [spd, paper, none], default: spd}
+            derivative_cutoff: {type: number, minimum: 0, description: modal derivatives of mode pairs with λj/λi above this are skipped}
+            weighting: {type: string, enum: [paper, uniform], default: paper}
