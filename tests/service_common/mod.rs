@@ -1,0 +1,263 @@
+//! Helpers of the service tests: an in-process server on port 0, a server
+//! subprocess, small jobs, and validation against openapi.yaml.
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use homogenizer::scenes::Scene;
+use homogenizer::service::{self, ServeConfig};
+use reqwest::blocking::{Client, Response};
+use serde_json::Value;
+
+/// A scratch directory removed on drop.
+pub struct TempDir(pub PathBuf);
+
+impl TempDir {
+    pub fn new(tag: &str) -> Self {
+        static N: AtomicUsize = AtomicUsize::new(0);
+        let dir = std::env::temp_dir().join(format!(
+            "homogenizer-{tag}-{}-{}",
+            std::process::id(),
+            N.fetch_add(1, Ordering::SeqCst)
+        ));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Self(dir)
+    }
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// `[2,2,6]` bar-swing with 4 modes: well under a second.
+pub fn small_job() -> Value {
+    let mut job = Scene::BarSwing.job_with_fine_cells([2, 2, 6]);
+    job.method.modes = 4;
+    serde_json::to_value(job).unwrap()
+}
+
+/// A job that runs for a second or more.
+pub fn slow_job() -> Value {
+    serde_json::to_value(Scene::BarSwing.job_with_fine_cells([8, 8, 34])).unwrap()
+}
+
+pub fn client() -> Client {
+    Client::builder().timeout(Duration::from_secs(60)).build().unwrap()
+}
+
+/// A server in this process, on its own runtime thread.
+pub struct Server {
+    pub base: String,
+    pub dir: TempDir,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<anyhow::Result<()>>>,
+}
+
+impl Server {
+    pub fn start(configure: impl FnOnce(&mut ServeConfig)) -> Self {
+        let dir = TempDir::new("service");
+        let mut config = ServeConfig::with_database(dir.path().join("jobs.db"));
+        config.grace_period = 10.0;
+        config.progress_interval_ms = 50;
+        configure(&mut config);
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        listener.set_nonblocking(true).unwrap();
+        let base = format!("http://{}", listener.local_addr().unwrap());
+        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+        let thread = std::thread::spawn(move || {
+            let runtime = tokio::runtime::Builder::new_multi_thread()
+                .worker_threads(2)
+                .enable_all()
+                .build()?;
+            runtime.block_on(async move {
+                let listener = tokio::net::TcpListener::from_std(listener)?;
+                service::serve(listener, config, async move {
+                    let _ = rx.await;
+                })
+                .await
+            })
+        });
+        let server = Server {
+            base,
+            dir,
+            stop: Some(tx),
+            thread: Some(thread),
+        };
+        wait_ready(&server.base);
+        server
+    }
+
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    /// Graceful stop; returns serve's outcome.
+    pub fn stop(mut self) -> anyhow::Result<()> {
+        self.stop.take().map(|tx| tx.send(()));
+        self.thread.take().unwrap().join().unwrap()
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        if let Some(tx) = self.stop.take() {
+            let _ = tx.send(());
+            if let Some(t) = self.thread.take() {
+                let _ = t.join();
+            }
+        }
+    }
+}
+
+pub fn wait_ready(base: &str) {
+    let c = client();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while Instant::now() < deadline {
+        if c.get(format!("{base}/readyz")).send().is_ok_and(|r| r.status() == 200) {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    panic!("server at {base} never became ready");
+}
+
+/// `homogenizer serve` as a subprocess (for kill -9 and SIGTERM).
+pub struct Process {
+    pub child: Child,
+    pub base: String,
+}
+
+impl Process {
+    pub fn start(database: &Path, extra: &[&str]) -> Self {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_homogenizer"))
+            .args(["serve", "--bind", "127.0.0.1:0", "--database"])
+            .arg(database)
+            .args(["--progress-interval-ms", "50"])
+            .args(extra)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        let base = line
+            .trim()
+            .strip_prefix("listening on ")
+            .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
+            .to_string();
+        wait_ready(&base);
+        Process { child, base }
+    }
+
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    pub fn kill9(mut self) {
+        self.child.kill().unwrap(); // SIGKILL on unix
+        self.child.wait().unwrap();
+    }
+
+    /// SIGTERM; returns the exit status's success.
+    pub fn terminate(mut self) -> bool {
+        let ok = Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok, "kill -TERM failed");
+        self.child.wait().unwrap().success()
+    }
+}
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+pub fn post_job(c: &Client, url: &str, job: &Value) -> Response {
+    c.post(url).json(job).send().unwrap()
+}
+
+pub fn get_json(c: &Client, url: &str) -> Value {
+    let r = c.get(url).send().unwrap();
+    assert!(r.status().is_success(), "GET {url}: {}", r.status());
+    r.json().unwrap()
+}
+
+/// Polls a job until its status satisfies `done`.
+pub fn wait_for(c: &Client, url: &str, timeout: Duration, done: impl Fn(&Value) -> bool) -> Value {
+    let deadline = Instant::now() + timeout;
+    loop {
+        let job = get_json(c, url);
+        if done(&job) {
+            return job;
+        }
+        assert!(Instant::now() < deadline, "timed out waiting on {url}: {job}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+pub fn terminal(job: &Value) -> bool {
+    matches!(job["status"].as_str(), Some("succeeded" | "failed" | "cancelled"))
+}
+
+/// openapi.yaml as JSON.
+pub fn spec() -> Value {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/openapi.yaml")).unwrap();
+    serde_yaml::from_str(&text).unwrap()
+}
+
+/// Validates `value` against `#/components/schemas/<name>` of openapi.yaml.
+pub fn assert_schema(name: &str, value: &Value) {
+    let mut root = spec();
+    root.as_object_mut()
+        .unwrap()
+        .insert("$ref".into(), Value::String(format!("#/components/schemas/{name}")));
+    // keywords of the OpenAPI document itself are not JSON Schema keywords
+    for k in ["openapi", "info", "paths", "servers", "security", "tags"] {
+        root.as_object_mut().unwrap().remove(k);
+    }
+    let validator = jsonschema::validator_for(&root).unwrap_or_else(|e| panic!("schema {name}: {e}"));
+    let errors: Vec<String> = validator
+        .iter_errors(value)
+        .map(|e| format!("{} at {}", e, e.instance_path))
+        .collect();
+    assert!(
+        errors.is_empty(),
+        "{name} does not match openapi.yaml: {errors:?}\n{value}"
+    );
+}
+
+/// A problem+json answer of `status` whose detail or errors mention `needle`.
+pub fn assert_problem(r: Response, status: u16, needle: &str) -> Value {
+    let got = r.status().as_u16();
+    let ct = r
+        .headers()
+        .get("content-type")
+        .map(|v| v.to_str().unwrap().to_string())
+        .unwrap_or_default();
+    let body: Value = r.json().unwrap_or(Value::Null);
+    assert_eq!(got, status, "{body}");
+    assert_eq!(ct, "application/problem+json", "{body}");
+    assert_schema("Problem", &body);
+    assert_eq!(body["status"], status);
+    let text = body.to_string();
+    assert!(text.contains(needle), "problem does not mention {needle:?}: {body}");
+    body
+}
