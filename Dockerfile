@@ -1,5 +1,7 @@
-# Multi-stage build of the homogenizer CLI (the HTTP service arrives with its
-# own issue and will reuse this image). Not built in CI: no Docker engine there.
+# Multi-stage build of homogenizer (CLI and HTTP job service).
+# Untested: the dev machine and CI have no Docker engine.
+#   docker build -t homogenizer .
+#   docker run -p 8080:8080 -v homogenizer-data:/data homogenizer
 FROM rust:1-bookworm AS builder
 RUN apt-get update && apt-get install -y --no-install-recommends cmake && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
@@ -10,9 +12,17 @@ COPY migrations ./migrations
 RUN cargo build --release --bin homogenizer
 
 FROM debian:bookworm-slim
-RUN useradd --system --create-home --uid 10001 homogenizer
+RUN apt-get update && apt-get install -y --no-install-recommends curl ca-certificates && rm -rf /var/lib/apt/lists/* \
+    && useradd --system --create-home --uid 10001 homogenizer \
+    && mkdir -p /data && chown homogenizer /data
 COPY --from=builder /src/target/release/homogenizer /usr/local/bin/homogenizer
 USER homogenizer
-WORKDIR /home/homogenizer
+WORKDIR /data
+VOLUME ["/data"]
+ENV HOMOGENIZER_BIND=0.0.0.0:8080 \
+    HOMOGENIZER_DATABASE=/data/homogenizer.db \
+    HOMOGENIZER_CACHE=/data/cache
+EXPOSE 8080
+HEALTHCHECK --interval=30s --timeout=3s --start-period=10s CMD curl -fsS http://127.0.0.1:8080/healthz || exit 1
 ENTRYPOINT ["homogenizer"]
-CMD ["--help"]
+CMD ["serve"]
