@@ -31,8 +31,8 @@ fn the_whole_lifecycle_gives_the_cli_result() {
     let c = client();
     let job = small_job();
 
-    // the first job keeps the worker busy, so the second is queued while we subscribe
-    let first = post_job(&c, &server.url("/v1/jobs"), &small_job());
+    // the first (slow) job keeps the worker busy, so the second is queued while we subscribe
+    let first = post_job(&c, &server.url("/v1/jobs"), &slow_job());
     assert_eq!(first.status(), 202);
     let first: Value = first.json().unwrap();
     let r = post_job(&c, &server.url("/v1/jobs"), &job);
@@ -373,7 +373,14 @@ fn bad_requests_are_problems_naming_the_problem_and_store_nothing() {
     // server limits
     let big = serde_json::to_value(homogenizer::scenes::Scene::BarSwing.job_with_fine_cells([4, 4, 60])).unwrap();
     check(post(&big), 422, "accepts at most 5000");
-    check(raw(&" ".repeat(2 << 20)), 413, "limit of 1048576 bytes");
+    // its own client: the server closes a connection whose body it did not read
+    let oversized = client()
+        .post(&jobs)
+        .header("content-type", "application/json")
+        .body(" ".repeat(2 << 20))
+        .send()
+        .unwrap();
+    check(oversized, 413, "limit of 1048576 bytes");
     check(
         c.post(&jobs)
             .header("content-type", "text/plain")

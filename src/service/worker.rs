@@ -164,7 +164,7 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, row: JobR
                 }
                 l.progress = fraction.clamp(0.0, 1.0);
                 l.dirty = true;
-                if changed || l.last_publish.elapsed() >= PUBLISH_INTERVAL {
+                if changed || l.progress >= 1.0 || l.last_publish.elapsed() >= PUBLISH_INTERVAL {
                     l.last_publish = Instant::now();
                     state.events.publish(JobEvent::Progress {
                         id: id.clone(),
