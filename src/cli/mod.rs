@@ -9,6 +9,8 @@ mod job;
 mod modes;
 mod progress;
 mod run;
+mod serve;
+mod submit;
 mod sweep;
 mod validate;
 
@@ -55,6 +57,14 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// The speed/accuracy trade of a scene: CSV, JSON and SVG plots.
     Sweep(sweep::SweepArgs),
+    /// Run the HTTP job service (see README.md, openapi.yaml).
+    Serve(crate::service::ServeConfig),
+    /// Submit a job to a service; --wait follows it and downloads the result.
+    Submit(submit::SubmitArgs),
+    /// Print a service job's status JSON.
+    Status(submit::JobIdArgs),
+    /// Download a service job's result JSON.
+    Fetch(submit::JobIdArgs),
     /// Print a built-in benchmark scene as a complete job.
     Example {
         #[arg(value_enum)]
@@ -127,6 +137,10 @@ pub fn main() -> i32 {
         Command::Sweep(args) => sweep::run(&args),
         Command::Job(args) => job::run(&args),
         Command::Export(args) => export::run(&args),
+        Command::Serve(config) => serve::run(&config),
+        Command::Submit(args) => submit::submit(&args),
+        Command::Status(args) => submit::status(&args),
+        Command::Fetch(args) => submit::fetch(&args),
         Command::Example { scene, fine_cells } => write_json(
             &scene.job_with_fine_cells(fine_cells.unwrap_or(crate::scenes::BAR_FINE_CELLS)),
             None,
