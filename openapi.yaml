@@ -439,7 +439,7 @@ components:
             strain_levels: {type: array, items: {type: number, exclusiveMinimum: 0, maximum: 1}, default: [0.01, 0.1, 0.3]}
             constraint: {type: string, enum: [spd, paper, none], default: spd}
             derivative_cutoff: {type: number, minimum: 0, default: 1.0e-6, description: "modal-derivative pairs whose eq.-3 weight λ1²/(λj λk) is below this are skipped"}
-            weighting: {type: string, enum: [paper, uniform], default: paper}
+            weighting: {type: string, enum: [paper, uniform], default: uniform}
         validation:
           type: object
           additionalProperties: false

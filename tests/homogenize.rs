@@ -252,11 +252,12 @@ fn baselines_give_back_a_homogeneous_material_exactly() {
 /// the normal entries the modes excite. What must hold: the fit matches the
 /// fine energies better than the isotropic tensor itself (it minimises that
 /// residual, the isotropic tensor being feasible), and the deviation stays
-/// within what we measured (median 0.68 / 0.47, max 1.17 / 2.31 of ‖C_iso‖
-/// for the 1x1x3 / 2x2x6 grids).
+/// within what we measured with the default (uniform) weighting: median
+/// 0.65 / 0.45, max 1.65 / 1.70 of ‖C_iso‖ for the 1x1x3 / 2x2x6 grids (eq. 3
+/// weights: 0.68 / 0.47, 1.17 / 2.31).
 #[test]
 fn homogeneous_material_on_a_coarser_grid_deviates_boundedly_and_fits_better_than_isotropic() {
-    for (cells, median_bound, max_bound) in [([1, 1, 3], 0.8, 1.5), ([2, 2, 6], 0.6, 3.0)] {
+    for (cells, median_bound, max_bound) in [([1, 1, 3], 0.8, 2.0), ([2, 2, 6], 0.6, 2.5)] {
         let (job, iso) = homogeneous_bar(MethodName::NonlinearModal, cells);
         let result = run_ok(&job);
         assert_sane(&result, "homogeneous");

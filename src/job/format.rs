@@ -143,13 +143,17 @@ pub enum Constraint {
 }
 
 /// How the training deformations are weighted in each element's fit.
+/// Default `uniform`, by measurement: on bar-swing (sweep of 108 points,
+/// README) uniform beat eq. 3 at every grid, mode count and strain-level
+/// set, e.g. traj_err 0.51 vs 0.74 and freq_err 6.9 % vs 9.9 % at 3x3x13,
+/// 10 modes; eq. 3 puts almost all weight on the first mode.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Weighting {
     /// Paper eq. 3: λ1/λj for modes, λ1²/(λj λk) for derivatives.
-    #[default]
     Paper,
     /// Every deformation alike.
+    #[default]
     Uniform,
 }
 
@@ -172,8 +176,8 @@ pub struct Method {
     /// this are skipped. Default 1e-6 (`modal::DEFAULT_DERIVATIVE_CUTOFF`).
     #[serde(default = "default_derivative_cutoff")]
     pub derivative_cutoff: f64,
-    /// Default `paper` (eq. 3). Residuals are always divided by the strain
-    /// level squared, so every level counts alike.
+    /// Default `uniform` (measured; see `Weighting`). Residuals are always
+    /// divided by the strain level squared, so every level counts alike.
     #[serde(default)]
     pub weighting: Weighting,
 }
