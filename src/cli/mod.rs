@@ -171,6 +171,11 @@ pub fn read_job(path: &Path) -> Result<(Job, Vec<Problem>), Failure> {
 /// Writes JSON to a file (atomically: temp file + rename) or to stdout.
 pub fn write_json<T: serde::Serialize>(value: &T, out: Option<&Path>) -> Result<(), Failure> {
     let text = serde_json::to_string(value).map_err(|e| Failure::Runtime(e.to_string()))?;
+    write_text(&text, out)
+}
+
+/// Writes text to a file (atomically: temp file + rename) or to stdout.
+pub fn write_text(text: &str, out: Option<&Path>) -> Result<(), Failure> {
     match out {
         None => {
             println!("{text}");

@@ -1,14 +1,14 @@
 //! The service's client: `homogenizer submit JOB.json --server URL [--wait]
 //! [--out RESULT.json]`, `homogenizer status ID`, `homogenizer fetch ID`.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Duration;
 
 use reqwest::StatusCode;
 use reqwest::blocking::{Client, RequestBuilder, Response};
 use serde_json::Value;
 
-use super::{Failure, StageBar};
+use super::{Failure, StageBar, write_text};
 
 #[derive(clap::Args, Debug)]
 pub struct ServerArgs {
@@ -128,21 +128,6 @@ fn problem(response: Response) -> Failure {
         Failure::Input(msg)
     } else {
         Failure::Runtime(msg)
-    }
-}
-
-fn write_text(text: &str, out: Option<&Path>) -> Result<(), Failure> {
-    match out {
-        None => {
-            println!("{text}");
-            Ok(())
-        }
-        Some(path) => {
-            let tmp = path.with_extension("tmp");
-            std::fs::write(&tmp, text)
-                .and_then(|_| std::fs::rename(&tmp, path))
-                .map_err(|e| Failure::Runtime(format!("{}: {e}", path.display())))
-        }
     }
 }
 
