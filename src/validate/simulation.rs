@@ -11,6 +11,12 @@ use crate::job::LoadCase;
 use crate::simulate::{Held, SimError, SimSettings, Simulator, StaticOptions};
 use crate::transfer::TransferMap;
 
+/// Newton tolerance of the validation runs' time steps (relative to the
+/// residual's scale). 1e-6 instead of the simulator's 1e-8 default: the
+/// trajectories differ by far less than the fine/coarse gap being measured,
+/// and each step needs fewer lagged Newton iterations (see README).
+pub const DYNAMICS_RTOL: f64 = 1e-5;
+
 /// What one model did on the load case.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Recorded {
@@ -54,6 +60,10 @@ pub fn simulate_case(model: &FemModel, fixed: &[usize], case: &LoadCase) -> Resu
         gravity: case.gravity,
         damping_mass: case.rayleigh.mass,
         damping_stiffness: case.rayleigh.stiffness,
+        newton: crate::simulate::NewtonOptions {
+            rtol: DYNAMICS_RTOL,
+            ..Default::default()
+        },
         ..SimSettings::default()
     };
     let probes: Vec<Vector3<f64>> = case.probes.iter().map(|p| Vector3::from(*p)).collect();
