@@ -3,11 +3,13 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::frequencies::{FREQUENCY_MODES, fine_reference, frequency_report};
+use super::frequencies::{FREQUENCY_MODES, FrequencyReport, fine_reference, frequency_report};
 use super::metrics::displacement_error;
 use super::simulation::{Recorded, simulate_case};
-use crate::job::{self, Job, MethodName};
-use crate::pipeline::{self, PipelineError};
+use crate::fem::FemModel;
+use crate::job::{self, Job, LoadCase, MethodName};
+use crate::modal::ModalBasis;
+use crate::pipeline::{self, HomogenizationResult, PipelineError};
 use crate::simulate::coarse_model;
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -65,6 +67,72 @@ pub fn load_case_errors(fine: &Recorded, coarse: &Recorded, dynamic: bool) -> (O
     if dynamic { (None, Some(err)) } else { (Some(err), None) }
 }
 
+/// The fine side of a comparison, computed once per scene: the reference
+/// modes and the fine model's run of the load case (one thread).
+pub struct FineSide {
+    pub model: FemModel,
+    pub basis: ModalBasis,
+    pub run: Recorded,
+    pub case: LoadCase,
+}
+
+impl FineSide {
+    pub fn new(job: &Job) -> Result<Self, BenchError> {
+        let case = job.validation.clone().ok_or(BenchError::NoLoadCase)?;
+        let (model, basis) = fine_reference(job, FREQUENCY_MODES)?;
+        let fixed = job::fixed_vertices(job);
+        let run = on_one_thread(|| simulate_case(&model, &fixed, &case))?;
+        Ok(Self {
+            model,
+            basis,
+            run,
+            case,
+        })
+    }
+}
+
+/// One homogenization of a job, measured against the fine side.
+pub struct Evaluation {
+    pub result: HomogenizationResult,
+    pub frequencies: FrequencyReport,
+    /// The coarse model's run of the load case, or why it failed.
+    pub coarse_run: Result<Recorded, String>,
+    pub static_err: Option<f64>,
+    pub traj_err: Option<f64>,
+}
+
+impl Evaluation {
+    pub fn step_ms(&self, fine: &FineSide) -> Option<f64> {
+        self.coarse_run
+            .as_ref()
+            .ok()
+            .filter(|_| fine.case.is_dynamic())
+            .map(|r| r.step_ms)
+    }
+}
+
+/// Homogenizes `job` (all cores), then compares its coarse model with the
+/// fine side: frequencies, and the load case on one thread. A failing coarse
+/// simulation is reported in the evaluation, not returned as an error.
+pub fn evaluate(job: &Job, fine: &FineSide) -> Result<Evaluation, BenchError> {
+    let result = pipeline::run(job, None, &|_, _| {})?;
+    let coarse = coarse_model(&result).map_err(PipelineError::from)?;
+    let frequencies = frequency_report(job, &fine.model, &fine.basis, &coarse)?;
+    let coarse_fixed = job::coarse_fixed_vertices(job, &coarse.mesh);
+    let coarse_run = on_one_thread(|| simulate_case(&coarse, &coarse_fixed, &fine.case)).map_err(|e| e.to_string());
+    let (static_err, traj_err) = match &coarse_run {
+        Ok(run) => load_case_errors(&fine.run, run, fine.case.is_dynamic()),
+        Err(_) => (None, None),
+    };
+    Ok(Evaluation {
+        result,
+        frequencies,
+        coarse_run,
+        static_err,
+        traj_err,
+    })
+}
+
 /// Benchmarks `methods` on `job` (which must carry a load case).
 pub fn bench(
     scene: &str,
@@ -72,50 +140,36 @@ pub fn bench(
     methods: &[MethodName],
     progress: &(dyn Fn(&str, f64) + Sync),
 ) -> Result<BenchReport, BenchError> {
-    let case = job.validation.clone().ok_or(BenchError::NoLoadCase)?;
     let total = methods.len() as f64 + 1.0;
     progress("fine simulation", 0.0);
-    let (fine_model, fine_basis) = fine_reference(job, FREQUENCY_MODES)?;
-    let fixed = job::fixed_vertices(job);
-    let fine_run = on_one_thread(|| simulate_case(&fine_model, &fixed, &case))?;
+    let fine = FineSide::new(job)?;
     let mut rows = Vec::new();
     let mut coarse_elements = 0;
     for (k, &name) in methods.iter().enumerate() {
         progress(&format!("{name:?}"), (k as f64 + 1.0) / total);
         let mut mjob = job.clone();
         mjob.method.name = name;
-        let result = pipeline::run(&mjob, None, &|_, _| {})?;
-        coarse_elements = result.elements.len();
-        let coarse = coarse_model(&result).map_err(PipelineError::from)?;
-        let freq = frequency_report(&mjob, &fine_model, &fine_basis, &coarse)?;
-        let coarse_fixed = job::coarse_fixed_vertices(job, &coarse.mesh);
-        let sim = on_one_thread(|| simulate_case(&coarse, &coarse_fixed, &case));
-        let (step_ms, static_err, traj_err, error) = match sim {
-            Ok(run) => {
-                let (s, t) = load_case_errors(&fine_run, &run, case.is_dynamic());
-                (case.is_dynamic().then_some(run.step_ms), s, t, None)
-            }
-            Err(e) => (None, None, None, Some(e.to_string())),
-        };
+        let ev = evaluate(&mjob, &fine)?;
+        coarse_elements = ev.result.elements.len();
         rows.push(MethodRow {
             name,
-            t_h_s: result.timings_s.total,
-            step_ms,
-            freq_err_mean: freq.mean,
-            freq_err_max: freq.max,
-            static_err,
-            traj_err,
-            error,
+            t_h_s: ev.result.timings_s.total,
+            step_ms: ev.step_ms(&fine),
+            freq_err_mean: ev.frequencies.mean,
+            freq_err_max: ev.frequencies.max,
+            static_err: ev.static_err,
+            traj_err: ev.traj_err,
+            error: ev.coarse_run.err(),
         });
     }
     progress("done", 1.0);
     Ok(BenchReport {
         scene: scene.to_string(),
-        fine_elements: fine_model.mesh.num_tets(),
+        fine_elements: fine.model.mesh.num_tets(),
         coarse_elements,
         fine: FineRow {
-            step_ms: case.is_dynamic().then_some(fine_run.step_ms),
-            static_s: fine_run.static_s,
+            step_ms: fine.case.is_dynamic().then_some(fine.run.step_ms),
+            static_s: fine.run.static_s,
         },
         methods: rows,
     })

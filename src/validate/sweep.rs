@@ -4,12 +4,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::bench::{BenchError, load_case_errors, on_one_thread};
-use super::frequencies::{FREQUENCY_MODES, fine_reference, frequency_report};
-use super::simulation::{Recorded, simulate_case};
-use crate::job::{self, CoarseGrid, Constraint, Job, MethodName, Weighting};
-use crate::pipeline::{self, PipelineError};
-use crate::simulate::coarse_model;
+use super::bench::{BenchError, FineSide, evaluate};
+use super::simulation::Recorded;
+use crate::job::{CoarseGrid, Constraint, Job, MethodName, Weighting};
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct SweepSpace {
@@ -140,35 +137,23 @@ pub fn sweep(
     space: &SweepSpace,
     progress: &(dyn Fn(&str, f64) + Sync),
 ) -> Result<Sweep, BenchError> {
-    let case = job.validation.clone().ok_or(BenchError::NoLoadCase)?;
-    let (fine_model, fine_basis) = fine_reference(job, FREQUENCY_MODES)?;
     progress("fine simulation", 0.0);
-    let fine_run = on_one_thread(|| simulate_case(&fine_model, &job::fixed_vertices(job), &case))?;
+    let fine = FineSide::new(job)?;
     let configs = space.points();
-    let mut points = Vec::with_capacity(configs.len());
+    let n = configs.len();
+    let mut points = Vec::with_capacity(n);
     for (k, c) in configs.into_iter().enumerate() {
-        progress("sweep", k as f64 / points.capacity().max(1) as f64);
-        let cjob = configured(job, &c);
-        let result = pipeline::run(&cjob, None, &|_, _| {})?;
-        let coarse = coarse_model(&result).map_err(PipelineError::from)?;
-        let freq = frequency_report(&cjob, &fine_model, &fine_basis, &coarse)?;
-        let fixed = job::coarse_fixed_vertices(job, &coarse.mesh);
-        let (step_ms, error, failure) = match on_one_thread(|| simulate_case(&coarse, &fixed, &case)) {
-            Ok(run) => {
-                let (s, t) = load_case_errors(&fine_run, &run, case.is_dynamic());
-                (case.is_dynamic().then_some(run.step_ms), s.or(t), None)
-            }
-            Err(e) => (None, None, Some(e.to_string())),
-        };
+        progress("sweep", k as f64 / n.max(1) as f64);
+        let ev = evaluate(&configured(job, &c), &fine)?;
         points.push(SweepPoint {
             config: c,
-            coarse_elements: result.elements.len(),
-            t_h_s: result.timings_s.total,
-            step_ms,
-            freq_err_mean: freq.mean,
-            freq_err_max: freq.max,
-            error,
-            failure,
+            coarse_elements: ev.result.elements.len(),
+            t_h_s: ev.result.timings_s.total,
+            step_ms: ev.step_ms(&fine),
+            freq_err_mean: ev.frequencies.mean,
+            freq_err_max: ev.frequencies.max,
+            error: ev.static_err.or(ev.traj_err),
+            failure: ev.coarse_run.err(),
             pareto_t_h: false,
             pareto_step: false,
         });
@@ -176,9 +161,9 @@ pub fn sweep(
     mark_pareto(&mut points, |p| Some(p.t_h_s), |p| p.pareto_t_h = true);
     mark_pareto(&mut points, |p| p.step_ms, |p| p.pareto_step = true);
     let mut trajectories = Vec::new();
-    if case.is_dynamic() {
-        let n = case.probes.len();
-        trajectories.push(("fine".to_string(), probe0_x(&fine_run, n)));
+    if fine.case.is_dynamic() {
+        let probes = fine.case.probes.len();
+        trajectories.push(("fine".to_string(), probe0_x(&fine.run, probes)));
         for name in [
             MethodName::NonlinearModal,
             MethodName::LinearModal,
@@ -188,22 +173,19 @@ pub fn sweep(
             progress("trajectories", 0.99);
             let mut mjob = job.clone();
             mjob.method.name = name;
-            let result = pipeline::run(&mjob, None, &|_, _| {})?;
-            let coarse = coarse_model(&result).map_err(PipelineError::from)?;
-            let fixed = job::coarse_fixed_vertices(job, &coarse.mesh);
-            if let Ok(run) = on_one_thread(|| simulate_case(&coarse, &fixed, &case)) {
-                trajectories.push((format!("{name:?}"), probe0_x(&run, n)));
+            if let Ok(run) = evaluate(&mjob, &fine)?.coarse_run {
+                trajectories.push((format!("{name:?}"), probe0_x(&run, probes)));
             }
         }
     }
     progress("done", 1.0);
     Ok(Sweep {
         scene: scene.to_string(),
-        fine_elements: fine_model.mesh.num_tets(),
-        fine_step_ms: case.is_dynamic().then_some(fine_run.step_ms),
+        fine_elements: fine.model.mesh.num_tets(),
+        fine_step_ms: fine.case.is_dynamic().then_some(fine.run.step_ms),
         points,
         trajectories,
-        time_step_s: case.time_step_s,
+        time_step_s: fine.case.time_step_s,
     })
 }
 
