@@ -65,6 +65,22 @@ pub struct ImportedMesh {
     pub reoriented: usize,
 }
 
+impl ImportedMesh {
+    /// A mesh of a format that carries only group numbers (Gmsh, TetGen):
+    /// negatively oriented tets are reordered, no materials.
+    pub(crate) fn from_groups(vertices: Vec<[f64; 3]>, mut tets: Vec<[usize; 4]>, groups: Vec<i64>) -> Self {
+        let reoriented = orient_positive(&vertices, &mut tets);
+        Self {
+            vertices,
+            tets,
+            groups,
+            materials: Vec::new(),
+            material_names: Vec::new(),
+            reoriented,
+        }
+    }
+}
+
 /// A malformed mesh file: where and what.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub struct FormatError {

@@ -12,7 +12,7 @@
 use std::collections::HashMap;
 
 use super::lines::{Comments, Cursor, Line};
-use super::{FormatError, ImportedMesh, orient_positive};
+use super::{FormatError, ImportedMesh};
 
 /// Gmsh element types that are tetrahedra.
 const TET4: usize = 4;
@@ -298,15 +298,7 @@ pub fn read(file: &str, text: &str) -> Result<ImportedMesh, FormatError> {
         tets.push(out);
         groups.push(*g);
     }
-    let reoriented = orient_positive(&vertices, &mut tets);
-    Ok(ImportedMesh {
-        vertices,
-        tets,
-        groups,
-        materials: Vec::new(),
-        material_names: Vec::new(),
-        reoriented,
-    })
+    Ok(ImportedMesh::from_groups(vertices, tets, groups))
 }
 
 /// Writes `mesh` as ASCII `.msh`. Each distinct group becomes a physical

@@ -9,7 +9,7 @@
 use std::collections::HashMap;
 
 use super::lines::{Comments, Cursor};
-use super::{FormatError, ImportedMesh, orient_positive};
+use super::{FormatError, ImportedMesh};
 
 /// Reads a `.node` text (`node_file`) and its `.ele` (`ele_file`).
 pub fn read(node_file: &str, node_text: &str, ele_file: &str, ele_text: &str) -> Result<ImportedMesh, FormatError> {
@@ -111,15 +111,7 @@ pub fn read(node_file: &str, node_text: &str, ele_file: &str, ele_text: &str) ->
     if let Some(extra) = cur.next_line() {
         return Err(extra.error(format!("more tets than the {m} declared on line {}", head.number)));
     }
-    let reoriented = orient_positive(&vertices, &mut tets);
-    Ok(ImportedMesh {
-        vertices,
-        tets,
-        groups,
-        materials: Vec::new(),
-        material_names: Vec::new(),
-        reoriented,
-    })
+    Ok(ImportedMesh::from_groups(vertices, tets, groups))
 }
 
 /// Writes (`.node`, `.ele`) texts, 1-based, the group as region attribute.

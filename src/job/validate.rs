@@ -174,12 +174,7 @@ fn check_mesh(c: &mut Collector, name: &str, vertices: &[[f64; 3]], tets: &[[usi
         .filter(|t| usable(t))
         .flat_map(|t| tet_edge_lengths(&points(t)))
         .collect();
-    let scale = if edges.is_empty() {
-        0.0
-    } else {
-        let mid = edges.len() / 2;
-        *edges.select_nth_unstable_by(mid, f64::total_cmp).1
-    };
+    let scale = crate::mesh::median(&mut edges).unwrap_or(0.0);
     for (t, tet) in tets.iter().enumerate() {
         if !usable(tet) {
             continue; // already reported

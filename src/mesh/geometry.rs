@@ -28,6 +28,16 @@ pub struct ShapeGradients {
     pub grad: [Vector3<f64>; 4],
 }
 
+/// The median (upper median for even counts) of `values`, reordering them;
+/// `None` when empty.
+pub fn median(values: &mut [f64]) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    let mid = values.len() / 2;
+    Some(*values.select_nth_unstable_by(mid, f64::total_cmp).1)
+}
+
 /// Shape-function gradients of a linear tet. With Dm = [x1-x0, x2-x0, x3-x0],
 /// the rows of Dm⁻¹ are ∇N_1..∇N_3 and ∇N_0 = -(∇N_1 + ∇N_2 + ∇N_3).
 /// Returns `None` for a degenerate tet (singular Dm).

@@ -8,6 +8,6 @@ mod geometry;
 mod grid;
 mod tet_mesh;
 
-pub use geometry::{BoundingBox, ShapeGradients, shape_gradients, signed_volume, tet_edge_lengths};
+pub use geometry::{BoundingBox, ShapeGradients, median, shape_gradients, signed_volume, tet_edge_lengths};
 pub use grid::grid;
 pub use tet_mesh::TetMesh;

@@ -62,12 +62,7 @@ impl TetMesh {
             .flat_map(|t| super::geometry::tet_edge_lengths(&self.tet_points(t)))
             .filter(|l| l.is_finite())
             .collect();
-        if edges.is_empty() {
-            return self.bounding_box().diagonal();
-        }
-        let mid = edges.len() / 2;
-        let (_, median, _) = edges.select_nth_unstable_by(mid, f64::total_cmp);
-        *median
+        super::geometry::median(&mut edges).unwrap_or_else(|| self.bounding_box().diagonal())
     }
 
     /// Vertices touched by at least one tet.

@@ -95,8 +95,7 @@ impl FineSystem {
         let mut ratios: Vec<f64> = (0..self.dofs.num_free())
             .map(|i| diagonal(&self.stiffness, i) / diagonal(&self.mass, i))
             .collect();
-        let mid = ratios.len() / 2;
-        *ratios.select_nth_unstable_by(mid, f64::total_cmp).1
+        crate::mesh::median(&mut ratios).expect("FineSystem has free DOFs")
     }
 
     /// Factors K0 − σ M.
