@@ -258,14 +258,15 @@ components:
     JobStatus:
       type: object
       additionalProperties: false
-      required: [id, status, stage, progress, attempts, cancel_requested, created_at, started_at, finished_at, updated_at, error, timings, warnings]
+      required: [id, status, stage, progress, attempts, cancel_requested, worker, created_at, started_at, finished_at, updated_at, error, timings, warnings]
       properties:
         id: {type: string, format: uuid}
         status: {$ref: '#/components/schemas/Status'}
         stage: {type: [string, 'null'], description: 'fem, modes, derivatives, overlaps, transfer, fit'}
         progress: {type: number, minimum: 0, maximum: 1, description: fraction of the current stage}
-        attempts: {type: integer, minimum: 0, description: runs started (a crash re-queues; a clean shutdown does not count)}
+        attempts: {type: integer, minimum: 0, description: 'runs started (a worker that dies loses its lease and the job is queued again; a clean shutdown does not count)'}
         cancel_requested: {type: boolean}
+        worker: {type: [string, 'null'], description: 'the worker (<node>/w<i>) that holds the running job, or last held it; null before the first run'}
         created_at: {$ref: '#/components/schemas/Timestamp'}
         started_at: {$ref: '#/components/schemas/NullableTimestamp'}
         finished_at: {$ref: '#/components/schemas/NullableTimestamp'}

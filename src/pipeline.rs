@@ -33,9 +33,20 @@ pub enum PipelineError {
     #[error(transparent)]
     Modal(#[from] ModalError),
     #[error("homogenization: {0}")]
-    Homogenize(#[from] HomogenizeError),
+    Homogenize(HomogenizeError),
     #[error("cancelled during {stage}")]
     Cancelled { stage: &'static str },
+}
+
+/// A cancel inside homogenization is a cancel of the pipeline, not a
+/// homogenization failure.
+impl From<HomogenizeError> for PipelineError {
+    fn from(e: HomogenizeError) -> Self {
+        match e {
+            HomogenizeError::Cancelled { stage } => PipelineError::Cancelled { stage },
+            e => PipelineError::Homogenize(e),
+        }
+    }
 }
 
 /// Wall times of the fine-model stages, seconds.
@@ -87,16 +98,54 @@ pub fn fine_cache_key(job: &Job) -> String {
     Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect()
 }
 
+/// Where the fine stages' data are kept between runs, by content hash
+/// ([`fine_cache_key`]): a local directory ([`DirCache`]) for the CLI, the
+/// database for the service (so every node reuses any node's work).
+pub trait FineCache: Sync {
+    /// `None` when absent or unreadable: the stages are recomputed.
+    fn load(&self, key: &str) -> Option<FineData>;
+    /// A failed store only costs the reuse.
+    fn store(&self, key: &str, data: &FineData);
+}
+
+/// The cache as files `fine-<key>.json` in a directory (created on first
+/// store; several processes may share it).
+pub struct DirCache {
+    pub dir: std::path::PathBuf,
+}
+
+impl DirCache {
+    pub fn new(dir: &Path) -> Self {
+        Self { dir: dir.to_path_buf() }
+    }
+
+    fn file(&self, key: &str) -> std::path::PathBuf {
+        self.dir.join(format!("fine-{key}.json"))
+    }
+}
+
+impl FineCache for DirCache {
+    fn load(&self, key: &str) -> Option<FineData> {
+        let text = std::fs::read(self.file(key)).ok()?;
+        serde_json::from_slice(&text).ok()
+    }
+
+    fn store(&self, key: &str, data: &FineData) {
+        write_cache(&self.file(key), data);
+    }
+}
+
 /// FEM, modal analysis and (for `nonlinear-modal`) modal derivatives,
-/// read from / written to `cache` when given.
+/// read from / written to the cache directory when given.
 pub fn fine_stage(job: &Job, cache: Option<&Path>, progress: ProgressFn) -> Result<FineStage, PipelineError> {
-    fine_stage_cancellable(job, cache, progress, &|| false)
+    let dir = cache.map(DirCache::new);
+    fine_stage_cancellable(job, dir.as_ref().map(|d| d as &dyn FineCache), progress, &|| false)
 }
 
 /// `fine_stage`, checking `cancelled` between its stages.
 pub fn fine_stage_cancellable(
     job: &Job,
-    cache: Option<&Path>,
+    cache: Option<&dyn FineCache>,
     progress: ProgressFn,
     cancelled: CancelFn,
 ) -> Result<FineStage, PipelineError> {
@@ -111,8 +160,7 @@ pub fn fine_stage_cancellable(
     progress("fem", 0.0);
     let model = job::fine_model(job)?;
     let cache_key = fine_cache_key(job);
-    let cache_file = cache.map(|dir| dir.join(format!("fine-{cache_key}.json")));
-    if let Some(data) = cache_file.as_deref().and_then(read_cache) {
+    if let Some(data) = cache.and_then(|c| c.load(&cache_key)) {
         progress("fem", 1.0);
         return Ok(FineStage {
             model,
@@ -158,8 +206,8 @@ pub fn fine_stage_cancellable(
         derivatives,
         timings,
     };
-    if let Some(file) = &cache_file {
-        write_cache(file, &data);
+    if let Some(cache) = cache {
+        cache.store(&cache_key, &data);
     }
     Ok(FineStage {
         model: system.model,
@@ -167,12 +215,6 @@ pub fn fine_stage_cancellable(
         cache_hit: false,
         cache_key,
     })
-}
-
-/// A cache entry that cannot be read is ignored (and recomputed).
-fn read_cache(file: &Path) -> Option<FineData> {
-    let text = std::fs::read(file).ok()?;
-    serde_json::from_slice(&text).ok()
 }
 
 /// Atomic (temp file + rename); a failed write only costs the reuse.
@@ -243,13 +285,14 @@ pub struct HomogenizationResult {
 
 /// Runs a validated job end to end.
 pub fn run(job: &Job, cache: Option<&Path>, progress: ProgressFn) -> Result<HomogenizationResult, PipelineError> {
-    run_cancellable(job, cache, progress, &|| false)
+    let dir = cache.map(DirCache::new);
+    run_cancellable(job, dir.as_ref().map(|d| d as &dyn FineCache), progress, &|| false)
 }
 
 /// `run`, polling `cancelled` between and inside the long stages.
 pub fn run_cancellable(
     job: &Job,
-    cache: Option<&Path>,
+    cache: Option<&dyn FineCache>,
     progress: ProgressFn,
     cancelled: CancelFn,
 ) -> Result<HomogenizationResult, PipelineError> {

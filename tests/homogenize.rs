@@ -346,3 +346,23 @@ fn a_cancelled_job_stops_with_a_cancelled_error() {
         Ok(_) => panic!("a cancelled job must not produce a result"),
     }
 }
+
+#[test]
+fn a_cancel_during_the_fit_is_a_cancel_not_a_homogenization_failure() {
+    let coarse = grid(&unit_box([0.3, 0.3, 0.6]), [1, 1, 2]);
+    let job = random_job([2, 2, 4], [0.3, 0.3, 0.6], 9, coarse, 4);
+    let in_fit = std::sync::atomic::AtomicBool::new(false);
+    let progress = |stage: &str, _: f64| {
+        if stage == "fit" || stage == "overlaps" {
+            in_fit.store(true, std::sync::atomic::Ordering::SeqCst);
+        }
+    };
+    let cancelled = || in_fit.load(std::sync::atomic::Ordering::SeqCst);
+    match homogenizer::pipeline::run_cancellable(&job, None, &progress, &cancelled) {
+        Err(homogenizer::pipeline::PipelineError::Cancelled { stage }) => {
+            assert!(["overlaps", "transfer", "fit"].contains(&stage), "{stage}")
+        }
+        Err(e) => panic!("expected PipelineError::Cancelled, got {e:?}"),
+        Ok(_) => panic!("a cancelled job must not produce a result"),
+    }
+}

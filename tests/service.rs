@@ -22,9 +22,8 @@ fn comparable(mut result: Value) -> Value {
     result
 }
 
-#[test]
-fn the_whole_lifecycle_gives_the_cli_result() {
-    let server = Server::start(|c| {
+fn the_whole_lifecycle_gives_the_cli_result(backend: Backend) {
+    let server = Server::start(backend, |c| {
         c.workers = 1;
         c.threads = Some(2);
     });
@@ -176,9 +175,8 @@ fn the_whole_lifecycle_gives_the_cli_result() {
     server.stop().unwrap();
 }
 
-#[test]
-fn every_v1_route_needs_the_bearer_token() {
-    let server = Server::start(|c| c.api_token = Some("s3cret-token".into()));
+fn every_v1_route_needs_the_bearer_token(backend: Backend) {
+    let server = Server::start(backend, |c| c.api_token = Some("s3cret-token".into()));
     let c = client();
     let some_id = uuid::Uuid::new_v4().to_string();
     let v1: Vec<&(&str, &str)> = ROUTES.iter().filter(|(_, p)| p.starts_with("/v1/")).collect();
@@ -219,9 +217,8 @@ fn edited(edit: impl FnOnce(&mut Value)) -> Value {
     job
 }
 
-#[test]
-fn bad_requests_are_problems_naming_the_problem_and_store_nothing() {
-    let server = Server::start(|c| {
+fn bad_requests_are_problems_naming_the_problem_and_store_nothing(backend: Backend) {
+    let server = Server::start(backend, |c| {
         c.max_body_bytes = 1 << 20;
         c.max_elements = 5000;
     });
@@ -466,9 +463,8 @@ fn bad_requests_are_problems_naming_the_problem_and_store_nothing() {
     server.stop().unwrap();
 }
 
-#[test]
-fn queued_and_running_jobs_can_be_cancelled() {
-    let server = Server::start(|c| {
+fn queued_and_running_jobs_can_be_cancelled(backend: Backend) {
+    let server = Server::start(backend, |c| {
         c.workers = 1;
         c.threads = Some(2);
     });
@@ -514,12 +510,12 @@ fn queued_and_running_jobs_can_be_cancelled() {
     server.stop().unwrap();
 }
 
-#[test]
-fn a_killed_server_recovers_its_jobs_and_keeps_its_results() {
+fn a_killed_server_recovers_its_jobs_and_keeps_its_results(backend: Backend) {
     let dir = TempDir::new("crash");
-    let db = dir.path().join("jobs.db");
+    let db = fresh_database(backend, dir.path());
     let c = client();
-    let args = ["--workers", "1", "--threads", "2"];
+    // a killed server's running job waits for its lease to expire (1 s here)
+    let args = ["--workers", "1", "--threads", "2", "--lease-seconds", "1"];
 
     let server = Process::start(&db, &args);
     let done: Value = post_job(&c, &server.url("/v1/jobs"), &small_job()).json().unwrap();
@@ -547,7 +543,19 @@ fn a_killed_server_recovers_its_jobs_and_keeps_its_results() {
     server.kill9();
 
     // restarted on the same database: the job runs again and completes
-    let server = Process::start(&db, &["--workers", "1", "--threads", "2", "--grace-period", "0"]);
+    let server = Process::start(
+        &db,
+        &[
+            "--workers",
+            "1",
+            "--threads",
+            "2",
+            "--grace-period",
+            "0",
+            "--lease-seconds",
+            "1",
+        ],
+    );
     let job = wait_for(
         &c,
         &server.url(&format!("/v1/jobs/{slow_id}")),
@@ -581,7 +589,7 @@ fn a_killed_server_recovers_its_jobs_and_keeps_its_results() {
         |j| j["status"] == "running",
     );
     assert!(server.terminate(), "SIGTERM: a clean exit");
-    let server = Process::start(&db, &["--workers", "1", "--grace-period", "0"]);
+    let server = Process::start(&db, &["--workers", "1", "--grace-period", "0", "--lease-seconds", "1"]);
     let view = get_json(&c, &server.url(&format!("/v1/jobs/{slow2_id}")));
     assert!(matches!(view["status"].as_str(), Some("queued" | "running")), "{view}");
     assert!(view["attempts"].as_i64().unwrap() <= 1, "{view}");
@@ -593,21 +601,24 @@ fn a_killed_server_recovers_its_jobs_and_keeps_its_results() {
         |j| j["status"] == "running",
     );
     server.kill9();
-    let server = Process::start(&db, &["--workers", "1", "--max-attempts", "1"]);
-    let failed = get_json(&c, &server.url(&format!("/v1/jobs/{slow2_id}")));
+    let server = Process::start(&db, &["--workers", "1", "--max-attempts", "1", "--lease-seconds", "1"]);
+    let failed = wait_for(
+        &c,
+        &server.url(&format!("/v1/jobs/{slow2_id}")),
+        Duration::from_secs(60),
+        terminal,
+    );
     assert_eq!(failed["status"], "failed", "{failed}");
     assert_eq!(failed["error"]["code"], "too_many_attempts");
     assert!(failed["error"]["message"].as_str().unwrap().contains("not retried"));
     assert!(server.terminate());
 }
 
-#[test]
-fn concurrent_submissions_are_accepted_or_refused_and_none_is_lost_or_run_twice() {
-    let server = Server::start(|c| {
+fn concurrent_submissions_are_accepted_or_refused_and_none_is_lost_or_run_twice(backend: Backend) {
+    let server = Server::start(backend, |c| {
         c.workers = 1;
         c.threads = Some(1);
         c.queue_capacity = 8;
-        c.cache = Some(c.database.with_file_name("cache"));
     });
     let url = server.url("/v1/jobs");
     let body = small_job().to_string();
@@ -691,8 +702,7 @@ fn concurrent_submissions_are_accepted_or_refused_and_none_is_lost_or_run_twice(
     server.stop().unwrap();
 }
 
-#[test]
-fn the_routes_and_openapi_yaml_agree() {
+fn the_routes_and_openapi_yaml_agree(backend: Backend) {
     let spec = spec();
     let mut in_spec = BTreeSet::new();
     for (path, item) in spec["paths"].as_object().unwrap() {
@@ -706,7 +716,7 @@ fn the_routes_and_openapi_yaml_agree() {
     assert_eq!(in_spec, in_router);
 
     // and the router serves each of them (no fallback 404/405)
-    let server = Server::start(|_| {});
+    let server = Server::start(backend, |_| {});
     let c = client();
     let id = uuid::Uuid::new_v4().to_string();
     for (method, path) in ROUTES {
@@ -736,9 +746,8 @@ fn the_routes_and_openapi_yaml_agree() {
     assert_schema("Job", &small_job());
 }
 
-#[test]
-fn submit_status_and_fetch_commands_talk_to_the_server() {
-    let server = Server::start(|c| c.api_token = Some("tok".into()));
+fn submit_status_and_fetch_commands_talk_to_the_server(backend: Backend) {
+    let server = Server::start(backend, |c| c.api_token = Some("tok".into()));
     let dir = TempDir::new("submit");
     let job = dir.path().join("job.json");
     let out = dir.path().join("result.json");
@@ -795,3 +804,14 @@ fn submit_status_and_fetch_commands_talk_to_the_server() {
     let fetched: Value = serde_json::from_slice(&fetch.stdout).unwrap();
     assert_eq!(fetched, result);
 }
+
+both_backends!(
+    the_whole_lifecycle_gives_the_cli_result,
+    every_v1_route_needs_the_bearer_token,
+    bad_requests_are_problems_naming_the_problem_and_store_nothing,
+    queued_and_running_jobs_can_be_cancelled,
+    a_killed_server_recovers_its_jobs_and_keeps_its_results,
+    concurrent_submissions_are_accepted_or_refused_and_none_is_lost_or_run_twice,
+    the_routes_and_openapi_yaml_agree,
+    submit_status_and_fetch_commands_talk_to_the_server,
+);

@@ -57,8 +57,10 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// The speed/accuracy trade of a scene: CSV, JSON and SVG plots.
     Sweep(sweep::SweepArgs),
-    /// Run the HTTP job service (see README.md, openapi.yaml).
+    /// Run the HTTP job service (see README.md, openapi.yaml); `--role api` serves HTTP only.
     Serve(crate::service::ServeConfig),
+    /// Run job workers only (no HTTP) on a shared database: `homogenizer worker --database postgres://...`.
+    Worker(crate::service::ServeConfig),
     /// Submit a job to a service; --wait follows it and downloads the result.
     Submit(submit::SubmitArgs),
     /// Print a service job's status JSON.
@@ -138,6 +140,7 @@ pub fn main() -> i32 {
         Command::Job(args) => job::run(&args),
         Command::Export(args) => export::run(&args),
         Command::Serve(config) => serve::run(&config),
+        Command::Worker(config) => serve::run_worker(&config),
         Command::Submit(args) => submit::submit(&args),
         Command::Status(args) => submit::status(&args),
         Command::Fetch(args) => submit::fetch(&args),

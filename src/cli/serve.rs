@@ -1,15 +1,42 @@
-//! `homogenizer serve`: the HTTP job service (see `crate::service`).
+//! `homogenizer serve` (the HTTP job service, with or without workers) and
+//! `homogenizer worker` (workers only); see `crate::service`.
 
 use super::Failure;
-use crate::service::{self, ServeConfig};
+use crate::service::{self, Role, ServeConfig};
 
-pub fn run(config: &ServeConfig) -> Result<(), Failure> {
-    init_logging(config.log_json);
-    let runtime = tokio::runtime::Builder::new_multi_thread()
+fn runtime() -> Result<tokio::runtime::Runtime, Failure> {
+    tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .thread_name("http")
         .build()
-        .map_err(|e| Failure::Runtime(format!("cannot start the async runtime: {e}")))?;
+        .map_err(|e| Failure::Runtime(format!("cannot start the async runtime: {e}")))
+}
+
+/// `homogenizer worker`: what `serve --role worker` would be.
+pub fn run_worker(config: &ServeConfig) -> Result<(), Failure> {
+    init_logging(config.log_json);
+    if config.role == Role::Api {
+        return Err(Failure::Input(
+            "homogenizer worker runs jobs: --role api contradicts it (use `homogenizer serve --role api`)".into(),
+        ));
+    }
+    let runtime = runtime()?;
+    runtime.block_on(async {
+        println!("worker on {}", service::store::redacted(&config.database));
+        service::run_workers(config.clone(), shutdown_signal())
+            .await
+            .map_err(|e| Failure::Runtime(format!("{e:#}")))
+    })
+}
+
+pub fn run(config: &ServeConfig) -> Result<(), Failure> {
+    init_logging(config.log_json);
+    if config.role == Role::Worker {
+        return Err(Failure::Input(
+            "--role worker serves no HTTP: run `homogenizer worker` instead".into(),
+        ));
+    }
+    let runtime = runtime()?;
     runtime.block_on(async {
         let listener = tokio::net::TcpListener::bind(config.bind)
             .await

@@ -11,10 +11,16 @@ pub struct ServeConfig {
     /// Address to listen on (port 0 picks a free port; the address is printed on stdout).
     #[arg(long, env = "HOMOGENIZER_BIND", default_value = "127.0.0.1:8080")]
     pub bind: SocketAddr,
-    /// SQLite database file; created if missing, WAL mode, migrations applied at start.
+    /// The job store: a SQLite file (created if missing, WAL mode), or a
+    /// `postgres://user:password@host/db` URL that several API and worker
+    /// nodes share. Migrations are applied at start.
     #[arg(long, env = "HOMOGENIZER_DATABASE", default_value = "homogenizer.db")]
-    pub database: PathBuf,
-    /// Jobs run concurrently.
+    pub database: String,
+    /// What this process does: `all` (API and workers), `api` (HTTP only; workers elsewhere run the jobs),
+    /// `worker` (workers only, no HTTP; what `homogenizer worker` runs).
+    #[arg(long, env = "HOMOGENIZER_ROLE", value_enum, default_value_t = Role::All)]
+    pub role: Role,
+    /// Jobs run concurrently by this process.
     #[arg(long, env = "HOMOGENIZER_WORKERS", default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=256))]
     pub workers: u32,
     /// Rayon threads per running job (default: the machine's cores divided by --workers, at least 1).
@@ -40,10 +46,22 @@ pub struct ServeConfig {
     /// Queued jobs at most (more: 429 with Retry-After).
     #[arg(long, env = "HOMOGENIZER_QUEUE_CAPACITY", default_value_t = 100)]
     pub queue_capacity: u32,
-    /// Fine-model cache directory shared by all workers (default: no cache).
-    #[arg(long, env = "HOMOGENIZER_CACHE")]
-    pub cache: Option<PathBuf>,
-    /// Runs of a job interrupted by a crash before it fails for good.
+    /// Fine-model cache (modes and modal derivatives by content hash): `database` (in the job store,
+    /// shared by every node), `none`, or a directory (shared by the nodes that mount it).
+    #[arg(long, env = "HOMOGENIZER_CACHE", default_value = "database", value_parser = parse_cache)]
+    pub cache: CacheConfig,
+    /// Seconds a worker's lease on a running job lasts without a heartbeat; a job whose worker died is
+    /// run again by another worker this long after its last heartbeat.
+    #[arg(long, env = "HOMOGENIZER_LEASE_SECONDS", default_value_t = 30.0, value_parser = parse_lease)]
+    pub lease_seconds: f64,
+    /// Milliseconds an idle worker waits before it looks at the queue again (a submission to this
+    /// process wakes its workers at once; other nodes' workers see it at their next look).
+    #[arg(long, env = "HOMOGENIZER_POLL_INTERVAL_MS", default_value_t = 250, value_parser = clap::value_parser!(u64).range(1..=60_000))]
+    pub poll_interval_ms: u64,
+    /// This node's name in the database's record of which worker ran what (default: host name and process id).
+    #[arg(long, env = "HOMOGENIZER_NODE_NAME")]
+    pub node_name: Option<String>,
+    /// Runs of a job interrupted by a crash (its lease expired) before it fails for good.
     #[arg(long, env = "HOMOGENIZER_MAX_ATTEMPTS", default_value_t = 3)]
     pub max_attempts: u32,
     /// Seconds running jobs get to finish at SIGTERM before they are stopped and re-queued.
@@ -57,9 +75,53 @@ pub struct ServeConfig {
     pub log_json: bool,
 }
 
+/// What a process of the service does.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Role {
+    All,
+    Api,
+    Worker,
+}
+
+impl Role {
+    pub fn serves_http(self) -> bool {
+        self != Role::Worker
+    }
+
+    pub fn runs_jobs(self) -> bool {
+        self != Role::Api
+    }
+}
+
+/// Where the workers keep the fine-model cache.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum CacheConfig {
+    Database,
+    None,
+    Dir(PathBuf),
+}
+
+fn parse_cache(s: &str) -> Result<CacheConfig, String> {
+    match s {
+        "" => Err("expected `database`, `none` or a directory".into()),
+        "database" => Ok(CacheConfig::Database),
+        "none" => Ok(CacheConfig::None),
+        dir => Ok(CacheConfig::Dir(PathBuf::from(dir))),
+    }
+}
+
+fn parse_lease(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
+    if (0.2..=86_400.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{v} s is outside 0.2..=86400"))
+    }
+}
+
 impl ServeConfig {
-    /// The defaults with a database path (for tests and embedding).
-    pub fn with_database(database: impl Into<PathBuf>) -> Self {
+    /// The defaults with a database path or URL (for tests and embedding).
+    pub fn with_database(database: impl AsRef<std::ffi::OsStr>) -> Self {
         use clap::Parser;
         #[derive(clap::Parser)]
         struct Wrap {
@@ -67,8 +129,31 @@ impl ServeConfig {
             config: ServeConfig,
         }
         let mut config = Wrap::parse_from(["serve"]).config;
-        config.database = database.into();
+        config.database = database.as_ref().to_string_lossy().into_owned();
         config
+    }
+
+    pub fn lease_ms(&self) -> i64 {
+        (self.lease_seconds * 1e3).round() as i64
+    }
+
+    /// How often a running job renews its lease (and reads cancel requests
+    /// made on other nodes): a quarter of the lease, at most a second.
+    pub fn heartbeat(&self) -> Duration {
+        Duration::from_secs_f64((self.lease_seconds / 4.0).min(1.0))
+    }
+
+    /// This process's name in the job record: `--node-name`, else host and pid.
+    pub fn node(&self) -> String {
+        self.node_name.clone().unwrap_or_else(|| {
+            let host = std::env::var("HOSTNAME")
+                .ok()
+                .or_else(|| std::fs::read_to_string("/etc/hostname").ok())
+                .map(|h| h.trim().to_string())
+                .filter(|h| !h.is_empty())
+                .unwrap_or_else(|| "node".into());
+            format!("{host}-{}", std::process::id())
+        })
     }
 
     pub fn threads_per_job(&self) -> usize {

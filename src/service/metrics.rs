@@ -84,7 +84,10 @@ impl Metrics {
         let _ = writeln!(out, "# HELP homogenizer_queue_capacity Queued jobs at most.");
         let _ = writeln!(out, "# TYPE homogenizer_queue_capacity gauge");
         let _ = writeln!(out, "homogenizer_queue_capacity {capacity}");
-        let _ = writeln!(out, "# HELP homogenizer_workers Jobs run concurrently at most.");
+        let _ = writeln!(
+            out,
+            "# HELP homogenizer_workers Jobs this process runs concurrently at most (0: an API-only node)."
+        );
         let _ = writeln!(out, "# TYPE homogenizer_workers gauge");
         let _ = writeln!(out, "homogenizer_workers {workers}");
         let _ = writeln!(out, "# HELP homogenizer_jobs Jobs in the database by status.");

@@ -1,11 +1,18 @@
-//! The HTTP job service (`homogenizer serve`): jobs are submitted as the
-//! CLI's job JSON, committed to SQLite, run by workers through the same
+//! The HTTP job service (`homogenizer serve`, `homogenizer worker`): jobs
+//! are submitted as the CLI's job JSON, committed to the database (SQLite,
+//! or PostgreSQL shared by several nodes), run by workers through the same
 //! [`crate::pipeline::run_cancellable`] the CLI calls, and their results
 //! stored in the database.
 //!
+//! A process has a role: `all` (API and workers), `api` or `worker`. Any
+//! number of processes may share one PostgreSQL database: every API node
+//! answers for every job (all state is in the database), workers claim
+//! jobs under leases (see [`store`]'s queue), and the fine-model cache is
+//! in the database too.
+//!
 //! - [`config`]: the documented clap configuration (flags and env vars).
 //! - [`routes`]: the API of openapi.yaml, auth and request-id middleware.
-//! - [`store`]: the job store (sqlx, SQLite WAL, migrations/).
+//! - [`store`]: the job store (sqlx `Any`: SQLite or PostgreSQL, migrations/).
 //! - [`worker`]: the workers (blocking threads, one bounded rayon pool each).
 //! - [`events`], [`metrics`], [`error`]: SSE fan-out, Prometheus text, the problem+json error.
 //!
@@ -14,6 +21,7 @@
 pub mod config;
 pub mod error;
 pub mod events;
+pub mod fine_cache;
 pub mod metrics;
 pub mod routes;
 pub mod store;
@@ -26,11 +34,13 @@ use tokio::net::TcpListener;
 use tokio::sync::{Notify, watch};
 use tracing::{info, warn};
 
-pub use config::ServeConfig;
+pub use config::{CacheConfig, Role, ServeConfig};
 
 /// What every handler and worker shares.
 pub struct AppState {
     pub config: ServeConfig,
+    /// This process's name in the job record (workers are `<node>/w<i>`).
+    pub node: String,
     /// SHA-256 of the API token, when one is configured.
     pub token_digest: Option<[u8; 32]>,
     pub store: store::Store,
@@ -43,30 +53,45 @@ pub struct AppState {
     pub stop: watch::Sender<bool>,
 }
 
-/// Serves the API on `listener` until `shutdown` completes; then takes no
-/// more jobs, gives running ones `config.grace_period` to finish, stops and
-/// re-queues the rest, and returns.
+/// Serves the API on `listener` (and, in role `all`, runs workers) until
+/// `shutdown` completes; then takes no more jobs, gives running ones
+/// `config.grace_period` to finish, stops and re-queues the rest, and
+/// returns.
 pub async fn serve(
     listener: TcpListener,
     config: ServeConfig,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        config.role.serves_http(),
+        "role `worker` serves no HTTP: run `homogenizer worker`"
+    );
+    run(Some(listener), config, shutdown).await
+}
+
+/// Runs workers only (role `worker`, no HTTP) until `shutdown` completes,
+/// with the same shutdown sequence as [`serve`].
+pub async fn run_workers(
+    mut config: ServeConfig,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
+    config.role = Role::Worker;
+    run(None, config, shutdown).await
+}
+
+async fn run(
+    listener: Option<TcpListener>,
+    config: ServeConfig,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
     use sha2::Digest;
     let token_digest = config.token()?.map(|t| sha2::Sha256::digest(t.as_bytes()).into());
-    if let Some(cache) = &config.cache {
-        std::fs::create_dir_all(cache).map_err(|e| anyhow::anyhow!("--cache {}: {e}", cache.display()))?;
+    if let CacheConfig::Dir(dir) = &config.cache {
+        std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("--cache {}: {e}", dir.display()))?;
     }
     let store = store::Store::open(&config.database).await?;
-    let recovery = store.recover(config.max_attempts).await?;
-    if recovery.requeued + recovery.failed + recovery.cancelled > 0 {
-        warn!(
-            requeued = recovery.requeued,
-            failed = recovery.failed,
-            cancelled = recovery.cancelled,
-            "recovered jobs a previous run left running"
-        );
-    }
     let state = Arc::new(AppState {
+        node: config.node(),
         config,
         token_digest,
         store,
@@ -76,17 +101,29 @@ pub async fn serve(
         wake: Notify::new(),
         stop: watch::channel(false).0,
     });
-    let mut workers = worker::spawn_all(&state)?;
+    let mut workers = if state.config.role.runs_jobs() {
+        worker::spawn_all(&state)?
+    } else {
+        Vec::new()
+    };
     let (http_stop_tx, http_stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let app = routes::router(state.clone());
-    info!(addr = %listener.local_addr()?, workers = state.config.workers, threads = state.config.threads_per_job(), "serving");
-    let http = tokio::spawn(async move {
-        axum::serve(listener, app)
-            .with_graceful_shutdown(async move {
-                let _ = http_stop_rx.await;
-            })
-            .await
-    });
+    let http = match listener {
+        Some(listener) => {
+            let app = routes::router(state.clone());
+            info!(addr = %listener.local_addr()?, role = ?state.config.role, node = %state.node, workers = workers.len(), threads = state.config.threads_per_job(), backend = ?state.store.backend(), "serving");
+            Some(tokio::spawn(async move {
+                axum::serve(listener, app)
+                    .with_graceful_shutdown(async move {
+                        let _ = http_stop_rx.await;
+                    })
+                    .await
+            }))
+        }
+        None => {
+            info!(node = %state.node, workers = workers.len(), threads = state.config.threads_per_job(), backend = ?state.store.backend(), "running workers");
+            None
+        }
+    };
 
     shutdown.await;
     let grace = state.config.grace();
@@ -110,7 +147,9 @@ pub async fn serve(
         }
     }
     let _ = http_stop_tx.send(());
-    http.await??;
+    if let Some(http) = http {
+        http.await??;
+    }
     state.store.close().await;
     info!("stopped");
     Ok(())

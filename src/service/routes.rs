@@ -4,7 +4,7 @@
 use std::collections::HashMap;
 use std::convert::Infallible;
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use axum::Router;
 use axum::body::Bytes;
@@ -38,6 +38,10 @@ pub const ROUTES: &[(&str, &str)] = &[
     ("GET", "/readyz"),
     ("GET", "/metrics"),
 ];
+
+/// How often an event stream re-reads its job's row (for jobs run on
+/// other nodes).
+const EVENTS_POLL: Duration = Duration::from_millis(500);
 
 /// Longest accepted Idempotency-Key.
 const MAX_KEY_LEN: usize = 200;
@@ -175,6 +179,7 @@ pub struct JobView {
     pub progress: f64,
     pub attempts: i64,
     pub cancel_requested: bool,
+    pub worker: Option<String>,
     pub created_at: String,
     pub started_at: Option<String>,
     pub finished_at: Option<String>,
@@ -207,6 +212,7 @@ impl From<JobRow> for JobView {
             progress: r.progress,
             attempts: r.attempts,
             cancel_requested: r.cancel_requested,
+            worker: r.worker,
             created_at: rfc3339(r.created_at),
             started_at: r.started_at.map(rfc3339),
             finished_at: r.finished_at.map(rfc3339),
@@ -525,7 +531,9 @@ fn job_event(row: JobRow) -> Event {
 
 /// Server-sent events: `job` (the whole status; first, and at every status
 /// change) and `progress` ({stage, progress}); the stream ends after the job
-/// event of a finished job.
+/// event of a finished job. Events of jobs run in this process come at once;
+/// jobs run by workers on other nodes are followed by re-reading the row
+/// every [`EVENTS_POLL`].
 async fn events(State(state): State<Arc<AppState>>, Path(id): Path<String>) -> Result<Response, ApiError> {
     let id = parse_id(&id)?;
     let mut rx = state.events.subscribe(); // before the snapshot: nothing is missed
@@ -535,13 +543,40 @@ async fn events(State(state): State<Arc<AppState>>, Path(id): Path<String>) -> R
     tokio::spawn(
         async move {
             let terminal = row.status.is_terminal();
+            let mut seen = (row.status, row.stage.clone(), row.progress);
             if tx.send(job_event(row)).await.is_err() || terminal {
                 return;
             }
+            let mut poll = tokio::time::interval(EVENTS_POLL);
+            poll.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
             loop {
                 tokio::select! {
+                    _ = poll.tick() => {
+                        // a job running here publishes its own events, fresher than its row
+                        if state.running.contains(&id) {
+                            continue;
+                        }
+                        let Ok(Some(row)) = state.store.get(&id).await else { continue };
+                        if row.status != seen.0 {
+                            seen = (row.status, row.stage.clone(), row.progress);
+                            let terminal = row.status.is_terminal();
+                            if tx.send(job_event(row)).await.is_err() || terminal {
+                                return;
+                            }
+                        } else if let Some(stage) = row.stage.as_deref()
+                            && (seen.1.as_deref() != Some(stage) || seen.2 != row.progress)
+                        {
+                            let data = serde_json::to_string(&ProgressData { stage, progress: row.progress }).expect("serialises");
+                            seen = (row.status, row.stage.clone(), row.progress);
+                            if tx.send(Event::default().event("progress").data(data)).await.is_err() {
+                                return;
+                            }
+                        }
+                    }
                     event = rx.recv() => match event {
                         Ok(JobEvent::Progress { id: j, stage, progress }) if j == id => {
+                            seen.1 = Some(stage.clone());
+                            seen.2 = progress;
                             let data = serde_json::to_string(&ProgressData { stage: &stage, progress }).expect("serialises");
                             if tx.send(Event::default().event("progress").data(data)).await.is_err() {
                                 return;
@@ -549,6 +584,10 @@ async fn events(State(state): State<Arc<AppState>>, Path(id): Path<String>) -> R
                         }
                         Ok(JobEvent::Status { id: j }) if j == id => {
                             let Ok(Some(row)) = state.store.get(&id).await else { return };
+                            if row.status == seen.0 && !row.status.is_terminal() {
+                                continue;
+                            }
+                            seen = (row.status, row.stage.clone(), row.progress);
                             let terminal = row.status.is_terminal();
                             if tx.send(job_event(row)).await.is_err() || terminal {
                                 return;
@@ -588,9 +627,15 @@ async fn readyz(State(state): State<Arc<AppState>>) -> Result<Response, ApiError
 
 async fn metrics(State(state): State<Arc<AppState>>) -> Result<Response, ApiError> {
     let counts = state.store.counts().await?;
-    let text = state
-        .metrics
-        .render(&counts, state.config.queue_capacity, state.config.workers);
+    let text = state.metrics.render(
+        &counts,
+        state.config.queue_capacity,
+        if state.config.role.runs_jobs() {
+            state.config.workers
+        } else {
+            0
+        },
+    );
     Ok((
         StatusCode::OK,
         [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],

@@ -1,6 +1,7 @@
-//! Workers: take the oldest queued job, run the pipeline on a blocking
-//! thread inside a bounded rayon pool, write progress throttled, store the
-//! result durably, publish events.
+//! Workers: claim the oldest queued job under a lease, run the pipeline on
+//! a blocking thread inside a bounded rayon pool, renew the lease with
+//! throttled progress writes (which also bring cancel requests made on any
+//! node), store the outcome under the lease, publish events.
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -10,17 +11,19 @@ use std::time::{Duration, Instant};
 use tokio::task::JoinHandle;
 use tracing::{Instrument, error, info, info_span, warn};
 
-use super::AppState;
 use super::events::JobEvent;
-use super::store::{JobRow, Status};
+use super::store::{Claimed, Status};
+use super::{AppState, CacheConfig, fine_cache};
 use crate::job::parse_job;
-use crate::pipeline::{self, PipelineError};
+use crate::pipeline::{self, DirCache, FineCache, PipelineError};
 
-/// What stops a running job: a user's DELETE, or shutdown after the grace period.
+/// What stops a running job: a user's DELETE, shutdown after the grace
+/// period, or the loss of its lease (another worker owns the job now).
 #[derive(Default)]
 pub struct Flags {
     pub cancel: AtomicBool,
     pub abort: AtomicBool,
+    pub lease_lost: AtomicBool,
 }
 
 /// Flags of the jobs running in this process, by id. The lock is held only
@@ -65,6 +68,10 @@ impl Running {
         map.len()
     }
 
+    pub fn contains(&self, id: &str) -> bool {
+        self.lock().contains_key(id)
+    }
+
     pub fn len(&self) -> usize {
         self.lock().len()
     }
@@ -90,31 +97,49 @@ pub fn spawn_all(state: &Arc<AppState>) -> anyhow::Result<Vec<JoinHandle<()>>> {
 }
 
 async fn worker(index: u32, state: Arc<AppState>, pool: Arc<rayon::ThreadPool>) {
+    let name = format!("{}/w{index}", state.node);
     let mut stop = state.stop.subscribe();
-    info!(worker = index, threads = pool.current_num_threads(), "worker started");
+    let poll = Duration::from_millis(state.config.poll_interval_ms);
+    let mut last_reap: Option<Instant> = None;
+    info!(worker = %name, threads = pool.current_num_threads(), "worker started");
     loop {
         if *stop.borrow() {
             break;
         }
-        match state.store.claim().await {
-            Ok(Some((row, text))) => {
-                let span = info_span!("job", job_id = %row.id, attempt = row.attempts, worker = index);
-                run_one(&state, &pool, row, text).instrument(span).await;
+        // jobs of dead workers: looked for at most once per heartbeat period
+        if last_reap.is_none_or(|t| t.elapsed() >= state.config.heartbeat()) {
+            last_reap = Some(Instant::now());
+            match state.store.reap(state.config.max_attempts).await {
+                Ok(r) if !r.is_empty() => warn!(
+                    worker = %name,
+                    requeued = r.requeued,
+                    failed = r.failed,
+                    cancelled = r.cancelled,
+                    "took back jobs whose worker stopped (lease expired)"
+                ),
+                Ok(_) => {}
+                Err(e) => error!(worker = %name, error = %e, "cannot look for expired leases"),
+            }
+        }
+        match state.store.claim(&name, state.config.lease_ms()).await {
+            Ok(Some(claimed)) => {
+                let span = info_span!("job", job_id = %claimed.row.id, attempt = claimed.row.attempts, worker = %name);
+                run_one(&state, &pool, claimed).instrument(span).await;
             }
             Ok(None) => {
                 tokio::select! {
                     _ = state.wake.notified() => {}
                     _ = stop.changed() => {}
-                    _ = tokio::time::sleep(Duration::from_millis(500)) => {}
+                    _ = tokio::time::sleep(poll) => {}
                 }
             }
             Err(e) => {
-                error!(worker = index, error = %e, "cannot take a job");
+                error!(worker = %name, error = %e, "cannot take a job");
                 tokio::time::sleep(Duration::from_secs(1)).await;
             }
         }
     }
-    info!(worker = index, "worker stopped");
+    info!(worker = %name, "worker stopped");
 }
 
 /// What the progress callback shares with the async side.
@@ -129,7 +154,8 @@ struct Live {
 /// Least time between two published progress events of one job.
 const PUBLISH_INTERVAL: Duration = Duration::from_millis(50);
 
-async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, row: JobRow, text: String) {
+async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, claimed: Claimed) {
+    let Claimed { row, job: text, lease } = claimed;
     let id = row.id.clone();
     info!("job started");
     state.events.publish(JobEvent::Status { id: id.clone() });
@@ -146,6 +172,11 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, row: JobR
         last_publish: Instant::now() - PUBLISH_INTERVAL,
         dirty: false,
     }));
+    let cache: Option<Box<dyn FineCache + Send>> = match &state.config.cache {
+        CacheConfig::Database => Some(Box::new(fine_cache::DbCache::new(state.store.clone()))),
+        CacheConfig::Dir(dir) => Some(Box::new(DirCache::new(dir))),
+        CacheConfig::None => None,
+    };
     let handle = {
         let (state, pool, flags, live, id) = (state.clone(), pool.clone(), flags.clone(), live.clone(), id.clone());
         let span = tracing::Span::current();
@@ -174,8 +205,8 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, row: JobR
                 }
             };
             let cancelled = || flags.cancel.load(Ordering::SeqCst) || flags.abort.load(Ordering::SeqCst);
-            let result =
-                pool.install(|| pipeline::run_cancellable(&job, state.config.cache.as_deref(), &progress, &cancelled));
+            let cache = cache.as_deref().map(|c| c as &dyn FineCache);
+            let result = pool.install(|| pipeline::run_cancellable(&job, cache, &progress, &cancelled));
             let l = live.lock().unwrap_or_else(|p| p.into_inner());
             if !l.stage.is_empty() {
                 state.metrics.stage(&l.stage, l.stage_started.elapsed().as_secs_f64());
@@ -188,7 +219,9 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, row: JobR
         })
     };
     tokio::pin!(handle);
-    let mut tick = tokio::time::interval(Duration::from_millis(state.config.progress_interval_ms.max(10)));
+    let tick_every = Duration::from_millis(state.config.progress_interval_ms.max(10)).min(state.config.heartbeat());
+    let mut tick = tokio::time::interval(tick_every);
+    let mut last_beat = Instant::now();
     let outcome = loop {
         tokio::select! {
             done = &mut handle => break done,
@@ -199,26 +232,44 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, row: JobR
                     l.dirty = false;
                     s
                 };
-                if let Some((stage, progress)) = snapshot
-                    && let Err(e) = state.store.progress(&id, &stage, progress).await
-                {
-                    warn!(error = %e, "cannot write progress");
+                // a progress write renews the lease too; without one, a bare heartbeat when due
+                if snapshot.is_none() && last_beat.elapsed() < state.config.heartbeat() {
+                    continue;
+                }
+                let progress = snapshot.as_ref().map(|(s, p)| (s.as_str(), *p));
+                match state.store.heartbeat(&id, &lease, state.config.lease_ms(), progress).await {
+                    Ok(Some(cancel_requested)) => {
+                        last_beat = Instant::now();
+                        if cancel_requested && !flags.cancel.swap(true, Ordering::SeqCst) {
+                            info!("cancel requested (read from the database)");
+                        }
+                    }
+                    Ok(None) => {
+                        warn!("lease lost: the job was taken back; stopping this run without writing");
+                        flags.lease_lost.store(true, Ordering::SeqCst);
+                        flags.abort.store(true, Ordering::SeqCst);
+                    }
+                    Err(e) => warn!(error = %e, "cannot renew the lease"),
                 }
             }
         }
     };
     state.running.remove(&id);
+    if flags.lease_lost.load(Ordering::SeqCst) {
+        state.events.publish(JobEvent::Status { id });
+        return;
+    }
     let stored = match outcome {
         Ok(Ok(Ok((result, timings)))) => {
             info!("job succeeded");
             state.metrics.finished(Status::Succeeded, None);
-            state.store.succeed(&id, &result, &timings).await
+            state.store.succeed(&id, &lease, &result, &timings).await
         }
         Ok(Ok(Err(PipelineError::Cancelled { stage })))
             if flags.abort.load(Ordering::SeqCst) && !flags.cancel.load(Ordering::SeqCst) =>
         {
             info!(stage, "job stopped by shutdown; re-queued");
-            state.store.requeue(&id).await
+            state.store.requeue(&id, &lease).await
         }
         Ok(Ok(Err(e))) => {
             let (status, code) = match &e {
@@ -232,23 +283,32 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, row: JobR
             state
                 .metrics
                 .finished(status, (status == Status::Failed).then_some(code));
-            state.store.finish(&id, status, code, &message).await
+            state.store.finish(&id, &lease, status, code, &message).await
         }
         Ok(Err(message)) => {
             error!(error = %message, "job failed");
             state.metrics.finished(Status::Failed, Some("invalid_job"));
-            state.store.finish(&id, Status::Failed, "invalid_job", &message).await
+            state
+                .store
+                .finish(&id, &lease, Status::Failed, "invalid_job", &message)
+                .await
         }
         Err(join) => {
             let message = format!("internal error: the pipeline panicked ({join})");
             error!(error = %message, "job failed");
             state.metrics.finished(Status::Failed, Some("internal"));
-            state.store.finish(&id, Status::Failed, "internal", &message).await
+            state
+                .store
+                .finish(&id, &lease, Status::Failed, "internal", &message)
+                .await
         }
     };
-    if let Err(e) = stored {
-        // the row stays 'running': the next start re-queues it
-        error!(error = %e, "cannot store the job's outcome");
+    match stored {
+        Ok(true) => {}
+        // another worker holds the job now: its run decides the outcome
+        Ok(false) => warn!("lease lost before the outcome was stored; this run's outcome is discarded"),
+        // the row stays 'running' until its lease expires; then it is run again
+        Err(e) => error!(error = %e, "cannot store the job's outcome"),
     }
     state.events.publish(JobEvent::Status { id });
 }

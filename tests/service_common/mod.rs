@@ -1,5 +1,11 @@
-//! Helpers of the service tests: an in-process server on port 0, a server
-//! subprocess, small jobs, and validation against openapi.yaml.
+//! Helpers of the service tests: fresh databases of either backend, an
+//! in-process server on port 0, server and worker subprocesses, small jobs,
+//! and validation against openapi.yaml.
+//!
+//! PostgreSQL: the server named by `HOMOGENIZER_TEST_POSTGRES` (a URL;
+//! `.ci/postgres` starts one), each test on a database of its own. Without
+//! it the PostgreSQL tests say they were skipped, unless
+//! `HOMOGENIZER_REQUIRE_POSTGRES=1` (CI) makes that a failure.
 #![allow(dead_code)]
 
 use std::io::{BufRead, BufReader};
@@ -55,18 +61,96 @@ pub fn client() -> Client {
     Client::builder().timeout(Duration::from_secs(60)).build().unwrap()
 }
 
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Backend {
+    Sqlite,
+    Postgres,
+}
+
+/// The test PostgreSQL server's URL; `None` (with a note on stderr) when
+/// none is configured and none is required.
+pub fn postgres_server() -> Option<String> {
+    match std::env::var("HOMOGENIZER_TEST_POSTGRES") {
+        Ok(url) if !url.is_empty() => Some(url),
+        _ => {
+            assert!(
+                std::env::var("HOMOGENIZER_REQUIRE_POSTGRES").as_deref() != Ok("1"),
+                "HOMOGENIZER_REQUIRE_POSTGRES=1 but HOMOGENIZER_TEST_POSTGRES is not set (start one: .ci/postgres)"
+            );
+            eprintln!("skipped: no PostgreSQL (set HOMOGENIZER_TEST_POSTGRES=$(.ci/postgres) to run this test)");
+            None
+        }
+    }
+}
+
+/// A fresh, empty database: a SQLite file in `dir`, or a new database on
+/// the test PostgreSQL server.
+pub fn fresh_database(backend: Backend, dir: &Path) -> String {
+    match backend {
+        Backend::Sqlite => dir.join("jobs.db").to_string_lossy().into_owned(),
+        Backend::Postgres => {
+            let server = postgres_server().expect("the caller checked postgres_server()");
+            static N: AtomicUsize = AtomicUsize::new(0);
+            let name = format!(
+                "hz_{}_{}_{}",
+                std::process::id(),
+                N.fetch_add(1, Ordering::SeqCst),
+                uuid::Uuid::new_v4().simple().to_string().get(..8).unwrap()
+            );
+            let mut url = url::Url::parse(&server).unwrap();
+            url.set_path(&format!("/{name}"));
+            let url = url.to_string();
+            let runtime = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+                .unwrap();
+            runtime.block_on(async {
+                use sqlx::migrate::MigrateDatabase;
+                sqlx::any::install_default_drivers();
+                sqlx::Any::create_database(&url).await.unwrap();
+            });
+            url
+        }
+    }
+}
+
+/// Runs `test` on SQLite and on PostgreSQL: `both_backends!(name, ...)`
+/// makes `sqlite::name` and `postgres::name` tests of `fn name(Backend)`.
+#[macro_export]
+macro_rules! both_backends {
+    ($($name:ident),* $(,)?) => {
+        mod sqlite {
+            $( #[test] fn $name() { super::$name(super::Backend::Sqlite) } )*
+        }
+        mod postgres {
+            $( #[test] fn $name() {
+                if super::postgres_server().is_some() {
+                    super::$name(super::Backend::Postgres)
+                }
+            } )*
+        }
+    };
+}
+
 /// A server in this process, on its own runtime thread.
 pub struct Server {
     pub base: String,
     pub dir: TempDir,
+    pub database: String,
     stop: Option<tokio::sync::oneshot::Sender<()>>,
     thread: Option<std::thread::JoinHandle<anyhow::Result<()>>>,
 }
 
 impl Server {
-    pub fn start(configure: impl FnOnce(&mut ServeConfig)) -> Self {
+    pub fn start(backend: Backend, configure: impl FnOnce(&mut ServeConfig)) -> Self {
         let dir = TempDir::new("service");
-        let mut config = ServeConfig::with_database(dir.path().join("jobs.db"));
+        let database = fresh_database(backend, dir.path());
+        Self::start_on(dir, &database, configure)
+    }
+
+    /// A server on an existing database (another node of the same service).
+    pub fn start_on(dir: TempDir, database: &str, configure: impl FnOnce(&mut ServeConfig)) -> Self {
+        let mut config = ServeConfig::with_database(database);
         config.grace_period = 10.0;
         config.progress_interval_ms = 50;
         configure(&mut config);
@@ -90,6 +174,7 @@ impl Server {
         let server = Server {
             base,
             dir,
+            database: database.to_string(),
             stop: Some(tx),
             thread: Some(thread),
         };
@@ -131,14 +216,15 @@ pub fn wait_ready(base: &str) {
     panic!("server at {base} never became ready");
 }
 
-/// `homogenizer serve` as a subprocess (for kill -9 and SIGTERM).
+/// `homogenizer serve` (or `homogenizer worker`) as a subprocess (for
+/// kill -9, SIGTERM and several nodes); `base` is empty for a worker.
 pub struct Process {
     pub child: Child,
     pub base: String,
 }
 
 impl Process {
-    pub fn start(database: &Path, extra: &[&str]) -> Self {
+    pub fn start(database: &str, extra: &[&str]) -> Self {
         let mut child = Command::new(env!("CARGO_BIN_EXE_homogenizer"))
             .args(["serve", "--bind", "127.0.0.1:0", "--database"])
             .arg(database)
@@ -160,6 +246,28 @@ impl Process {
             .to_string();
         wait_ready(&base);
         Process { child, base }
+    }
+
+    /// `homogenizer worker` on `database`, once it has started.
+    pub fn worker(database: &str, extra: &[&str]) -> Self {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_homogenizer"))
+            .args(["worker", "--database", database])
+            .args(["--progress-interval-ms", "50", "--poll-interval-ms", "50"])
+            .args(extra)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        assert!(line.starts_with("worker on "), "unexpected first line {line:?}");
+        Process {
+            child,
+            base: String::new(),
+        }
     }
 
     pub fn url(&self, path: &str) -> String {

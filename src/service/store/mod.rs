@@ -1,16 +1,23 @@
-//! The durable job store: SQLite through sqlx (WAL, migrations at start).
-//! Every state change of a job is one statement or one transaction, so a
-//! crash leaves each job in exactly one state.
+//! The durable job store: one set of queries over sqlx's `Any` driver, on
+//! SQLite (a file, the embedded default: WAL) or PostgreSQL (a `postgres://`
+//! URL, for several nodes on one queue). Migrations per backend are applied
+//! at start. Every state change of a job is one statement or one
+//! transaction, so a crash leaves each job in exactly one state.
+//!
+//! - this file: opening, submissions and reads;
+//! - [`queue`]: claims under leases, heartbeats, fenced outcomes, reaping;
+//! - [`cache`]: the fine-model cache shared by all nodes.
+//!
+//! Placeholders are `$N` everywhere: PostgreSQL's syntax, which SQLite
+//! (and sqlx's SQLite driver) accepts too.
 
-use std::path::Path;
 use std::str::FromStr;
 use std::time::Duration;
 
 use serde::Serialize;
-use sqlx::Row;
-use sqlx::sqlite::{
-    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteRow, SqliteSynchronous,
-};
+use sqlx::AnyPool;
+use sqlx::any::{AnyConnectOptions, AnyPoolOptions, AnyRow};
+use sqlx::{ConnectOptions, Executor, Row};
 
 use crate::job::Problem;
 
@@ -75,16 +82,24 @@ pub struct JobRow {
     pub started_at: Option<i64>,
     pub finished_at: Option<i64>,
     pub updated_at: i64,
+    /// The worker that holds (running) or last held the job.
+    pub worker: Option<String>,
 }
 
 macro_rules! cols {
     () => {
         "seq, id, status, stage, progress, attempts, cancel_requested, error_code, error_message, warnings, timings, \
-         created_at, started_at, finished_at, updated_at"
+         created_at, started_at, finished_at, updated_at, worker"
     };
 }
 
-fn row(r: &SqliteRow) -> Result<JobRow, sqlx::Error> {
+// after `cols!`: the submodules use it
+mod cache;
+mod queue;
+
+pub use queue::{Claimed, Recovery, Run};
+
+fn row(r: &AnyRow) -> Result<JobRow, sqlx::Error> {
     let status: String = r.try_get("status")?;
     let warnings: String = r.try_get("warnings")?;
     let timings: Option<String> = r.try_get("timings")?;
@@ -116,6 +131,7 @@ fn row(r: &SqliteRow) -> Result<JobRow, sqlx::Error> {
         started_at: r.try_get("started_at")?,
         finished_at: r.try_get("finished_at")?,
         updated_at: r.try_get("updated_at")?,
+        worker: r.try_get("worker")?,
     })
 }
 
@@ -133,39 +149,106 @@ pub enum Insert {
     QueueFull,
 }
 
-/// What start-up recovery did to jobs a crash left running.
-#[derive(Debug, Default)]
-pub struct Recovery {
-    pub requeued: u64,
-    pub failed: u64,
-    pub cancelled: u64,
+/// Which engine a [`Store`] runs on; the few statements that differ ask it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Backend {
+    Sqlite,
+    Postgres,
+}
+
+impl Backend {
+    /// `postgres://` and `postgresql://` URLs are PostgreSQL; anything else
+    /// (a path, or a `sqlite:` URL) is a SQLite file.
+    pub fn of(database: &str) -> Self {
+        if database.starts_with("postgres://") || database.starts_with("postgresql://") {
+            Backend::Postgres
+        } else {
+            Backend::Sqlite
+        }
+    }
 }
 
 #[derive(Clone)]
 pub struct Store {
-    pool: SqlitePool,
+    pool: AnyPool,
+    backend: Backend,
+}
+
+/// The URL sqlx's `Any` driver connects to: a SQLite path becomes a
+/// `sqlite://` URL with the file created if missing.
+fn connect_options(database: &str) -> anyhow::Result<AnyConnectOptions> {
+    let url = match Backend::of(database) {
+        Backend::Postgres => database
+            .parse()
+            .map_err(|e| anyhow::anyhow!("not a PostgreSQL URL: {e}"))?,
+        Backend::Sqlite if database.starts_with("sqlite:") => {
+            let options: sqlx::sqlite::SqliteConnectOptions =
+                database.parse().map_err(|e| anyhow::anyhow!("not a SQLite URL: {e}"))?;
+            options.create_if_missing(true).to_url_lossy()
+        }
+        Backend::Sqlite => sqlx::sqlite::SqliteConnectOptions::new()
+            .filename(database)
+            .create_if_missing(true)
+            .to_url_lossy(),
+    };
+    Ok(AnyConnectOptions::from_url(&url)?)
+}
+
+/// A database named in an error: a PostgreSQL URL without its password.
+pub fn redacted(database: &str) -> String {
+    match url::Url::parse(database) {
+        Ok(mut url) if Backend::of(database) == Backend::Postgres => {
+            if url.password().is_some() {
+                let _ = url.set_password(Some("***"));
+            }
+            url.to_string()
+        }
+        _ => database.to_string(),
+    }
 }
 
 impl Store {
-    /// Opens (creating if missing) the database and applies the migrations.
-    pub async fn open(path: &Path) -> anyhow::Result<Self> {
-        let options = SqliteConnectOptions::new()
-            .filename(path)
-            .create_if_missing(true)
-            .journal_mode(SqliteJournalMode::Wal)
-            .synchronous(SqliteSynchronous::Full)
-            .foreign_keys(true)
-            .busy_timeout(Duration::from_secs(10));
-        let pool = SqlitePoolOptions::new()
+    /// Connects to `database` (a SQLite path or a `postgres://` URL),
+    /// creating a SQLite file if missing, and applies that backend's
+    /// migrations (PostgreSQL: under sqlx's advisory lock, so nodes starting
+    /// together migrate once).
+    pub async fn open(database: &str) -> anyhow::Result<Self> {
+        sqlx::any::install_default_drivers();
+        let backend = Backend::of(database);
+        let shown = redacted(database);
+        let options = connect_options(database).map_err(|e| anyhow::anyhow!("database {shown}: {e}"))?;
+        let pool = AnyPoolOptions::new()
             .max_connections(8)
+            .acquire_timeout(Duration::from_secs(30))
+            .after_connect(move |conn, _| {
+                Box::pin(async move {
+                    if backend == Backend::Sqlite {
+                        // WAL: readers never block the writer; FULL: a commit survives power loss
+                        for pragma in [
+                            "PRAGMA journal_mode = WAL",
+                            "PRAGMA synchronous = FULL",
+                            "PRAGMA foreign_keys = ON",
+                            "PRAGMA busy_timeout = 10000",
+                        ] {
+                            conn.execute(pragma).await?;
+                        }
+                    }
+                    Ok(())
+                })
+            })
             .connect_with(options)
             .await
-            .map_err(|e| anyhow::anyhow!("database {}: {e}", path.display()))?;
-        sqlx::migrate!("./migrations")
-            .run(&pool)
-            .await
-            .map_err(|e| anyhow::anyhow!("database {}: migrations: {e}", path.display()))?;
-        Ok(Self { pool })
+            .map_err(|e| anyhow::anyhow!("database {shown}: {e}"))?;
+        let migrated = match backend {
+            Backend::Sqlite => sqlx::migrate!("./migrations/sqlite").run(&pool).await,
+            Backend::Postgres => sqlx::migrate!("./migrations/postgres").run(&pool).await,
+        };
+        migrated.map_err(|e| anyhow::anyhow!("database {shown}: migrations: {e}"))?;
+        Ok(Self { pool, backend })
+    }
+
+    pub fn backend(&self) -> Backend {
+        self.backend
     }
 
     pub async fn close(&self) {
@@ -176,47 +259,10 @@ impl Store {
         sqlx::query("SELECT 1").execute(&self.pool).await.map(|_| ())
     }
 
-    /// Jobs a crash left running: cancelled if a cancel was requested, failed
-    /// after `max_attempts` runs, queued again otherwise.
-    pub async fn recover(&self, max_attempts: u32) -> Result<Recovery, sqlx::Error> {
-        let now = now_ms();
-        let mut tx = self.pool.begin().await?;
-        let cancelled = sqlx::query(
-            "UPDATE jobs SET status = 'cancelled', finished_at = ?1, updated_at = ?1, \
-             error_code = 'cancelled', error_message = 'cancelled (the server stopped while the job ran)' \
-             WHERE status = 'running' AND cancel_requested = 1",
-        )
-        .bind(now)
-        .execute(&mut *tx)
-        .await?
-        .rows_affected();
-        let failed = sqlx::query(
-            "UPDATE jobs SET status = 'failed', finished_at = ?1, updated_at = ?1, error_code = 'too_many_attempts', \
-             error_message = 'the server stopped while this job ran ' || attempts || ' times (limit ' || ?2 || '); \
-             it is not retried' WHERE status = 'running' AND attempts >= ?2",
-        )
-        .bind(now)
-        .bind(max_attempts as i64)
-        .execute(&mut *tx)
-        .await?
-        .rows_affected();
-        let requeued = sqlx::query(
-            "UPDATE jobs SET status = 'queued', stage = NULL, progress = 0, updated_at = ?1 WHERE status = 'running'",
-        )
-        .bind(now)
-        .execute(&mut *tx)
-        .await?
-        .rows_affected();
-        tx.commit().await?;
-        Ok(Recovery {
-            requeued,
-            failed,
-            cancelled,
-        })
-    }
-
     /// Commits a new queued job unless the queue is full; a repeated
-    /// idempotency key returns the job it created.
+    /// idempotency key returns the job it created. (On PostgreSQL two
+    /// concurrent submissions may both see the last free slot: the capacity
+    /// is a bound on what one submitter sees, not a hard limit.)
     pub async fn insert(
         &self,
         id: &str,
@@ -234,7 +280,7 @@ impl Store {
         let warnings = serde_json::to_string(warnings).expect("problems serialise");
         let inserted = sqlx::query(
             "INSERT INTO jobs (id, status, job, idempotency_key, warnings, created_at, updated_at) \
-             SELECT ?1, 'queued', ?2, ?3, ?4, ?5, ?5 WHERE (SELECT COUNT(*) FROM jobs WHERE status = 'queued') < ?6",
+             SELECT $1, 'queued', $2, $3, $4, $5, $5 WHERE (SELECT COUNT(*) FROM jobs WHERE status = 'queued') < $6",
         )
         .bind(id)
         .bind(job)
@@ -259,7 +305,7 @@ impl Store {
     }
 
     async fn by_key(&self, key: &str) -> Result<Option<JobRow>, sqlx::Error> {
-        sqlx::query(concat!("SELECT ", cols!(), " FROM jobs WHERE idempotency_key = ?1"))
+        sqlx::query(concat!("SELECT ", cols!(), " FROM jobs WHERE idempotency_key = $1"))
             .bind(key)
             .fetch_optional(&self.pool)
             .await?
@@ -269,7 +315,7 @@ impl Store {
     }
 
     pub async fn get(&self, id: &str) -> Result<Option<JobRow>, sqlx::Error> {
-        sqlx::query(concat!("SELECT ", cols!(), " FROM jobs WHERE id = ?1"))
+        sqlx::query(concat!("SELECT ", cols!(), " FROM jobs WHERE id = $1"))
             .bind(id)
             .fetch_optional(&self.pool)
             .await?
@@ -288,7 +334,7 @@ impl Store {
         sqlx::query(concat!(
             "SELECT ",
             cols!(),
-            " FROM jobs WHERE (?1 IS NULL OR status = ?1) AND (?2 IS NULL OR seq < ?2) ORDER BY seq DESC LIMIT ?3"
+            " FROM jobs WHERE ($1 IS NULL OR status = $1) AND ($2 IS NULL OR seq < $2) ORDER BY seq DESC LIMIT $3"
         ))
         .bind(status.map(Status::as_str))
         .bind(before)
@@ -300,105 +346,26 @@ impl Store {
         .collect()
     }
 
-    /// Takes the oldest queued job: (row, job text).
-    pub async fn claim(&self) -> Result<Option<(JobRow, String)>, sqlx::Error> {
-        let claimed = sqlx::query(concat!(
-            "UPDATE jobs SET status = 'running', attempts = attempts + 1, started_at = ?1, updated_at = ?1, \
-             stage = NULL, progress = 0 \
-             WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT 1) RETURNING ",
-            cols!(),
-            ", job"
-        ))
-        .bind(now_ms())
-        .fetch_optional(&self.pool)
-        .await?;
-        match claimed {
-            None => Ok(None),
-            Some(r) => Ok(Some((row(&r)?, r.try_get("job")?))),
-        }
-    }
-
-    pub async fn progress(&self, id: &str, stage: &str, progress: f64) -> Result<(), sqlx::Error> {
-        sqlx::query("UPDATE jobs SET stage = ?2, progress = ?3, updated_at = ?4 WHERE id = ?1 AND status = 'running'")
-            .bind(id)
-            .bind(stage)
-            .bind(progress)
-            .bind(now_ms())
-            .execute(&self.pool)
-            .await
-            .map(|_| ())
-    }
-
-    /// Stores the result and marks the job succeeded, in one transaction.
-    pub async fn succeed(&self, id: &str, result: &str, timings: &str) -> Result<(), sqlx::Error> {
-        let now = now_ms();
-        let mut tx = self.pool.begin().await?;
-        sqlx::query("INSERT OR REPLACE INTO results (job_id, result) VALUES (?1, ?2)")
-            .bind(id)
-            .bind(result)
-            .execute(&mut *tx)
-            .await?;
-        sqlx::query(
-            "UPDATE jobs SET status = 'succeeded', progress = 1, timings = ?2, finished_at = ?3, updated_at = ?3 \
-             WHERE id = ?1",
-        )
-        .bind(id)
-        .bind(timings)
-        .bind(now)
-        .execute(&mut *tx)
-        .await?;
-        tx.commit().await
-    }
-
-    /// Ends a running job as failed or cancelled.
-    pub async fn finish(&self, id: &str, status: Status, code: &str, message: &str) -> Result<(), sqlx::Error> {
-        sqlx::query(
-            "UPDATE jobs SET status = ?2, error_code = ?3, error_message = ?4, finished_at = ?5, updated_at = ?5 \
-             WHERE id = ?1",
-        )
-        .bind(id)
-        .bind(status.as_str())
-        .bind(code)
-        .bind(message)
-        .bind(now_ms())
-        .execute(&self.pool)
-        .await
-        .map(|_| ())
-    }
-
-    /// A running job stopped by shutdown goes back to the queue; the
-    /// interrupted run does not count as an attempt.
-    pub async fn requeue(&self, id: &str) -> Result<(), sqlx::Error> {
-        sqlx::query(
-            "UPDATE jobs SET status = 'queued', attempts = MAX(attempts - 1, 0), stage = NULL, progress = 0, \
-             updated_at = ?2 WHERE id = ?1 AND status = 'running'",
-        )
-        .bind(id)
-        .bind(now_ms())
-        .execute(&self.pool)
-        .await
-        .map(|_| ())
-    }
-
     /// Cancels a queued job; false if it was not queued.
     pub async fn cancel_queued(&self, id: &str) -> Result<bool, sqlx::Error> {
-        let now = now_ms();
         let done = sqlx::query(
             "UPDATE jobs SET status = 'cancelled', cancel_requested = 1, error_code = 'cancelled', \
-             error_message = 'cancelled before it ran', finished_at = ?2, updated_at = ?2 \
-             WHERE id = ?1 AND status = 'queued'",
+             error_message = 'cancelled before it ran', finished_at = $2, updated_at = $2 \
+             WHERE id = $1 AND status = 'queued'",
         )
         .bind(id)
-        .bind(now)
+        .bind(now_ms())
         .execute(&self.pool)
         .await?;
         Ok(done.rows_affected() == 1)
     }
 
-    /// Records a cancel request of a running job; false if it was not running.
+    /// Records a cancel request of a running job; false if it was not
+    /// running. The worker holding it, on whichever node, reads the request
+    /// at its next heartbeat.
     pub async fn request_cancel(&self, id: &str) -> Result<bool, sqlx::Error> {
         let done =
-            sqlx::query("UPDATE jobs SET cancel_requested = 1, updated_at = ?2 WHERE id = ?1 AND status = 'running'")
+            sqlx::query("UPDATE jobs SET cancel_requested = 1, updated_at = $2 WHERE id = $1 AND status = 'running'")
                 .bind(id)
                 .bind(now_ms())
                 .execute(&self.pool)
@@ -407,12 +374,22 @@ impl Store {
     }
 
     pub async fn result(&self, id: &str) -> Result<Option<String>, sqlx::Error> {
-        sqlx::query("SELECT result FROM results WHERE job_id = ?1")
+        sqlx::query("SELECT result FROM results WHERE job_id = $1")
             .bind(id)
             .fetch_optional(&self.pool)
             .await?
             .map(|r| r.try_get("result"))
             .transpose()
+    }
+
+    /// How many results a job has (0 or 1: the schema and the fenced
+    /// writes allow no more; tests check it).
+    pub async fn result_count(&self, id: &str) -> Result<i64, sqlx::Error> {
+        sqlx::query("SELECT COUNT(*) AS n FROM results WHERE job_id = $1")
+            .bind(id)
+            .fetch_one(&self.pool)
+            .await?
+            .try_get("n")
     }
 
     /// Jobs by status.
