@@ -8,6 +8,8 @@ info:
     through the same pipeline as `homogenizer run`; the result is the CLI's
     result JSON. Every error is application/problem+json (Problem). With a
     token configured, every /v1 route needs `Authorization: Bearer <token>`.
+    Several API nodes may share one (PostgreSQL) database: any node answers
+    for any job, whichever worker node runs it.
 security:
   - bearer: []
 paths:

@@ -514,8 +514,8 @@ fn a_killed_server_recovers_its_jobs_and_keeps_its_results(backend: Backend) {
     let dir = TempDir::new("crash");
     let db = fresh_database(backend, dir.path());
     let c = client();
-    // a killed server's running job waits for its lease to expire (1 s here)
-    let args = ["--workers", "1", "--threads", "2", "--lease-seconds", "1"];
+    // a killed server's running job waits for its lease to expire (2 s here)
+    let args = ["--workers", "1", "--threads", "2", "--lease-seconds", "2"];
 
     let server = Process::start(&db, &args);
     let done: Value = post_job(&c, &server.url("/v1/jobs"), &small_job()).json().unwrap();
@@ -589,7 +589,7 @@ fn a_killed_server_recovers_its_jobs_and_keeps_its_results(backend: Backend) {
         |j| j["status"] == "running",
     );
     assert!(server.terminate(), "SIGTERM: a clean exit");
-    let server = Process::start(&db, &["--workers", "1", "--grace-period", "0", "--lease-seconds", "1"]);
+    let server = Process::start(&db, &["--workers", "1", "--grace-period", "0", "--lease-seconds", "2"]);
     let view = get_json(&c, &server.url(&format!("/v1/jobs/{slow2_id}")));
     assert!(matches!(view["status"].as_str(), Some("queued" | "running")), "{view}");
     assert!(view["attempts"].as_i64().unwrap() <= 1, "{view}");
@@ -601,7 +601,7 @@ fn a_killed_server_recovers_its_jobs_and_keeps_its_results(backend: Backend) {
         |j| j["status"] == "running",
     );
     server.kill9();
-    let server = Process::start(&db, &["--workers", "1", "--max-attempts", "1", "--lease-seconds", "1"]);
+    let server = Process::start(&db, &["--workers", "1", "--max-attempts", "1", "--lease-seconds", "2"]);
     let failed = wait_for(
         &c,
         &server.url(&format!("/v1/jobs/{slow2_id}")),

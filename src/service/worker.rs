@@ -221,7 +221,12 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, claimed: 
     tokio::pin!(handle);
     let tick_every = Duration::from_millis(state.config.progress_interval_ms.max(10)).min(state.config.heartbeat());
     let mut tick = tokio::time::interval(tick_every);
-    let mut last_beat = Instant::now();
+    // when the last renewal that succeeded was sent: the lease holds until
+    // at least then + lease on the database's side
+    let mut renewed = Instant::now();
+    // self-fencing: without a renewal for most of the lease, another worker
+    // may soon own the job; stop before that (clocks agreeing, per the store)
+    let give_up = Duration::from_secs_f64(state.config.lease_seconds * 0.9);
     let outcome = loop {
         tokio::select! {
             done = &mut handle => break done,
@@ -232,14 +237,24 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, claimed: 
                     l.dirty = false;
                     s
                 };
+                if flags.lease_lost.load(Ordering::SeqCst) {
+                    continue;
+                }
+                if renewed.elapsed() > give_up {
+                    warn!(seconds = renewed.elapsed().as_secs_f64(), "no lease renewal for 90 % of the lease: stopping this run without writing");
+                    flags.lease_lost.store(true, Ordering::SeqCst);
+                    flags.abort.store(true, Ordering::SeqCst);
+                    continue;
+                }
                 // a progress write renews the lease too; without one, a bare heartbeat when due
-                if snapshot.is_none() && last_beat.elapsed() < state.config.heartbeat() {
+                if snapshot.is_none() && renewed.elapsed() < state.config.heartbeat() {
                     continue;
                 }
                 let progress = snapshot.as_ref().map(|(s, p)| (s.as_str(), *p));
+                let sent = Instant::now();
                 match state.store.heartbeat(&id, &lease, state.config.lease_ms(), progress).await {
                     Ok(Some(cancel_requested)) => {
-                        last_beat = Instant::now();
+                        renewed = sent;
                         if cancel_requested && !flags.cancel.swap(true, Ordering::SeqCst) {
                             info!("cancel requested (read from the database)");
                         }

@@ -227,6 +227,14 @@ impl Store {
     /// `lease_expired`.
     pub async fn reap(&self, max_attempts: u32) -> Result<Recovery, sqlx::Error> {
         let now = now_ms();
+        // the common case, nothing expired, is one indexed read (no write lock)
+        let any = sqlx::query("SELECT 1 FROM jobs WHERE status = 'running' AND lease_expires_at < $1 LIMIT 1")
+            .bind(now)
+            .fetch_optional(&self.pool)
+            .await?;
+        if any.is_none() {
+            return Ok(Recovery::default());
+        }
         let mut tx = self.pool.begin().await?;
         sqlx::query(
             "UPDATE job_runs SET finished_at = $1, outcome = 'lease_expired' WHERE finished_at IS NULL AND lease IN \
