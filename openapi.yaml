@@ -187,7 +187,7 @@ components:
       name: Idempotency-Key
       in: header
       required: false
-      description: A repeated key returns the job it created (200) instead of a new one.
+      description: A repeated key with the same body returns the job it created (200) instead of a new one; with a different body it is refused (422, type /problems/idempotency-key-reused).
       schema: {type: string, minLength: 1, maxLength: 200}
   responses:
     Problem:

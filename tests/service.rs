@@ -149,6 +149,17 @@ fn the_whole_lifecycle_gives_the_cli_result(backend: Backend) {
     let b = keyed("build-42");
     assert_eq!(b.status(), 200);
     assert_eq!(b.json::<Value>().unwrap()["id"], a["id"]);
+    // the same key for another job is refused, naming the job it created
+    let mut other = job.clone();
+    other["method"]["modes"] = json!(5);
+    let reused = c
+        .post(server.url("/v1/jobs"))
+        .header("idempotency-key", "build-42")
+        .json(&other)
+        .send()
+        .unwrap();
+    let problem = assert_problem(reused, 422, a["id"].as_str().unwrap());
+    assert_eq!(problem["type"], "/problems/idempotency-key-reused");
     wait_for(
         &c,
         &server.url(&format!("/v1/jobs/{}", a["id"].as_str().unwrap())),

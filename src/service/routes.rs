@@ -388,6 +388,16 @@ async fn submit(
             info!(job_id = %row.id, "repeated idempotency key: existing job");
             Ok(job_response(StatusCode::OK, row))
         }
+        Insert::KeyReused(row) => Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "idempotency-key-reused",
+            "Idempotency-Key reused",
+            format!(
+                "Idempotency-Key '{}' was used for job {} with a different body; use a new key for a new job",
+                truncate(key.as_deref().unwrap_or(""), 80),
+                row.id
+            ),
+        )),
         Insert::QueueFull => {
             state.metrics.queue_full();
             Err(ApiError {

@@ -144,8 +144,10 @@ pub fn now_ms() -> i64 {
 
 pub enum Insert {
     Created(JobRow),
-    /// The idempotency key was used before: that job.
+    /// The idempotency key was used before, for the same job text: that job.
     Existing(JobRow),
+    /// The idempotency key was used before for a different job text: that job.
+    KeyReused(JobRow),
     QueueFull,
 }
 
@@ -260,7 +262,8 @@ impl Store {
     }
 
     /// Commits a new queued job unless the queue is full; a repeated
-    /// idempotency key returns the job it created. (On PostgreSQL two
+    /// idempotency key returns the job it created, or `KeyReused` when that
+    /// job's text differs from `job`. (On PostgreSQL two
     /// concurrent submissions may both see the last free slot: the capacity
     /// is a bound on what one submitter sees, not a hard limit.)
     pub async fn insert(
@@ -272,9 +275,13 @@ impl Store {
         capacity: u32,
     ) -> Result<Insert, sqlx::Error> {
         if let Some(key) = idempotency_key
-            && let Some(existing) = self.by_key(key).await?
+            && let Some((existing, text)) = self.by_key(key).await?
         {
-            return Ok(Insert::Existing(existing));
+            return Ok(if text == job {
+                Insert::Existing(existing)
+            } else {
+                Insert::KeyReused(existing)
+            });
         }
         let now = now_ms();
         let warnings = serde_json::to_string(warnings).expect("problems serialise");
@@ -296,22 +303,29 @@ impl Store {
             Err(e) if e.as_database_error().is_some_and(|d| d.is_unique_violation()) && idempotency_key.is_some() => {
                 // a concurrent request with the same key won the race
                 let key = idempotency_key.expect("checked");
-                Ok(Insert::Existing(
-                    self.by_key(key).await?.ok_or(sqlx::Error::RowNotFound)?,
-                ))
+                let (existing, text) = self.by_key(key).await?.ok_or(sqlx::Error::RowNotFound)?;
+                Ok(if text == job {
+                    Insert::Existing(existing)
+                } else {
+                    Insert::KeyReused(existing)
+                })
             }
             Err(e) => Err(e),
         }
     }
 
-    async fn by_key(&self, key: &str) -> Result<Option<JobRow>, sqlx::Error> {
-        sqlx::query(concat!("SELECT ", cols!(), " FROM jobs WHERE idempotency_key = $1"))
-            .bind(key)
-            .fetch_optional(&self.pool)
-            .await?
-            .as_ref()
-            .map(row)
-            .transpose()
+    /// The job created with `key`, and its submitted text.
+    async fn by_key(&self, key: &str) -> Result<Option<(JobRow, String)>, sqlx::Error> {
+        sqlx::query(concat!(
+            "SELECT ",
+            cols!(),
+            ", job FROM jobs WHERE idempotency_key = $1"
+        ))
+        .bind(key)
+        .fetch_optional(&self.pool)
+        .await?
+        .map(|r| Ok((row(&r)?, r.try_get("job")?)))
+        .transpose()
     }
 
     pub async fn get(&self, id: &str) -> Result<Option<JobRow>, sqlx::Error> {
