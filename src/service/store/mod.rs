@@ -239,9 +239,23 @@ impl Store {
             .connect_with(options)
             .await
             .map_err(|e| anyhow::anyhow!("database {shown}: {e}"))?;
-        let migrated = match backend {
-            Backend::Sqlite => sqlx::migrate!("./migrations/sqlite").run(&pool).await,
-            Backend::Postgres => sqlx::migrate!("./migrations/postgres").run(&pool).await,
+        // SQLite has no migration lock (sqlx locks PostgreSQL only): processes starting
+        // together on a new file race, and a loser's migration fails on what the winner
+        // created. Each such failure means another process applied that migration, so
+        // trying again (at most once per migration, and a few more) converges.
+        let mut tries = 0;
+        let migrated = loop {
+            let migrated = match backend {
+                Backend::Sqlite => sqlx::migrate!("./migrations/sqlite").run(&pool).await,
+                Backend::Postgres => sqlx::migrate!("./migrations/postgres").run(&pool).await,
+            };
+            match migrated {
+                Err(_) if backend == Backend::Sqlite && tries < 5 => {
+                    tries += 1;
+                    tokio::time::sleep(Duration::from_millis(20 * tries)).await;
+                }
+                done => break done,
+            }
         };
         migrated.map_err(|e| anyhow::anyhow!("database {shown}: migrations: {e}"))?;
         Ok(Self { pool, backend })
