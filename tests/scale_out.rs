@@ -193,7 +193,9 @@ fn a_worker_killed_mid_job_loses_it_to_another_worker_after_its_lease(backend: B
     let dir = TempDir::new("scale-kill");
     let db = fresh_database(backend, dir.path());
     let api = Process::start(&db, &["--role", "api"]);
-    let lease = ["--lease-seconds", "1"];
+    // 2 s: with 1 s (heartbeats every 0.25 s, self-fencing at 0.9 s) a loaded
+    // 2-core box could make the surviving worker give up its run too
+    let lease = ["--lease-seconds", "2"];
     let mut workers: HashMap<&str, Process> = ["node-a", "node-b"]
         .into_iter()
         .map(|n| (n, Process::worker(&db, &worker_args(n, &lease))))
@@ -225,11 +227,11 @@ fn a_worker_killed_mid_job_loses_it_to_another_worker_after_its_lease(backend: B
     assert_eq!(runs[1].attempt, 2);
     assert_eq!(runs[1].outcome.as_deref(), Some("succeeded"), "{runs:?}");
     assert_ne!(runs[0].lease, runs[1].lease);
-    // taken back when the lease (1 s after the killed worker's last heartbeat,
-    // which was at most a heartbeat period, 0.25 s, before the kill) expired
+    // taken back when the lease (2 s after the killed worker's last heartbeat,
+    // which was at most a heartbeat period, 0.5 s, before the kill) expired
     let reaped = runs[0].finished_at.unwrap();
     assert!(
-        reaped >= killed_at + 500,
+        reaped >= killed_at + 1500,
         "reaped {} ms after the kill",
         reaped - killed_at
     );

@@ -236,6 +236,15 @@ impl Store {
             return Ok(Recovery::default());
         }
         let mut tx = self.pool.begin().await?;
+        if self.backend == super::Backend::Postgres {
+            // lock the expired rows first: a late heartbeat of their worker then
+            // waits for this transaction and finds its job taken back, instead of
+            // renewing between our statements (SQLite's writer lock does this)
+            sqlx::query("SELECT seq FROM jobs WHERE status = 'running' AND lease_expires_at < $1 FOR UPDATE")
+                .bind(now)
+                .fetch_all(&mut *tx)
+                .await?;
+        }
         sqlx::query(
             "UPDATE job_runs SET finished_at = $1, outcome = 'lease_expired' WHERE finished_at IS NULL AND lease IN \
              (SELECT lease FROM jobs WHERE status = 'running' AND lease_expires_at < $1)",
