@@ -2,6 +2,11 @@
 # Untested: the dev machine and CI have no Docker engine.
 #   docker build -t homogenizer .
 #   docker run -p 8080:8080 -v homogenizer-data:/data homogenizer
+# The entrypoint is the binary, so any subcommand runs, e.g. the nodes of
+# docker-compose.yml (one PostgreSQL database, several processes):
+#   docker run homogenizer serve --role api --database postgres://...
+#   docker run --no-healthcheck homogenizer worker --database postgres://...
+# (a worker serves no HTTP: the HEALTHCHECK below is for the API)
 FROM rust:1-bookworm AS builder
 RUN apt-get update && apt-get install -y --no-install-recommends cmake && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
