@@ -552,6 +552,41 @@ fn writes_under_a_lost_lease_are_refused(backend: Backend) {
     });
 }
 
+/// PostgreSQL only: LISTEN/NOTIFY wakes a worker in another process at
+/// once (SQLite's nodes share one machine and poll).
+#[test]
+fn a_worker_on_another_node_starts_a_new_job_at_once_on_postgres() {
+    if postgres_server().is_none() {
+        return;
+    }
+    let dir = TempDir::new("scale-notify");
+    let db = fresh_database(Backend::Postgres, dir.path());
+    let api = Process::start(&db, &["--role", "api"]);
+    // polling every 20 s: only the notification can bring the job in time
+    let worker = Process::worker(&db, &worker_args("node-n", &["--poll-interval-ms", "20000"]));
+    std::thread::sleep(Duration::from_millis(1500)); // past the worker's first look at the queue
+    let c = client();
+    let mut waits = Vec::new();
+    for i in 0..3 {
+        let id = submit(&c, &api.base, &small_variant(i));
+        let done = wait_for(
+            &c,
+            &api.url(&format!("/v1/jobs/{id}")),
+            Duration::from_secs(60),
+            terminal,
+        );
+        assert_eq!(done["status"], "succeeded", "{done}");
+        let row = Db::open(&db).get(&id);
+        waits.push(row.started_at.unwrap() - row.created_at);
+        std::thread::sleep(Duration::from_millis(300)); // idle again
+    }
+    assert!(
+        waits.iter().all(|&ms| ms < 2000),
+        "submission to start, ms: {waits:?} (the poll interval is 20 s)"
+    );
+    assert!(worker.terminate());
+}
+
 both_backends!(
     three_worker_processes_share_the_queue_and_run_each_job_once,
     a_worker_killed_mid_job_loses_it_to_another_worker_after_its_lease,

@@ -67,11 +67,13 @@ pub struct ServeConfig {
     /// Seconds running jobs get to finish at SIGTERM before they are stopped and re-queued.
     #[arg(long, env = "HOMOGENIZER_GRACE_PERIOD", default_value_t = 30.0)]
     pub grace_period: f64,
-    /// Least milliseconds between two progress writes of a job to the database.
-    #[arg(long, env = "HOMOGENIZER_PROGRESS_INTERVAL_MS", default_value_t = 250)]
+    /// Least milliseconds between two progress writes of a job to the database (each also renews
+    /// the lease). Event streams of jobs running in the same process get progress every 50 ms
+    /// regardless; other nodes see the database's copy.
+    #[arg(long, env = "HOMOGENIZER_PROGRESS_INTERVAL_MS", default_value_t = 1000)]
     pub progress_interval_ms: u64,
     /// Log lines as JSON (structured) instead of text.
-    #[arg(long, env = "HOMOGENIZER_LOG_JSON")]
+    #[arg(long, env = "HOMOGENIZER_LOG_JSON", value_parser = clap::builder::FalseyValueParser::new())]
     pub log_json: bool,
 }
 

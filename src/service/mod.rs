@@ -25,6 +25,7 @@ pub mod fine_cache;
 pub mod metrics;
 pub mod routes;
 pub mod store;
+pub mod wake;
 pub mod worker;
 
 use std::future::Future;
@@ -101,10 +102,10 @@ async fn run(
         wake: Notify::new(),
         stop: watch::channel(false).0,
     });
-    let mut workers = if state.config.role.runs_jobs() {
-        worker::spawn_all(&state)?
+    let (mut workers, listener_task) = if state.config.role.runs_jobs() {
+        (worker::spawn_all(&state)?, wake::spawn(&state))
     } else {
-        Vec::new()
+        (Vec::new(), None)
     };
     let (http_stop_tx, http_stop_rx) = tokio::sync::oneshot::channel::<()>();
     let http = match listener {
@@ -145,6 +146,9 @@ async fn run(
         for w in workers {
             let _ = w.await;
         }
+    }
+    if let Some(task) = listener_task {
+        let _ = task.await;
     }
     let _ = http_stop_tx.send(());
     if let Some(http) = http {

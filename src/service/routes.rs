@@ -382,6 +382,7 @@ async fn submit(
             info!(job_id = %row.id, "job accepted");
             state.metrics.submitted();
             state.wake.notify_one();
+            state.store.announce().await;
             Ok(job_response(StatusCode::ACCEPTED, row))
         }
         Insert::Existing(row) => {

@@ -248,11 +248,17 @@ impl Process {
         Process { child, base }
     }
 
-    /// `homogenizer worker` on `database`, once it has started.
+    /// `homogenizer worker` on `database`, once it has started (progress
+    /// and polling every 50 ms unless `extra` sets them).
     pub fn worker(database: &str, extra: &[&str]) -> Self {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_homogenizer"))
-            .args(["worker", "--database", database])
-            .args(["--progress-interval-ms", "50", "--poll-interval-ms", "50"])
+        let mut command = Command::new(env!("CARGO_BIN_EXE_homogenizer"));
+        command.args(["worker", "--database", database]);
+        for flag in ["--progress-interval-ms", "--poll-interval-ms"] {
+            if !extra.contains(&flag) {
+                command.args([flag, "50"]);
+            }
+        }
+        let mut child = command
             .args(extra)
             .env("RUST_LOG", "warn")
             .stdout(Stdio::piped())

@@ -151,6 +151,9 @@ pub enum Insert {
     QueueFull,
 }
 
+/// The PostgreSQL notification channel of newly queued jobs (see `service::wake`).
+pub const QUEUE_CHANNEL: &str = "homogenizer_queue";
+
 /// Which engine a [`Store`] runs on; the few statements that differ ask it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Backend {
@@ -269,6 +272,19 @@ impl Store {
 
     pub async fn close(&self) {
         self.pool.close().await;
+    }
+
+    /// Tells idle workers on every node that a job is queued (PostgreSQL
+    /// NOTIFY; nothing on SQLite). Best effort: workers also poll.
+    pub async fn announce(&self) {
+        if self.backend == Backend::Postgres
+            && let Err(e) = sqlx::query("SELECT pg_notify($1, '')")
+                .bind(QUEUE_CHANNEL)
+                .execute(&self.pool)
+                .await
+        {
+            tracing::warn!(error = %e, "cannot NOTIFY the workers; they will see the job at their next poll");
+        }
     }
 
     pub async fn ping(&self) -> Result<(), sqlx::Error> {

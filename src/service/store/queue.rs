@@ -218,6 +218,7 @@ impl Store {
         }
         end_run(&mut tx, lease, "requeued", now).await?;
         tx.commit().await?;
+        self.announce().await;
         Ok(true)
     }
 
@@ -282,6 +283,9 @@ impl Store {
         .await?
         .rows_affected();
         tx.commit().await?;
+        if requeued > 0 {
+            self.announce().await;
+        }
         Ok(Recovery {
             requeued,
             failed,
