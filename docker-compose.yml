@@ -1,5 +1,5 @@
 # Several nodes of the job service on one PostgreSQL database
-# (README-scale-out.md). Untested: the dev machine has no Docker engine; the
+# (README.md, "Scale-out"). Untested: the dev machine has no Docker engine; the
 # file is checked as YAML only.
 #
 #   docker compose up --build -d

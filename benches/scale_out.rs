@@ -1,4 +1,4 @@
-//! Scale-out benchmark (README-scale-out.md): the job service on PostgreSQL
+//! Scale-out benchmark (README.md, "Scale-out"): the job service on PostgreSQL
 //! with one API process and 1..n worker processes.
 //!
 //! (a) end-to-end throughput of small jobs: a fresh database per run, one
