@@ -11,7 +11,7 @@
 //! in the database too.
 //!
 //! - [`config`]: the documented clap configuration (flags and env vars).
-//! - [`routes`]: the API of openapi.yaml, auth and request-id middleware.
+//! - [`routes`]: the API of openapi.yaml, auth and request-id middleware; [`sse`]: the event streams.
 //! - [`store`]: the job store (sqlx `Any`: SQLite or PostgreSQL, migrations/).
 //! - [`worker`]: the workers (blocking threads, one bounded rayon pool each).
 //! - [`events`], [`metrics`], [`error`]: SSE fan-out, Prometheus text, the problem+json error.
@@ -24,6 +24,7 @@ pub mod events;
 pub mod fine_cache;
 pub mod metrics;
 pub mod routes;
+pub mod sse;
 pub mod store;
 pub mod wake;
 pub mod worker;
