@@ -630,6 +630,9 @@ fn concurrent_submissions_are_accepted_or_refused_and_none_is_lost_or_run_twice(
         c.workers = 1;
         c.threads = Some(1);
         c.queue_capacity = 8;
+        // one connection for 20 concurrent submitters and a worker: no
+        // statement may need a second connection while it holds one
+        c.database_connections = 1;
     });
     let url = server.url("/v1/jobs");
     let body = small_job().to_string();

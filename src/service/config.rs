@@ -16,6 +16,10 @@ pub struct ServeConfig {
     /// nodes share. Migrations are applied at start.
     #[arg(long, env = "HOMOGENIZER_DATABASE", default_value = "homogenizer.db")]
     pub database: String,
+    /// Most database connections this process opens (on demand). On PostgreSQL the sum over all
+    /// nodes, plus one LISTEN connection per worker node, must stay under the server's max_connections.
+    #[arg(long, env = "HOMOGENIZER_DATABASE_CONNECTIONS", default_value_t = 8, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub database_connections: u32,
     /// What this process does: `all` (API and workers), `api` (HTTP only; workers elsewhere run the jobs),
     /// `worker` (workers only, no HTTP; what `homogenizer worker` runs).
     #[arg(long, env = "HOMOGENIZER_ROLE", value_enum, default_value_t = Role::All)]

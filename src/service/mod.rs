@@ -91,7 +91,7 @@ async fn run(
     if let CacheConfig::Dir(dir) = &config.cache {
         std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("--cache {}: {e}", dir.display()))?;
     }
-    let store = store::Store::open(&config.database).await?;
+    let store = store::Store::open_with(&config.database, config.database_connections).await?;
     let state = Arc::new(AppState {
         node: config.node(),
         config,

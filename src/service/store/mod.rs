@@ -218,12 +218,18 @@ impl Store {
     /// migrations (PostgreSQL: under sqlx's advisory lock, so nodes starting
     /// together migrate once).
     pub async fn open(database: &str) -> anyhow::Result<Self> {
+        Self::open_with(database, 8).await
+    }
+
+    /// `open` with a pool of at most `connections` connections (opened on
+    /// demand; PostgreSQL's `max_connections` bounds their sum over nodes).
+    pub async fn open_with(database: &str, connections: u32) -> anyhow::Result<Self> {
         sqlx::any::install_default_drivers();
         let backend = Backend::of(database);
         let shown = redacted(database);
         let options = connect_options(database).map_err(|e| anyhow::anyhow!("database {shown}: {e}"))?;
         let pool = AnyPoolOptions::new()
-            .max_connections(8)
+            .max_connections(connections.max(1))
             .acquire_timeout(Duration::from_secs(30))
             .after_connect(move |conn, _| {
                 Box::pin(async move {
