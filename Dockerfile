@@ -5,8 +5,9 @@
 # The entrypoint is the binary, so any subcommand runs, e.g. the nodes of
 # docker-compose.yml (one PostgreSQL database, several processes):
 #   docker run homogenizer serve --role api --database postgres://...
-#   docker run --no-healthcheck homogenizer worker --database postgres://...
-# (a worker serves no HTTP: the HEALTHCHECK below is for the API)
+#   docker run homogenizer worker --metrics-bind 0.0.0.0:8080 --database postgres://...
+# (a worker serves /healthz, /readyz and /metrics only with --metrics-bind;
+# without it, run it with --no-healthcheck)
 FROM rust:1-bookworm AS builder
 RUN apt-get update && apt-get install -y --no-install-recommends cmake && rm -rf /var/lib/apt/lists/*
 WORKDIR /src

@@ -70,9 +70,9 @@ services:
       - worker1
       - --workers
       - "1"
-    # no HTTP in a worker: the image's /healthz check does not apply
-    healthcheck:
-      disable: true
+      # health and metrics (no job API): the image's /healthz check applies
+      - --metrics-bind
+      - 0.0.0.0:8080
 
   worker2:
     <<: *homogenizer
@@ -84,8 +84,8 @@ services:
       - worker2
       - --workers
       - "1"
-    healthcheck:
-      disable: true
+      - --metrics-bind
+      - 0.0.0.0:8080
 
 volumes:
   pgdata:

@@ -142,9 +142,17 @@ fn three_worker_processes_share_the_queue_and_run_each_job_once(backend: Backend
     let nodes = ["node-a", "node-b", "node-c"];
     // the four processes migrate the fresh database at once (PostgreSQL: under
     // sqlx's advisory lock; SQLite: the store retries what another process applied)
+    // node-a also serves its health and metrics
     let workers: Vec<Process> = nodes
         .iter()
-        .map(|n| Process::worker(&db, &worker_args(n, &[])))
+        .map(|n| {
+            let ops: &[&str] = if *n == "node-a" {
+                &["--metrics-bind", "127.0.0.1:0"]
+            } else {
+                &[]
+            };
+            Process::worker(&db, &worker_args(n, ops))
+        })
         .collect();
     let api = Process::start(&db, &["--role", "api"]);
     let c = client();
@@ -179,6 +187,18 @@ fn three_worker_processes_share_the_queue_and_run_each_job_once(backend: Backend
     );
     // 30 fine models of their own, each computed once
     assert_eq!(store.cache_len(), 30);
+    // node-a's own metrics count what the database says it ran; it has no job API
+    let by_a = rows.iter().filter(|r| r.worker.as_deref() == Some("node-a/w0")).count();
+    let metrics = c.get(workers[0].url("/metrics")).send().unwrap().text().unwrap();
+    assert!(
+        metrics.contains(&format!(
+            "homogenizer_jobs_finished_total{{status=\"succeeded\"}} {by_a}\n"
+        )),
+        "node-a ran {by_a} jobs; its metrics:\n{metrics}"
+    );
+    assert!(metrics.contains("homogenizer_workers 1\n"), "{metrics}");
+    assert_eq!(c.get(workers[0].url("/readyz")).send().unwrap().status(), 200);
+    assert_eq!(c.get(workers[0].url("/v1/jobs")).send().unwrap().status(), 404);
     for id in ids.iter().take(3) {
         let (_, result) = result_of(&c, &api.base, id);
         assert_eq!(result["diagnostics"]["cache_hit"], false);

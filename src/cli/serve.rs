@@ -23,7 +23,18 @@ pub fn run_worker(config: &ServeConfig) -> Result<(), Failure> {
     let runtime = runtime()?;
     runtime.block_on(async {
         println!("worker on {}", service::store::redacted(&config.database));
-        service::run_workers(config.clone(), shutdown_signal())
+        let ops = match config.metrics_bind {
+            None => None,
+            Some(addr) => {
+                let listener = tokio::net::TcpListener::bind(addr)
+                    .await
+                    .map_err(|e| Failure::Runtime(format!("--metrics-bind {addr}: {e}")))?;
+                let addr = listener.local_addr().map_err(|e| Failure::Runtime(e.to_string()))?;
+                println!("listening on http://{addr}");
+                Some(listener)
+            }
+        };
+        service::run_workers(config.clone(), ops, shutdown_signal())
             .await
             .map_err(|e| Failure::Runtime(format!("{e:#}")))
     })

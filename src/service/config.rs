@@ -24,6 +24,9 @@ pub struct ServeConfig {
     /// `worker` (workers only, no HTTP; what `homogenizer worker` runs).
     #[arg(long, env = "HOMOGENIZER_ROLE", value_enum, default_value_t = Role::All)]
     pub role: Role,
+    /// `homogenizer worker` only: serve /healthz, /readyz and /metrics on this address (default: no HTTP).
+    #[arg(long, env = "HOMOGENIZER_METRICS_BIND")]
+    pub metrics_bind: Option<SocketAddr>,
     /// Jobs run concurrently by this process.
     #[arg(long, env = "HOMOGENIZER_WORKERS", default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=256))]
     pub workers: u32,

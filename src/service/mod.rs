@@ -71,14 +71,16 @@ pub async fn serve(
     run(Some(listener), config, shutdown).await
 }
 
-/// Runs workers only (role `worker`, no HTTP) until `shutdown` completes,
-/// with the same shutdown sequence as [`serve`].
+/// Runs workers only (role `worker`: no job API; with `ops`, health,
+/// readiness and metrics on it) until `shutdown` completes, with the same
+/// shutdown sequence as [`serve`].
 pub async fn run_workers(
     mut config: ServeConfig,
+    ops: Option<TcpListener>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     config.role = Role::Worker;
-    run(None, config, shutdown).await
+    run(ops, config, shutdown).await
 }
 
 async fn run(
@@ -111,7 +113,11 @@ async fn run(
     let (http_stop_tx, http_stop_rx) = tokio::sync::oneshot::channel::<()>();
     let http = match listener {
         Some(listener) => {
-            let app = routes::router(state.clone());
+            let app = if state.config.role.serves_http() {
+                routes::router(state.clone())
+            } else {
+                routes::ops_router(state.clone())
+            };
             info!(addr = %listener.local_addr()?, role = ?state.config.role, node = %state.node, workers = workers.len(), threads = state.config.threads_per_job(), backend = ?state.store.backend(), "serving");
             Some(tokio::spawn(async move {
                 axum::serve(listener, app)

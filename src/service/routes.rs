@@ -62,6 +62,18 @@ pub fn router(state: Arc<AppState>) -> Router {
         .with_state(state)
 }
 
+/// A worker node's HTTP: health, readiness and metrics only (no job API).
+pub fn ops_router(state: Arc<AppState>) -> Router {
+    Router::new()
+        .route("/healthz", get(healthz))
+        .route("/readyz", get(readyz))
+        .route("/metrics", get(metrics))
+        .fallback(no_route)
+        .method_not_allowed_fallback(method_not_allowed)
+        .layer(middleware::from_fn_with_state(state.clone(), request_id))
+        .with_state(state)
+}
+
 /// A request id (the client's X-Request-Id when it is sane, else a new
 /// UUID) on a tracing span around the request and on the response.
 async fn request_id(State(state): State<Arc<AppState>>, request: Request, next: Next) -> Response {

@@ -265,15 +265,23 @@ impl Process {
             .stderr(Stdio::inherit())
             .spawn()
             .unwrap();
+        let mut stdout = BufReader::new(child.stdout.take().unwrap());
         let mut line = String::new();
-        BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut line)
-            .unwrap();
+        stdout.read_line(&mut line).unwrap();
         assert!(line.starts_with("worker on "), "unexpected first line {line:?}");
-        Process {
-            child,
-            base: String::new(),
+        // with --metrics-bind: the second line says where
+        let mut base = String::new();
+        if extra.contains(&"--metrics-bind") {
+            line.clear();
+            stdout.read_line(&mut line).unwrap();
+            base = line
+                .trim()
+                .strip_prefix("listening on ")
+                .unwrap_or_else(|| panic!("unexpected second line {line:?}"))
+                .to_string();
+            wait_ready(&base);
         }
+        Process { child, base }
     }
 
     pub fn url(&self, path: &str) -> String {
