@@ -215,7 +215,7 @@ fn a_worker_killed_mid_job_loses_it_to_another_worker_after_its_lease(backend: B
     let api = Process::start(&db, &["--role", "api"]);
     // 2 s: with 1 s (heartbeats every 0.25 s, self-fencing at 0.9 s) a loaded
     // 2-core box could make the surviving worker give up its run too
-    let lease = ["--lease-seconds", "2"];
+    let lease = ["--lease-seconds", "2", "--metrics-bind", "127.0.0.1:0"];
     let mut workers: HashMap<&str, Process> = ["node-a", "node-b"]
         .into_iter()
         .map(|n| (n, Process::worker(&db, &worker_args(n, &lease))))
@@ -261,7 +261,15 @@ fn a_worker_killed_mid_job_loses_it_to_another_worker_after_its_lease(backend: B
     assert_eq!((row.status, row.attempts), (Status::Succeeded, 2));
     let (_, result) = result_of(&c, &api.base, &id);
     assert!(!result["elements"].as_array().unwrap().is_empty());
-    assert!(workers.remove(other).unwrap().terminate());
+    // the survivor's metrics say it took a job back
+    let survivor = workers.remove(other).unwrap();
+    let metrics = c.get(survivor.url("/metrics")).send().unwrap().text().unwrap();
+    assert!(
+        metrics.contains("homogenizer_jobs_taken_back_total{outcome=\"requeued\"} 1\n"),
+        "{metrics}"
+    );
+    assert!(metrics.contains("homogenizer_lease_lost_total 0\n"), "{metrics}");
+    assert!(survivor.terminate());
 }
 
 fn two_api_nodes_answer_for_every_job(backend: Backend) {

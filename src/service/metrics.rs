@@ -26,6 +26,9 @@ struct Inner {
     requests: BTreeMap<(String, u16), u64>,
     submissions: u64,
     rejected_full: u64,
+    /// jobs this process's workers took back from dead workers, by outcome
+    taken_back: BTreeMap<&'static str, u64>,
+    lease_lost: u64,
 }
 
 /// Counters; the lock is never held across an await.
@@ -74,6 +77,24 @@ impl Metrics {
         self.with(|m| m.rejected_full += 1);
     }
 
+    /// A reaping pass of this process took back jobs of dead workers.
+    pub fn taken_back(&self, r: &super::store::Recovery) {
+        self.with(|m| {
+            for (outcome, n) in [
+                ("requeued", r.requeued),
+                ("failed", r.failed),
+                ("cancelled", r.cancelled),
+            ] {
+                *m.taken_back.entry(outcome).or_default() += n;
+            }
+        });
+    }
+
+    /// A run of this process lost its lease (its outcome was not written).
+    pub fn lease_lost(&self) {
+        self.with(|m| m.lease_lost += 1);
+    }
+
     /// The exposition text; `counts` are jobs by status now.
     pub fn render(&self, counts: &[(Status, i64)], capacity: u32, workers: u32) -> String {
         let mut out = String::new();
@@ -113,6 +134,21 @@ impl Metrics {
             for (status, n) in &m.finished {
                 let _ = writeln!(out, "homogenizer_jobs_finished_total{{status=\"{status}\"}} {n}");
             }
+            let _ = writeln!(
+                out,
+                "# HELP homogenizer_jobs_taken_back_total Jobs whose worker stopped (lease expired) that this process's workers took back, by what became of them."
+            );
+            let _ = writeln!(out, "# TYPE homogenizer_jobs_taken_back_total counter");
+            for outcome in ["requeued", "failed", "cancelled"] {
+                let n = m.taken_back.get(outcome).copied().unwrap_or(0);
+                let _ = writeln!(out, "homogenizer_jobs_taken_back_total{{outcome=\"{outcome}\"}} {n}");
+            }
+            let _ = writeln!(
+                out,
+                "# HELP homogenizer_lease_lost_total Runs of this process stopped because their lease was lost (nothing written)."
+            );
+            let _ = writeln!(out, "# TYPE homogenizer_lease_lost_total counter");
+            let _ = writeln!(out, "homogenizer_lease_lost_total {}", m.lease_lost);
             let _ = writeln!(
                 out,
                 "# HELP homogenizer_job_failures_total Failed jobs since start, by error code."

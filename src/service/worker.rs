@@ -110,13 +110,16 @@ async fn worker(index: u32, state: Arc<AppState>, pool: Arc<rayon::ThreadPool>) 
         if last_reap.is_none_or(|t| t.elapsed() >= state.config.heartbeat()) {
             last_reap = Some(Instant::now());
             match state.store.reap(state.config.max_attempts).await {
-                Ok(r) if !r.is_empty() => warn!(
-                    worker = %name,
-                    requeued = r.requeued,
-                    failed = r.failed,
-                    cancelled = r.cancelled,
-                    "took back jobs whose worker stopped (lease expired)"
-                ),
+                Ok(r) if !r.is_empty() => {
+                    state.metrics.taken_back(&r);
+                    warn!(
+                        worker = %name,
+                        requeued = r.requeued,
+                        failed = r.failed,
+                        cancelled = r.cancelled,
+                        "took back jobs whose worker stopped (lease expired)"
+                    )
+                }
                 Ok(_) => {}
                 Err(e) => error!(worker = %name, error = %e, "cannot look for expired leases"),
             }
@@ -271,6 +274,7 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, claimed: 
     };
     state.running.remove(&id);
     if flags.lease_lost.load(Ordering::SeqCst) {
+        state.metrics.lease_lost();
         state.events.publish(JobEvent::Status { id });
         return;
     }
@@ -321,7 +325,10 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, claimed: 
     match stored {
         Ok(true) => {}
         // another worker holds the job now: its run decides the outcome
-        Ok(false) => warn!("lease lost before the outcome was stored; this run's outcome is discarded"),
+        Ok(false) => {
+            state.metrics.lease_lost();
+            warn!("lease lost before the outcome was stored; this run's outcome is discarded")
+        }
         // the row stays 'running' until its lease expires; then it is run again
         Err(e) => error!(error = %e, "cannot store the job's outcome"),
     }
