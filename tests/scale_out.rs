@@ -411,6 +411,40 @@ fn the_fine_model_cache_is_shared_by_worker_processes(backend: Backend) {
     assert!(api.terminate());
 }
 
+/// The database cache keeps the most recently used entries within its bound.
+fn the_shared_fine_cache_evicts_the_least_recently_used(backend: Backend) {
+    let dir = TempDir::new("scale-lru");
+    let db = fresh_database(backend, dir.path());
+    let Db { rt, store } = Db::open(&db);
+    rt.block_on(async {
+        let entry = |c: char| c.to_string().repeat(1000);
+        let pause = || tokio::time::sleep(Duration::from_millis(5)); // distinct used_at
+        assert_eq!(store.cache_put("a", &entry('a'), 2500).await.unwrap(), 0);
+        pause().await;
+        assert_eq!(store.cache_put("b", &entry('b'), 2500).await.unwrap(), 0);
+        pause().await;
+        // reading `a` makes `b` the least recently used
+        assert_eq!(store.cache_get("a").await.unwrap(), Some(entry('a')));
+        pause().await;
+        assert_eq!(store.cache_put("c", &entry('c'), 2500).await.unwrap(), 1);
+        assert!(store.cache_contains("a").await.unwrap());
+        assert!(
+            !store.cache_contains("b").await.unwrap(),
+            "b was the least recently used"
+        );
+        assert!(store.cache_contains("c").await.unwrap());
+        assert_eq!(store.cache_get("b").await.unwrap(), None);
+        // the first writer wins: an existing key is not replaced
+        store.cache_put("c", "other", 2500).await.unwrap();
+        assert_eq!(store.cache_get("c").await.unwrap(), Some(entry('c')));
+        // an entry larger than the whole bound is not stored, and evicts nothing
+        pause().await;
+        assert_eq!(store.cache_put("huge", &"h".repeat(3000), 2500).await.unwrap(), 0);
+        assert!(!store.cache_contains("huge").await.unwrap());
+        assert_eq!(store.cache_len().await.unwrap(), 2);
+    });
+}
+
 fn writes_under_a_lost_lease_are_refused(backend: Backend) {
     let dir = TempDir::new("scale-fence");
     let db = fresh_database(backend, dir.path());
@@ -621,4 +655,5 @@ both_backends!(
     two_api_nodes_answer_for_every_job,
     the_fine_model_cache_is_shared_by_worker_processes,
     writes_under_a_lost_lease_are_refused,
+    the_shared_fine_cache_evicts_the_least_recently_used,
 );

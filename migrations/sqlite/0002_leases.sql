@@ -23,9 +23,14 @@ CREATE TABLE job_runs (
 CREATE INDEX job_runs_job ON job_runs (job_id);
 
 -- The fine-model stages (modes, modal derivatives) by content hash, shared
--- by every worker on this database: pipeline::FineData as JSON.
+-- by every worker on this database: pipeline::FineData as JSON. Bounded by
+-- --cache-max-mb: the least recently used entries go first.
 CREATE TABLE fine_cache (
     key TEXT PRIMARY KEY,
     data TEXT NOT NULL,
-    created_at INTEGER NOT NULL
+    bytes INTEGER NOT NULL,
+    created_at INTEGER NOT NULL,
+    used_at INTEGER NOT NULL
 );
+
+CREATE INDEX fine_cache_used ON fine_cache (used_at);

@@ -57,6 +57,9 @@ pub struct ServeConfig {
     /// shared by every node), `none`, or a directory (shared by the nodes that mount it).
     #[arg(long, env = "HOMOGENIZER_CACHE", default_value = "database", value_parser = parse_cache)]
     pub cache: CacheConfig,
+    /// Largest size of the fine-model cache in the database, MiB (least recently used entries are evicted).
+    #[arg(long, env = "HOMOGENIZER_CACHE_MAX_MB", default_value_t = 1024, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub cache_max_mb: u64,
     /// Seconds a worker's lease on a running job lasts without a heartbeat; a job whose worker died is
     /// run again by another worker this long after its last heartbeat.
     #[arg(long, env = "HOMOGENIZER_LEASE_SECONDS", default_value_t = 30.0, value_parser = parse_lease)]
@@ -140,6 +143,10 @@ impl ServeConfig {
         let mut config = Wrap::parse_from(["serve"]).config;
         config.database = database.as_ref().to_string_lossy().into_owned();
         config
+    }
+
+    pub fn cache_max_bytes(&self) -> i64 {
+        (self.cache_max_mb * 1024 * 1024) as i64
     }
 
     pub fn lease_ms(&self) -> i64 {

@@ -4,7 +4,7 @@
 //! nodes reuse them.
 
 use tokio::runtime::Handle;
-use tracing::warn;
+use tracing::{info, warn};
 
 use super::store::Store;
 use crate::pipeline::{FineCache, FineData};
@@ -12,15 +12,17 @@ use crate::pipeline::{FineCache, FineData};
 pub struct DbCache {
     store: Store,
     runtime: Handle,
+    max_bytes: i64,
 }
 
 impl DbCache {
     /// Call on the async side: the pipeline calls back from its own
     /// (non-async) threads and blocks on `runtime` there.
-    pub fn new(store: Store) -> Self {
+    pub fn new(store: Store, max_bytes: i64) -> Self {
         Self {
             store,
             runtime: Handle::current(),
+            max_bytes,
         }
     }
 }
@@ -45,8 +47,10 @@ impl FineCache for DbCache {
 
     fn store(&self, key: &str, data: &FineData) {
         let Ok(text) = serde_json::to_string(data) else { return };
-        if let Err(e) = self.runtime.block_on(self.store.cache_put(key, &text)) {
-            warn!(key, error = %e, "cannot write the fine cache");
+        match self.runtime.block_on(self.store.cache_put(key, &text, self.max_bytes)) {
+            Ok(0) => {}
+            Ok(evicted) => info!(key, evicted, "fine cache full: evicted the least recently used entries"),
+            Err(e) => warn!(key, error = %e, "cannot write the fine cache"),
         }
     }
 }

@@ -176,7 +176,10 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, claimed: 
         dirty: false,
     }));
     let cache: Option<Box<dyn FineCache + Send>> = match &state.config.cache {
-        CacheConfig::Database => Some(Box::new(fine_cache::DbCache::new(state.store.clone()))),
+        CacheConfig::Database => Some(Box::new(fine_cache::DbCache::new(
+            state.store.clone(),
+            state.config.cache_max_bytes(),
+        ))),
         CacheConfig::Dir(dir) => Some(Box::new(DirCache::new(dir))),
         CacheConfig::None => None,
     };
