@@ -657,3 +657,19 @@ both_backends!(
     writes_under_a_lost_lease_are_refused,
     the_shared_fine_cache_evicts_the_least_recently_used,
 );
+
+/// A database that cannot be reached stops a node at once with the reason
+/// (not a pool timeout), and the password is not printed.
+#[test]
+fn an_unreachable_database_is_a_clear_error_at_start() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_homogenizer"))
+        .args(["worker", "--database", "postgres://someone:s3cret@127.0.0.1:1/jobs"])
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("Connection refused"), "{stderr}");
+    assert!(stderr.contains("postgres://someone:***@127.0.0.1:1/jobs"), "{stderr}");
+    assert!(!stderr.contains("s3cret") && !String::from_utf8_lossy(&out.stdout).contains("s3cret"));
+}

@@ -228,6 +228,16 @@ impl Store {
         let backend = Backend::of(database);
         let shown = redacted(database);
         let options = connect_options(database).map_err(|e| anyhow::anyhow!("database {shown}: {e}"))?;
+        // one connection first: its error says why (refused, auth, no such
+        // database), where the pool would only time out after retrying
+        let probe = tokio::time::timeout(
+            Duration::from_secs(30),
+            <sqlx::AnyConnection as sqlx::Connection>::connect_with(&options),
+        )
+        .await
+        .map_err(|_| anyhow::anyhow!("database {shown}: no answer within 30 s"))?
+        .map_err(|e| anyhow::anyhow!("database {shown}: {e}"))?;
+        let _ = sqlx::Connection::close(probe).await;
         let pool = AnyPoolOptions::new()
             .max_connections(connections.max(1))
             .acquire_timeout(Duration::from_secs(30))
