@@ -381,13 +381,23 @@ fn bad_requests_are_problems_naming_the_problem_and_store_nothing(backend: Backe
     // server limits
     let big = serde_json::to_value(homogenizer::scenes::Scene::BarSwing.job_with_fine_cells([4, 4, 60])).unwrap();
     check(post(&big), 422, "accepts at most 5000");
-    // its own client: the server closes a connection whose body it did not read
-    let oversized = client()
-        .post(&jobs)
-        .header("content-type", "application/json")
-        .body(" ".repeat(2 << 20))
-        .send()
-        .unwrap();
+    // its own client: the server answers 413 from Content-Length and closes
+    // the connection, so the client may still be writing the refused body and
+    // see a broken pipe instead of the answer; such a try is repeated
+    let oversized = (0..10)
+        .find_map(|_| {
+            match client()
+                .post(&jobs)
+                .header("content-type", "application/json")
+                .body(" ".repeat((1 << 20) + 1))
+                .send()
+            {
+                Ok(r) => Some(r),
+                Err(e) if e.is_request() => None,
+                Err(e) => panic!("oversized body: {e}"),
+            }
+        })
+        .expect("a 413 answer within 10 tries");
     check(oversized, 413, "limit of 1048576 bytes");
     check(
         c.post(&jobs)
