@@ -3,9 +3,9 @@
 //! A claim gives the job to one worker under a fresh lease token and an
 //! expiry; the worker renews the expiry (heartbeat) while it runs. Every
 //! write of a run names its lease: once the job was taken back (its lease
-//! expired and another worker claimed it), the old holder's writes match no
-//! row and are refused, so a job is never run to completion by two workers
-//! and a result is written once. A job whose lease expired is reaped by
+//! expired and a worker reaped it, whether or not another one claimed it
+//! since), the old holder's writes match no row and are refused, so a job is
+//! never run to completion by two workers and a result is written once. A job whose lease expired is reaped by
 //! whichever worker polls next: queued again, or failed after
 //! `max_attempts`, or cancelled if a cancel was requested.
 //!
