@@ -108,24 +108,6 @@ fn worker_args<'a>(node: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
     args
 }
 
-/// The SSE stream's events as (kind, data).
-fn sse_events(text: &str) -> Vec<(String, Value)> {
-    text.split("\n\n")
-        .filter_map(|block| {
-            let mut event = None;
-            let mut data = String::new();
-            for line in block.lines() {
-                if let Some(e) = line.strip_prefix("event: ") {
-                    event = Some(e.to_string());
-                } else if let Some(d) = line.strip_prefix("data: ") {
-                    data.push_str(d);
-                }
-            }
-            event.map(|e| (e, serde_json::from_str(&data).unwrap()))
-        })
-        .collect()
-}
-
 /// Results equal except the wall times and the cache diagnostics.
 fn comparable(mut result: Value) -> Value {
     let obj = result.as_object_mut().unwrap();

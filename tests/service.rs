@@ -54,21 +54,7 @@ fn the_whole_lifecycle_gives_the_cli_result(backend: Backend) {
             .starts_with("text/event-stream")
     );
     let text = events.text().unwrap();
-    let parsed: Vec<(String, Value)> = text
-        .split("\n\n")
-        .filter_map(|block| {
-            let mut event = None;
-            let mut data = String::new();
-            for line in block.lines() {
-                if let Some(e) = line.strip_prefix("event: ") {
-                    event = Some(e.to_string());
-                } else if let Some(d) = line.strip_prefix("data: ") {
-                    data.push_str(d);
-                }
-            }
-            event.map(|e| (e, serde_json::from_str(&data).unwrap()))
-        })
-        .collect();
+    let parsed = sse_events(&text);
     assert_eq!(parsed.first().unwrap().0, "job", "{text}");
     let (last_kind, last) = parsed.last().unwrap();
     assert_eq!(last_kind, "job");

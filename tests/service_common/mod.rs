@@ -61,11 +61,7 @@ pub fn client() -> Client {
     Client::builder().timeout(Duration::from_secs(60)).build().unwrap()
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Backend {
-    Sqlite,
-    Postgres,
-}
+pub use homogenizer::service::store::Backend;
 
 /// The test PostgreSQL server's URL; `None` (with a note on stderr) when
 /// none is configured and none is required.
@@ -223,28 +219,40 @@ pub struct Process {
     pub base: String,
 }
 
+/// `homogenizer <args>` with stdout piped (stderr inherited), and its stdout.
+fn spawn(command: &mut Command) -> (Child, BufReader<std::process::ChildStdout>) {
+    let mut child = command
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let stdout = BufReader::new(child.stdout.take().unwrap());
+    (child, stdout)
+}
+
+/// The next stdout line, `listening on <base>`: the base URL, once ready.
+fn listening(stdout: &mut BufReader<std::process::ChildStdout>) -> String {
+    let mut line = String::new();
+    stdout.read_line(&mut line).unwrap();
+    let base = line
+        .trim()
+        .strip_prefix("listening on ")
+        .unwrap_or_else(|| panic!("unexpected line {line:?}"))
+        .to_string();
+    wait_ready(&base);
+    base
+}
+
 impl Process {
     pub fn start(database: &str, extra: &[&str]) -> Self {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_homogenizer"))
-            .args(["serve", "--bind", "127.0.0.1:0", "--database"])
-            .arg(database)
-            .args(["--progress-interval-ms", "50"])
-            .args(extra)
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .unwrap();
-        let mut line = String::new();
-        BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        let base = line
-            .trim()
-            .strip_prefix("listening on ")
-            .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
-            .to_string();
-        wait_ready(&base);
+        let (child, mut stdout) = spawn(
+            Command::new(env!("CARGO_BIN_EXE_homogenizer"))
+                .args(["serve", "--bind", "127.0.0.1:0", "--database", database])
+                .args(["--progress-interval-ms", "50"])
+                .args(extra),
+        );
+        let base = listening(&mut stdout);
         Process { child, base }
     }
 
@@ -258,29 +266,16 @@ impl Process {
                 command.args([flag, "50"]);
             }
         }
-        let mut child = command
-            .args(extra)
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .unwrap();
-        let mut stdout = BufReader::new(child.stdout.take().unwrap());
+        let (child, mut stdout) = spawn(command.args(extra));
         let mut line = String::new();
         stdout.read_line(&mut line).unwrap();
         assert!(line.starts_with("worker on "), "unexpected first line {line:?}");
         // with --metrics-bind: the second line says where
-        let mut base = String::new();
-        if extra.contains(&"--metrics-bind") {
-            line.clear();
-            stdout.read_line(&mut line).unwrap();
-            base = line
-                .trim()
-                .strip_prefix("listening on ")
-                .unwrap_or_else(|| panic!("unexpected second line {line:?}"))
-                .to_string();
-            wait_ready(&base);
-        }
+        let base = if extra.contains(&"--metrics-bind") {
+            listening(&mut stdout)
+        } else {
+            String::new()
+        };
         Process { child, base }
     }
 
@@ -337,6 +332,24 @@ pub fn wait_for(c: &Client, url: &str, timeout: Duration, done: impl Fn(&Value) 
 
 pub fn terminal(job: &Value) -> bool {
     matches!(job["status"].as_str(), Some("succeeded" | "failed" | "cancelled"))
+}
+
+/// The SSE stream's events as (kind, data).
+pub fn sse_events(text: &str) -> Vec<(String, Value)> {
+    text.split("\n\n")
+        .filter_map(|block| {
+            let mut event = None;
+            let mut data = String::new();
+            for line in block.lines() {
+                if let Some(e) = line.strip_prefix("event: ") {
+                    event = Some(e.to_string());
+                } else if let Some(d) = line.strip_prefix("data: ") {
+                    data.push_str(d);
+                }
+            }
+            event.map(|e| (e, serde_json::from_str(&data).unwrap()))
+        })
+        .collect()
 }
 
 /// openapi.yaml as JSON.

@@ -149,19 +149,13 @@ impl Store {
         .bind(now)
         .execute(&mut *tx)
         .await?;
-        if done.rows_affected() == 0 {
-            tx.rollback().await?;
-            return Ok(false);
-        }
-        // the job row is ours: no result can exist, but never replace one
+        // never replaces a result; rolled back with the rest if the lease is lost
         sqlx::query("INSERT INTO results (job_id, result) VALUES ($1, $2) ON CONFLICT (job_id) DO NOTHING")
             .bind(id)
             .bind(result)
             .execute(&mut *tx)
             .await?;
-        end_run(&mut tx, lease, "succeeded", now).await?;
-        tx.commit().await?;
-        Ok(true)
+        close_run(tx, done.rows_affected(), lease, "succeeded", now).await
     }
 
     /// Ends a running job as failed or cancelled; `false` if `lease` no
@@ -188,13 +182,7 @@ impl Store {
         .bind(now)
         .execute(&mut *tx)
         .await?;
-        if done.rows_affected() == 0 {
-            tx.rollback().await?;
-            return Ok(false);
-        }
-        end_run(&mut tx, lease, status.as_str(), now).await?;
-        tx.commit().await?;
-        Ok(true)
+        close_run(tx, done.rows_affected(), lease, status.as_str(), now).await
     }
 
     /// A running job stopped by shutdown goes back to the queue; the
@@ -212,14 +200,11 @@ impl Store {
         .bind(now)
         .execute(&mut *tx)
         .await?;
-        if done.rows_affected() == 0 {
-            tx.rollback().await?;
-            return Ok(false);
+        let requeued = close_run(tx, done.rows_affected(), lease, "requeued", now).await?;
+        if requeued {
+            self.announce().await;
         }
-        end_run(&mut tx, lease, "requeued", now).await?;
-        tx.commit().await?;
-        self.announce().await;
-        Ok(true)
+        Ok(requeued)
     }
 
     /// Jobs whose lease expired (their worker died or lost the database):
@@ -317,17 +302,27 @@ impl Store {
     }
 }
 
-async fn end_run(
-    tx: &mut sqlx::Transaction<'_, sqlx::Any>,
+/// The end of a fenced write: `updated` is how many job rows the write's
+/// `... WHERE lease = $lease AND status = 'running'` matched. None: the
+/// lease is lost, everything is rolled back, `false`. Else the run's outcome
+/// is recorded and everything committed, `true`.
+async fn close_run(
+    mut tx: sqlx::Transaction<'_, sqlx::Any>,
+    updated: u64,
     lease: &str,
     outcome: &str,
     now: i64,
-) -> Result<(), sqlx::Error> {
+) -> Result<bool, sqlx::Error> {
+    if updated == 0 {
+        tx.rollback().await?;
+        return Ok(false);
+    }
     sqlx::query("UPDATE job_runs SET finished_at = $2, outcome = $3 WHERE lease = $1")
         .bind(lease)
         .bind(now)
         .bind(outcome)
-        .execute(&mut **tx)
-        .await
-        .map(|_| ())
+        .execute(&mut *tx)
+        .await?;
+    tx.commit().await?;
+    Ok(true)
 }
