@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::fem::FemModel;
-use crate::fit::{CoarseElement, HomogenizeError, homogenize};
+use crate::fit::{CoarseElement, CorrectionError, CorrectionReport, HomogenizeError, homogenize};
 use crate::job::{self, Job, MeshSpec, MethodName};
 use crate::modal::{self, FineSystem, ModalBasis, ModalDerivative, ModalError, ModalOptions};
 
@@ -24,7 +24,7 @@ pub type ProgressFn<'a> = &'a (dyn Fn(&str, f64) + Sync);
 pub type CancelFn<'a> = &'a (dyn Fn() -> bool + Sync);
 
 /// Bump when the cached data or how it is computed changes.
-const CACHE_FORMAT: u32 = 1;
+const CACHE_FORMAT: u32 = 3;
 
 #[derive(Debug, thiserror::Error)]
 pub enum PipelineError {
@@ -36,6 +36,17 @@ pub enum PipelineError {
     Homogenize(HomogenizeError),
     #[error("cancelled during {stage}")]
     Cancelled { stage: &'static str },
+    #[error("{0}")]
+    Correction(CorrectionError),
+}
+
+impl From<CorrectionError> for PipelineError {
+    fn from(e: CorrectionError) -> Self {
+        match e {
+            CorrectionError::Cancelled => PipelineError::Cancelled { stage: "correction" },
+            e => PipelineError::Correction(e),
+        }
+    }
 }
 
 /// A cancel inside homogenization is a cancel of the pipeline, not a
@@ -63,6 +74,9 @@ pub struct FineTimings {
 pub struct FineData {
     pub basis: ModalBasis,
     pub derivatives: Vec<ModalDerivative>,
+    /// Unit-gravity responses (none for free-floating bodies).
+    #[serde(default)]
+    pub gravity: Option<modal::GravityResponses>,
     pub timings: FineTimings,
 }
 
@@ -177,13 +191,16 @@ pub fn fine_stage_cancellable(
     check("fem")?;
     let t = Instant::now();
     progress("modes", 0.0);
-    let (basis, factor) = modal::modal_basis(
+    let (mut basis, factor) = modal::modal_basis(
         &system,
         &ModalOptions {
             modes: job.method.modes,
             ..ModalOptions::default()
         },
     )?;
+    // before the derivatives: everything downstream then depends on the
+    // degenerate eigenspaces, not on the basis the solver returned in them
+    modal::canonicalize_clusters(&system, &mut basis);
     progress("modes", 1.0);
     let modes = t.elapsed().as_secs_f64();
 
@@ -195,6 +212,7 @@ pub fn fine_stage_cancellable(
     };
     progress("derivatives", 0.0);
     let derivatives = modal::modal_derivatives(&system, &basis, &factor, &pairs)?;
+    let gravity = modal::gravity_responses(&system, &basis, &factor);
     progress("derivatives", 1.0);
     let timings = FineTimings {
         fem,
@@ -204,6 +222,7 @@ pub fn fine_stage_cancellable(
     let data = FineData {
         basis,
         derivatives,
+        gravity,
         timings,
     };
     if let Some(cache) = cache {
@@ -256,6 +275,9 @@ pub struct Timings {
     pub transfer: f64,
     pub overlaps: f64,
     pub fit: f64,
+    /// The global correction (0 when none ran).
+    #[serde(default)]
+    pub correction: f64,
     pub total: f64,
 }
 
@@ -269,6 +291,9 @@ pub struct Diagnostics {
     pub training_deformations: usize,
     pub cache_hit: bool,
     pub cache_key: String,
+    /// What the global correction did (absent when none ran).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub correction: Option<CorrectionReport>,
 }
 
 /// The result of a job (JSON; extend, never rename).
@@ -300,14 +325,29 @@ pub fn run_cancellable(
     let fine = fine_stage_cancellable(job, cache, progress, cancelled)?;
     let coarse = job::coarse_mesh(job, &fine.model.mesh.bounding_box());
     let data = &fine.data;
-    let h = homogenize(
+    let method = job.method.effective();
+    let mut h = homogenize(
         &fine.model,
         &coarse,
-        &job.method,
+        &method,
         Some((&data.basis, &data.derivatives)),
         progress,
         cancelled,
     )?;
+    let tc = Instant::now();
+    let correction = crate::fit::run_correction(
+        job,
+        &crate::fit::FineReference {
+            model: &fine.model,
+            basis: &data.basis,
+            gravity: data.gravity.as_ref(),
+        },
+        &coarse,
+        &mut h,
+        progress,
+        cancelled,
+    )?;
+    let correction_s = tc.elapsed().as_secs_f64();
     let (ft, ht) = (
         if fine.cache_hit {
             FineTimings::default()
@@ -323,6 +363,7 @@ pub fn run_cancellable(
         transfer: ht.transfer,
         overlaps: ht.overlaps,
         fit: ht.fit,
+        correction: correction_s,
         total: t.elapsed().as_secs_f64(),
     };
     Ok(HomogenizationResult {
@@ -344,6 +385,7 @@ pub fn run_cancellable(
             training_deformations: h.deformations,
             cache_hit: fine.cache_hit,
             cache_key: fine.cache_key.clone(),
+            correction,
         },
     })
 }

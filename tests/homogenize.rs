@@ -258,7 +258,11 @@ fn baselines_give_back_a_homogeneous_material_exactly() {
 #[test]
 fn homogeneous_material_on_a_coarser_grid_deviates_boundedly_and_fits_better_than_isotropic() {
     for (cells, median_bound, max_bound) in [([1, 1, 3], 0.8, 2.0), ([2, 2, 6], 0.6, 2.5)] {
-        let (job, iso) = homogeneous_bar(MethodName::NonlinearModal, cells);
+        let (mut job, iso) = homogeneous_bar(MethodName::NonlinearModal, cells);
+        // the local fit alone: the global correction then moves the tensors
+        // further on purpose (a coarse tet is too stiff in bending)
+        job.method.correction = Some(homogenizer::job::CorrectionSpec::none());
+        job.method.harmonic_weight = 0.0;
         let result = run_ok(&job);
         assert_sane(&result, "homogeneous");
         let mut devs: Vec<f64> = result

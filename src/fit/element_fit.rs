@@ -50,7 +50,8 @@ pub fn spectrum(c: &ElasticityTensor) -> (f64, Option<f64>) {
     (min, (min > 0.0).then(|| max / min))
 }
 
-/// Fits C on one element. `prior` is the volume-averaged fine tensor (SPD),
+/// Fits C on one element. `prior` is the tensor unexcited directions fall
+/// back to (SPD: the harmonic or the volume-averaged fine tensor),
 /// `floor` the `spd` eigenvalue floor. The unknowns are the Mandel form Ĉ
 /// (rows from Mandel strains, see `samples`), so the Tikhonov norm and the
 /// floor Ĉ ⪰ εI do not depend on the frame; the paper's sign constraints
@@ -60,12 +61,13 @@ pub fn fit_element(
     prior: &ElasticityTensor,
     floor: f64,
     constraint: Constraint,
+    tikhonov_relative: f64,
 ) -> Result<(ElasticityTensor, FitReport), solve::FitError> {
     let ev = SymmetricEigen::new(ne.h).eigenvalues;
     let (max, min) = (ev.max(), ev.min());
     let rank = ev.iter().filter(|&&l| l > RANK_RELATIVE * max).count();
     let design_condition = (rank == 21 && min > 0.0).then(|| (max / min).sqrt());
-    let tikhonov = TIKHONOV_RELATIVE * ne.h.trace() / 21.0;
+    let tikhonov = tikhonov_relative * ne.h.trace() / 21.0;
     // With no data at all, the pull alone decides: unit weight.
     let tikhonov = if tikhonov > 0.0 { tikhonov } else { 1.0 };
     let problem = QuadraticProblem {

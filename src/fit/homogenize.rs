@@ -7,11 +7,11 @@ use serde::{Deserialize, Serialize};
 
 use super::average::{ElementAverage, element_averages};
 use super::element_fit::{FitReport, fit_element, spectrum};
-use super::kharevych::{harmonic_displacements, kharevych_tensors};
-use super::samples::{TrainingField, normal_equations};
+use super::kharevych::{harmonic_displacements, harmonic_energies, kharevych_tensors, matched_tensors};
+use super::samples::{TrainingField, add_harmonic_rows, normal_equations};
 use super::solve::FitError;
 use crate::fem::FemModel;
-use crate::job::{Method, MethodName, Weighting};
+use crate::job::{Method, MethodName, Prior, Weighting};
 use crate::material::ElasticityTensor;
 use crate::mesh::{ShapeGradients, TetMesh, shape_gradients};
 use crate::modal::{DeformationOptions, ModalBasis, ModalDerivative, ModalError, Source, deformation_set};
@@ -140,21 +140,58 @@ pub fn homogenize(
             } else {
                 derivatives
             };
+            let harmonic = if method.prior == Prior::Harmonic || method.harmonic_weight > 0.0 {
+                match harmonic_displacements(fine) {
+                    Ok(u) => Some(harmonic_energies(
+                        fine,
+                        &coarse_shape,
+                        &coarse.tets,
+                        &overlaps,
+                        &transfer,
+                        &u,
+                    )),
+                    Err(e) => {
+                        warnings.push(format!(
+                            "harmonic fields unavailable ({e}): the fits use the modal fields and the average prior only"
+                        ));
+                        None
+                    }
+                }
+            } else {
+                None
+            };
+            let priors: Vec<ElasticityTensor> = match (&harmonic, method.prior) {
+                (Some(energies), Prior::Harmonic) => {
+                    let (priors, refused) = bounded_priors(matched_tensors(energies), &averages);
+                    if refused > 0 {
+                        warnings.push(format!(
+                            "{refused} coarse elements: the harmonic tensor is not bounded by the volume average (partly empty or ill-conditioned); their fits are pulled toward the average"
+                        ));
+                    }
+                    priors
+                }
+                _ => averages.iter().map(|a| a.tensor).collect(),
+            };
             let fields = training_fields(fine, basis, derivatives, method);
             let count = fields.iter().map(|f| f.samples.len()).sum();
-            let ne = normal_equations(fine, &coarse_shape, &coarse.tets, &overlaps, &transfer, &fields);
+            let mut ne = normal_equations(fine, &coarse_shape, &coarse.tets, &overlaps, &transfer, &fields);
+            if let (Some(energies), true) = (&harmonic, method.harmonic_weight > 0.0) {
+                for (n, (ec, b)) in ne.iter_mut().zip(energies) {
+                    add_harmonic_rows(n, ec, b, method.harmonic_weight);
+                }
+            }
             let done = std::sync::atomic::AtomicUsize::new(0);
             let n = ne.len();
             let fitted: Vec<Result<(ElasticityTensor, FitReport), HomogenizeError>> = ne
                 .par_iter()
-                .zip(&averages)
+                .zip(averages.par_iter().zip(&priors))
                 .enumerate()
-                .map(|(p, (ne, avg))| {
+                .map(|(p, (ne, (avg, prior)))| {
                     check("fit")?;
                     let out = if avg.is_void() {
                         Ok((avg.tensor, average_report(avg, "void")))
                     } else {
-                        fit_element(ne, &avg.tensor, avg.spd_floor(), method.constraint)
+                        fit_element(ne, prior, avg.spd_floor(), method.constraint, method.tikhonov)
                             .map_err(|source| HomogenizeError::Fit { element: p, source })
                     };
                     let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
@@ -184,6 +221,58 @@ pub fn homogenize(
         timings,
         deformations,
     })
+}
+
+/// Harmonic tensors may exceed the Voigt average by at most this factor
+/// (in every direction) to serve as a prior.
+pub const HARMONIC_PRIOR_BOUND: f64 = 2.0;
+
+/// The harmonic (KMOD09) tensor of each element where it is SPD and within
+/// `HARMONIC_PRIOR_BOUND` of the Voigt average (the exact effective tensor
+/// never exceeds it), else the average; and how many were refused.
+/// Partly-empty coarse elements are where KMOD09 goes wrong (1e6 x the
+/// average on Vega's turtle): coarse strains of the harmonic fields there
+/// are mostly extrapolated.
+fn bounded_priors(
+    matched: Vec<Result<ElasticityTensor, String>>,
+    averages: &[ElementAverage],
+) -> (Vec<ElasticityTensor>, usize) {
+    let mut refused = 0;
+    let priors = matched
+        .into_iter()
+        .zip(averages)
+        .map(|(m, avg)| {
+            if avg.is_void() {
+                return avg.tensor;
+            }
+            match m {
+                Ok(c) if within_voigt(&c, &avg.tensor, avg.spd_floor()) => c,
+                _ => {
+                    refused += 1;
+                    avg.tensor
+                }
+            }
+        })
+        .collect();
+    (priors, refused)
+}
+
+/// All eigenvalues of A^-½ C A^-½ (Mandel) in [floor/λmax(A), bound] and C's
+/// smallest eigenvalue above `floor`.
+fn within_voigt(c: &ElasticityTensor, average: &ElasticityTensor, floor: f64) -> bool {
+    let a = average.to_mandel();
+    let e = nalgebra::SymmetricEigen::new((a + a.transpose()) * 0.5);
+    if e.eigenvalues.min() <= 0.0 {
+        return false;
+    }
+    let inv_root = e.eigenvectors
+        * nalgebra::Matrix6::from_diagonal(&e.eigenvalues.map(|l| 1.0 / l.sqrt()))
+        * e.eigenvectors.transpose();
+    let m = c.to_mandel();
+    let rel = inv_root * ((m + m.transpose()) * 0.5) * inv_root;
+    let rel = nalgebra::SymmetricEigen::new((rel + rel.transpose()) * 0.5).eigenvalues;
+    let own = c.eigenvalues();
+    rel.iter().all(|l| l.is_finite()) && rel.max() <= HARMONIC_PRIOR_BOUND && own[0] > floor
 }
 
 /// Void treatment and the result records.

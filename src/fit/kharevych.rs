@@ -17,6 +17,9 @@ use crate::transfer::{OverlapTable, TransferMap};
 /// element (it falls back to the average, with a warning).
 const MAX_STRAIN_CONDITION: f64 = 1e10;
 
+/// Largest relative residual of a harmonic solve that is accepted.
+const HARMONIC_RESIDUAL: f64 = 1e-6;
+
 /// The six harmonic displacements (full fine DOF vectors), rigid motions
 /// removed. The body is solved free (KMOD09 homogenises the material, not
 /// the boundary conditions of a scene).
@@ -32,7 +35,11 @@ pub fn harmonic_displacements(fine: &FemModel) -> Result<Vec<Vec<f64>>, ModalErr
     let faces = fine.mesh.boundary_faces();
     (0..6)
         .map(|k| {
-            let sigma: Matrix3<f64> = stress_from_voigt(&Vector6::ith(k, 1.0));
+            // Mandel-orthonormal unit stresses (shear 1/√2): a rotation of
+            // the problem then mixes the six fields orthogonally, so a least
+            // -squares use of their energies stays frame independent
+            let unit = if k < 3 { 1.0 } else { std::f64::consts::FRAC_1_SQRT_2 };
+            let sigma: Matrix3<f64> = stress_from_voigt(&Vector6::ith(k, unit));
             let mut f = vec![0.0; fine.num_dofs()];
             for (tri, area_normal) in &faces {
                 let t = sigma * area_normal / 3.0;
@@ -42,14 +49,16 @@ pub fn harmonic_displacements(fine: &FemModel) -> Result<Vec<Vec<f64>>, ModalErr
                     }
                 }
             }
-            let (u, residual) = solve_projected(&system, &factor, &rigid, &f);
-            if !(residual <= 1e-9) {
+            // free DOFs only: unreferenced vertices are held by `FineSystem`
+            let (u, residual) = solve_projected(&system, &factor, &rigid, &system.dofs.restrict(&f));
+            // 1e-6: the fields feed a fit, not a solution (contrast 1e6 reaches 1e-9)
+            if !(residual <= HARMONIC_RESIDUAL) {
                 return Err(ModalError::NotConverged {
                     stage: "kharevych harmonic displacements",
                     residuals: vec![residual],
                 });
             }
-            Ok(u)
+            Ok(system.dofs.extend(&u))
         })
         .collect()
 }
@@ -60,16 +69,17 @@ fn small_strain(sg: &ShapeGradients, u: &[nalgebra::Vector3<f64>; 4]) -> Vector6
     strain_to_voigt(&((h + h.transpose()) * 0.5))
 }
 
-/// The exactly matched tensor of every coarse element, or the reason it
-/// could not be formed (ill-conditioned coarse strains).
-pub fn kharevych_tensors(
+/// Per coarse element, KMOD09's data: the coarse small strains of the six
+/// harmonic fields as columns (E_c, engineering Voigt) and the fine
+/// bilinear energies B_kl = Σ_q (|T_q ∩ T_p| / |T_p|) ε_qᵏᵀ C_q ε_qˡ.
+pub fn harmonic_energies(
     fine: &FemModel,
     coarse_shape: &[ShapeGradients],
     coarse_tets: &[[usize; 4]],
     overlaps: &OverlapTable,
     transfer: &TransferMap,
     harmonic: &[Vec<f64>],
-) -> Vec<Result<ElasticityTensor, String>> {
+) -> Vec<(Matrix6<f64>, Matrix6<f64>)> {
     let fine_strains: Vec<Vec<Vector6<f64>>> = harmonic
         .iter()
         .map(|u| {
@@ -91,6 +101,36 @@ pub fn kharevych_tensors(
                 let eq = Matrix6::from_fn(|i, k| fine_strains[k][q][i]);
                 b += eq.transpose() * tensors[q] * eq * frac;
             }
+            (ec, b)
+        })
+        .collect()
+}
+
+/// The exactly matched tensor of every coarse element, or the reason it
+/// could not be formed (ill-conditioned coarse strains).
+pub fn kharevych_tensors(
+    fine: &FemModel,
+    coarse_shape: &[ShapeGradients],
+    coarse_tets: &[[usize; 4]],
+    overlaps: &OverlapTable,
+    transfer: &TransferMap,
+    harmonic: &[Vec<f64>],
+) -> Vec<Result<ElasticityTensor, String>> {
+    matched_tensors(&harmonic_energies(
+        fine,
+        coarse_shape,
+        coarse_tets,
+        overlaps,
+        transfer,
+        harmonic,
+    ))
+}
+
+/// C = E_c⁻ᵀ B E_c⁻¹ of each element's KMOD09 data.
+pub fn matched_tensors(energies: &[(Matrix6<f64>, Matrix6<f64>)]) -> Vec<Result<ElasticityTensor, String>> {
+    energies
+        .iter()
+        .map(|&(ec, b)| {
             let svd = ec.svd(false, false);
             let (smax, smin) = (svd.singular_values.max(), svd.singular_values.min());
             if !(smin > 0.0 && smax / smin <= MAX_STRAIN_CONDITION) {

@@ -7,6 +7,9 @@
 //! `homogenize` runs the whole stage in parallel over elements.
 
 mod average;
+mod coarse_spectrum;
+mod correction;
+mod correction_stage;
 mod design;
 mod element_fit;
 mod homogenize;
@@ -15,6 +18,11 @@ mod samples;
 pub mod solve;
 
 pub use average::{ElementAverage, SPD_FLOOR_RELATIVE, VOID_FRACTION, element_averages};
+pub use correction::{
+    CorrectionBasis, CorrectionError, CorrectionOptions, CorrectionProblem, CorrectionReport, DEFAULT_REGULARIZATION,
+    correct,
+};
+pub use correction_stage::{FineReference, run_correction};
 pub use design::energy_row;
 pub use element_fit::{FitReport, TIKHONOV_RELATIVE, fit_element, spectrum};
 pub use homogenize::{CoarseElement, HomogenizeError, HomogenizeTimings, Homogenized, VOID_SCALE, homogenize};

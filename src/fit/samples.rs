@@ -127,3 +127,46 @@ pub fn normal_equations(
         })
         .collect()
 }
+
+/// Adds KMOD09's 21 bilinear energy equations ½ ê_kᵀ Ĉ ê_l = ½ B_kl (the
+/// six harmonic fields of the element, `kharevych::harmonic_energies`) to an
+/// element's normal equations, with a total weight of `relative` times the
+/// modal samples' Σ w b² (so the balance does not depend on units or on the
+/// number of modal samples). They pin every strain direction to the linear
+/// response of the fine material, where the modes may not excite it.
+pub fn add_harmonic_rows(
+    ne: &mut NormalEquations,
+    coarse_strains: &nalgebra::Matrix6<f64>,
+    energies: &nalgebra::Matrix6<f64>,
+    relative: f64,
+) {
+    let e: Vec<nalgebra::Vector6<f64>> = (0..6)
+        .map(|k| strain_voigt_to_mandel(&coarse_strains.column(k).into_owned()))
+        .collect();
+    // (row, target, multiplicity): Σ_kl over all 36 pairs is the Frobenius
+    // norm ‖E_cᵀ Ĉ E_c − B‖², invariant when the fields mix orthogonally
+    let mut rows = Vec::with_capacity(21);
+    for k in 0..6 {
+        for l in k..6 {
+            let t = (e[k] * e[l].transpose() + e[l] * e[k].transpose()) * 0.25;
+            let m = if k == l { 1.0 } else { 2.0 };
+            rows.push((super::solve::vector_from_tensor(&t), 0.5 * energies[(k, l)], m));
+        }
+    }
+    let own: f64 = rows.iter().map(|(_, b, m)| m * b * b).sum();
+    if !(own > 0.0 && own.is_finite()) {
+        return;
+    }
+    let w = if ne.target_norm2 > 0.0 {
+        relative * ne.target_norm2 / own
+    } else {
+        1.0 / own
+    };
+    for (a, b, m) in rows {
+        let w = w * m;
+        ne.h += a * a.transpose() * w;
+        ne.g += a * (w * b);
+        ne.target_norm2 += w * b * b;
+        ne.samples += 1;
+    }
+}

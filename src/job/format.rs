@@ -180,6 +180,156 @@ pub struct Method {
     /// divided by the strain level squared, so every level counts alike.
     #[serde(default)]
     pub weighting: Weighting,
+    /// The global dynamics-aware correction after the local fits; absent:
+    /// the default of the method (see `Method::correction_or_default`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub correction: Option<CorrectionSpec>,
+    /// `paper`: the paper as written (eq. 3 weights, its constraints, one
+    /// strain level, no correction), overriding those fields.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preset: Option<Preset>,
+    /// The tensor each local fit is pulled toward, which decides the strain
+    /// directions the training fields do not excite.
+    #[serde(default)]
+    pub prior: Prior,
+    /// Weight of that pull relative to the mean diagonal of the element's
+    /// normal matrix. Default `fit::TIKHONOV_RELATIVE`.
+    #[serde(default = "default_tikhonov")]
+    pub tikhonov: f64,
+    /// Weight of KMOD09's 21 bilinear energy equations (six harmonic fields)
+    /// in each element's fit, relative to the modal samples; 0: none.
+    #[serde(default = "default_harmonic_weight")]
+    pub harmonic_weight: f64,
+}
+
+/// Default weight of the harmonic equations (README's ablation table).
+pub const DEFAULT_HARMONIC_WEIGHT: f64 = 10.0;
+
+fn default_harmonic_weight() -> f64 {
+    DEFAULT_HARMONIC_WEIGHT
+}
+
+fn default_tikhonov() -> f64 {
+    crate::fit::TIKHONOV_RELATIVE
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Prior {
+    /// The volume-averaged fine tensor (Voigt bound).
+    Average,
+    /// The element's KMOD09 harmonic tensor where it is bounded by the
+    /// Voigt average, else the average.
+    #[default]
+    Harmonic,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Preset {
+    Paper,
+}
+
+/// The paper's single amplitude (it names none; 0.1 is the middle of our
+/// default levels).
+pub const PAPER_STRAIN_LEVEL: f64 = 0.1;
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CorrectionKind {
+    None,
+    /// Match the coarse eigenvalues and the fine modes' Rayleigh quotients.
+    #[default]
+    Spectral,
+}
+
+/// `method.correction`: every field optional.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CorrectionSpec {
+    #[serde(default)]
+    pub kind: CorrectionKind,
+    /// Fine modes matched (the lowest); default all of `method.modes`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub modes: Option<usize>,
+    /// `tensor` (21 unknowns per element) or `scale` (1).
+    #[serde(default)]
+    pub basis: crate::fit::CorrectionBasis,
+    /// Weight of the pull toward the local fit. Default 1e-2.
+    #[serde(default = "default_correction_regularization")]
+    pub regularization: f64,
+    /// Weight of the shape (Rayleigh-quotient) term; 0: eigenvalues only.
+    #[serde(default = "default_one")]
+    pub shape_weight: f64,
+    /// Weight of the unit-gravity terms (compliance and energy of the fine
+    /// response along x, y, z); 0: none.
+    #[serde(default = "default_one")]
+    pub static_weight: f64,
+}
+
+fn default_correction_regularization() -> f64 {
+    crate::fit::DEFAULT_REGULARIZATION
+}
+
+fn default_one() -> f64 {
+    1.0
+}
+
+impl Default for CorrectionSpec {
+    fn default() -> Self {
+        Self {
+            kind: CorrectionKind::default(),
+            modes: None,
+            basis: Default::default(),
+            regularization: default_correction_regularization(),
+            shape_weight: 1.0,
+            static_weight: 1.0,
+        }
+    }
+}
+
+impl CorrectionSpec {
+    pub fn none() -> Self {
+        Self {
+            kind: CorrectionKind::None,
+            ..Self::default()
+        }
+    }
+}
+
+impl Method {
+    /// The correction this method runs: the explicit one, else `spectral`
+    /// for the modal methods and none for the baselines (`average`,
+    /// `kharevych` stay as published, for side-by-side measurement) and
+    /// for the `paper` constraint (the correction keeps C SPD but not the
+    /// paper's sign constraints).
+    pub fn correction_or_default(&self) -> CorrectionSpec {
+        if self.preset == Some(Preset::Paper) {
+            return CorrectionSpec::none();
+        }
+        match (&self.correction, self.name) {
+            (Some(c), _) => c.clone(),
+            // the correction keeps C SPD, not the paper's sign constraints
+            (None, _) if self.constraint == Constraint::Paper => CorrectionSpec::none(),
+            (None, MethodName::NonlinearModal | MethodName::LinearModal) => CorrectionSpec::default(),
+            (None, _) => CorrectionSpec::none(),
+        }
+    }
+
+    /// The method with its preset applied (what the fit actually uses).
+    pub fn effective(&self) -> Method {
+        let mut m = self.clone();
+        if m.preset == Some(Preset::Paper) {
+            m.weighting = Weighting::Paper;
+            m.constraint = Constraint::Paper;
+            m.strain_levels = vec![PAPER_STRAIN_LEVEL];
+            m.correction = Some(CorrectionSpec::none());
+            m.prior = Prior::Average;
+            m.tikhonov = crate::fit::TIKHONOV_RELATIVE;
+            m.harmonic_weight = 0.0;
+        }
+        m
+    }
 }
 
 fn default_derivative_cutoff() -> f64 {
@@ -203,6 +353,11 @@ impl Default for Method {
             constraint: Constraint::default(),
             derivative_cutoff: default_derivative_cutoff(),
             weighting: Weighting::default(),
+            correction: None,
+            preset: None,
+            prior: Prior::default(),
+            tikhonov: default_tikhonov(),
+            harmonic_weight: DEFAULT_HARMONIC_WEIGHT,
         }
     }
 }

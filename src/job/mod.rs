@@ -14,8 +14,8 @@ mod validate;
 
 pub use build::{coarse_fixed_vertices, coarse_mesh, fine_mesh, fine_model, fixed_vertices, fixed_vertices_of};
 pub use format::{
-    CoarseGrid, Constraint, DEFAULT_MODES, DEFAULT_STRAIN_LEVELS, FineMesh, FixedBox, FixedSpec, Job, MeshSpec, Method,
-    MethodName, Weighting,
+    CoarseGrid, Constraint, CorrectionKind, CorrectionSpec, DEFAULT_MODES, DEFAULT_STRAIN_LEVELS, FineMesh, FixedBox,
+    FixedSpec, Job, MeshSpec, Method, MethodName, PAPER_STRAIN_LEVEL, Preset, Prior, Weighting,
 };
 pub use load_case::{Hold, HoldRotation, LoadCase, Rayleigh};
 pub use parse::{ParseError, parse_job};

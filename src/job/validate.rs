@@ -324,6 +324,31 @@ fn check_fixed(c: &mut Collector, job: &Job, fine_ok: bool) {
 
 fn check_method(c: &mut Collector, job: &Job) {
     let m = &job.method;
+    let nonnegative = |c: &mut Collector, field: &str, v: f64| {
+        if !(v.is_finite() && v >= 0.0) {
+            c.error(field, format!("must be finite and >= 0, got {v}"));
+        }
+    };
+    nonnegative(c, "method.tikhonov", m.tikhonov);
+    nonnegative(c, "method.harmonic_weight", m.harmonic_weight);
+    if let Some(k) = &m.correction {
+        if !(k.regularization.is_finite() && k.regularization > 0.0) {
+            c.error(
+                "method.correction.regularization",
+                format!("must be finite and > 0, got {}", k.regularization),
+            );
+        }
+        nonnegative(c, "method.correction.shape_weight", k.shape_weight);
+        nonnegative(c, "method.correction.static_weight", k.static_weight);
+        if let Some(n) = k.modes
+            && !(1..=m.modes).contains(&n)
+        {
+            c.error(
+                "method.correction.modes",
+                format!("must be in 1..={} (method.modes), got {n}", m.modes),
+            );
+        }
+    }
     if m.modes < 1 {
         c.error("method.modes", format!("must be >= 1, got {}", m.modes));
     }

@@ -7,15 +7,19 @@
 //! modes and derivatives into the weighted, amplitude-scaled training set.
 
 mod analysis;
+mod canonical;
 mod deformations;
 mod derivatives;
 pub mod eigensolver;
 mod rigid;
+mod static_responses;
 
 pub use analysis::{FineSystem, ModalBasis, ModalError, ModalOptions, modal_basis};
+pub use canonical::{DEGENERATE_RELATIVE, canonicalize_clusters, degenerate_clusters};
 pub use deformations::{
     DEFAULT_DERIVATIVE_CUTOFF, Deformation, DeformationOptions, Source, deformation_set, derivative_pairs,
     eigenvalue_clusters, max_element_strain,
 };
 pub use derivatives::{ModalDerivative, modal_derivatives, solve_projected};
 pub use rigid::{expected_rigid_modes, rigid_body_modes};
+pub use static_responses::{GravityResponses, gravity_responses};

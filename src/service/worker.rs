@@ -299,6 +299,7 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, claimed: 
                 PipelineError::Fem(_) => (Status::Failed, "fine_model"),
                 PipelineError::Modal(_) => (Status::Failed, "modal_analysis"),
                 PipelineError::Homogenize(_) => (Status::Failed, "homogenization"),
+                PipelineError::Correction(_) => (Status::Failed, "correction"),
             };
             let message = e.to_string();
             info!(status = status.as_str(), code, error = %message, "job ended");

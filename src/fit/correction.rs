@@ -1,0 +1,560 @@
+//! The global, dynamics-aware correction after the local fits
+//! (`method.correction = "spectral"`).
+//!
+//! Local energy matching does not by itself make the coarse spectrum right:
+//! the coarse model finds softer deformation paths than the sampled fine
+//! modes it was fitted on. This stage moves every coarse tensor so that the
+//! coarse model's lowest eigenvalues match the fine ones (MAC-paired) *and*
+//! the Rayleigh quotient of every sampled fine mode matches its fine
+//! eigenvalue (the shape term: together they say "the coarse mode is the
+//! fine mode", and eigenvalues alone overfit, DESIGN.md's prototype).
+//!
+//! Parameterisation (frame-independent, SPD by construction): per element,
+//! Ĉ = S exp(X) S with S = Ĉ_cur^½ (Mandel form) and X symmetric, either a
+//! full tensor (21 unknowns) or a multiple of the identity (1 unknown, the
+//! scalar of dynamics-aware coarsening). The pull toward the local fit is
+//! the affine-invariant distance ‖log(Ĉ_loc^-½ Ĉ Ĉ_loc^-½)‖_F², volume
+//! weighted, so the nonlinear behaviour the modal derivatives fitted is
+//! kept where the spectrum does not ask for a change.
+//!
+//! Solver: Levenberg–Marquardt on the residuals (λ_c/λ_f − 1, RQ/λ_f − 1)
+//! with analytic derivatives (dλ = φᵀ dK φ; M is fixed), each step solved in
+//! the small dual space (residuals x residuals), re-pairing modes by MAC at
+//! every evaluation.
+
+use nalgebra::{DMatrix, DVector, Matrix6, SymmetricEigen, Vector6};
+use serde::{Deserialize, Serialize};
+
+use super::coarse_spectrum::{
+    CoarseSpectrum, canonical_cluster, clusters, coarse_spectrum, element_strains, mac, pair_by_mac, stiffness_form,
+};
+use super::solve::vector_from_tensor;
+use crate::mesh::{ShapeGradients, TetMesh};
+use crate::modal::ModalError;
+
+/// What may change per element.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CorrectionBasis {
+    /// X any symmetric 6x6: 21 unknowns per element.
+    #[default]
+    Tensor,
+    /// X = s I: the element's tensor scaled as a whole.
+    Scale,
+}
+
+#[derive(Clone, Debug)]
+pub struct CorrectionOptions {
+    /// Fine modes (lowest first) the correction is trained on.
+    pub modes: usize,
+    pub basis: CorrectionBasis,
+    /// μ: weight of the pull toward the local fit.
+    pub regularization: f64,
+    /// Weight of the Rayleigh-quotient (shape) term; 0 = eigenvalues only.
+    pub shape_weight: f64,
+    /// Weight of the unit-gravity terms.
+    pub static_weight: f64,
+    pub max_iterations: usize,
+}
+
+impl Default for CorrectionOptions {
+    fn default() -> Self {
+        Self {
+            modes: 10,
+            basis: CorrectionBasis::Tensor,
+            regularization: DEFAULT_REGULARIZATION,
+            shape_weight: 1.0,
+            static_weight: 1.0,
+            max_iterations: 30,
+        }
+    }
+}
+
+pub const DEFAULT_REGULARIZATION: f64 = 1e-2;
+
+/// Largest spectral norm of one element's log-change in one step (a trust
+/// region: exp(1) ≈ 2.7x per step at most).
+const MAX_STEP_LOG: f64 = 1.0;
+
+/// An accepted step that lowers the objective by less than this fraction ends the loop.
+const CONVERGED_DECREASE: f64 = 1e-3;
+
+/// What the correction did (result diagnostics).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CorrectionReport {
+    pub basis: CorrectionBasis,
+    pub trained_modes: usize,
+    pub iterations: usize,
+    pub evaluations: usize,
+    pub objective_initial: f64,
+    pub objective_final: f64,
+    /// Per trained mode: |f_c/f_f − 1| of its MAC partner, before and after.
+    pub frequency_error_before: Vec<f64>,
+    pub frequency_error_after: Vec<f64>,
+    /// Per trained mode: the MAC of its partner after the correction.
+    pub mac_after: Vec<f64>,
+    /// Per trained mode: |RQ/λ_f − 1| of the sampled fine mode, before/after.
+    pub shape_error_before: Vec<f64>,
+    pub shape_error_after: Vec<f64>,
+    /// Per unit-gravity load: |c_coarse/c_fine − 1| of the compliance,
+    /// before and after.
+    pub compliance_error_before: Vec<f64>,
+    pub compliance_error_after: Vec<f64>,
+    /// Affine-invariant distance of each element's tensor from its local
+    /// fit: median and max over elements.
+    pub log_change_median: f64,
+    pub log_change_max: f64,
+    pub stop: String,
+    pub seconds: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum CorrectionError {
+    #[error("correction: coarse modal analysis failed: {0}")]
+    Modal(#[from] ModalError),
+    #[error("correction: {0}")]
+    Invalid(String),
+    #[error("correction skipped: {0}")]
+    NotApplicable(String),
+    #[error("cancelled during correction")]
+    Cancelled,
+}
+
+/// The problem's fixed data.
+pub struct CorrectionProblem<'a> {
+    pub mesh: &'a TetMesh,
+    pub shape: &'a [ShapeGradients],
+    pub densities: &'a [f64],
+    pub fixed: &'a [usize],
+    /// Fine eigenvalues (ascending) and the fine modes sampled at the coarse
+    /// vertices (full coarse DOF vectors), as many as are trained.
+    pub fine_eigenvalues: &'a [f64],
+    pub sampled_modes: &'a [Vec<f64>],
+    /// The fine unit-gravity responses sampled at the coarse vertices.
+    pub gravity: Option<&'a SampledGravity>,
+}
+
+/// The fine responses to unit gravity along x, y, z, seen by the coarse mesh.
+pub struct SampledGravity {
+    /// Full coarse DOF vectors.
+    pub sampled: Vec<Vec<f64>>,
+    /// The fine compliance matrix G_ab = f_aᵀ u_b.
+    pub compliance: nalgebra::Matrix3<f64>,
+}
+
+/// One evaluation: residuals, their Jacobian (rows: residuals, columns:
+/// element-major unknowns), the objective's parts.
+struct Evaluation {
+    residuals: Vec<f64>,
+    jacobian: DMatrix<f64>,
+    frequency_error: Vec<f64>,
+    mac: Vec<f64>,
+    shape_error: Vec<f64>,
+    compliance_error: Vec<f64>,
+}
+
+fn unknowns(basis: CorrectionBasis) -> usize {
+    match basis {
+        CorrectionBasis::Tensor => 21,
+        CorrectionBasis::Scale => 1,
+    }
+}
+
+/// Coordinates of the symmetric G in the basis of X (Frobenius inner products).
+fn coords(basis: CorrectionBasis, g: &Matrix6<f64>) -> Vec<f64> {
+    match basis {
+        CorrectionBasis::Tensor => vector_from_tensor(g).iter().copied().collect(),
+        CorrectionBasis::Scale => vec![g.trace() / 6f64.sqrt()],
+    }
+}
+
+/// X from its coordinates.
+fn tensor_of(basis: CorrectionBasis, x: &[f64]) -> Matrix6<f64> {
+    match basis {
+        CorrectionBasis::Tensor => {
+            super::solve::tensor_from_vector(&nalgebra::SVector::<f64, 21>::from_column_slice(x))
+        }
+        CorrectionBasis::Scale => Matrix6::identity() * (x[0] / 6f64.sqrt()),
+    }
+}
+
+fn sym_fn(m: &Matrix6<f64>, f: impl Fn(f64) -> f64) -> Matrix6<f64> {
+    let e = SymmetricEigen::new((m + m.transpose()) * 0.5);
+    let d = Matrix6::from_diagonal(&e.eigenvalues.map(f));
+    e.eigenvectors * d * e.eigenvectors.transpose()
+}
+
+fn evaluate(
+    problem: &CorrectionProblem,
+    tensors: &[Matrix6<f64>],
+    roots: &[Matrix6<f64>],
+    options: &CorrectionOptions,
+) -> Result<(Evaluation, CoarseSpectrum), CorrectionError> {
+    let n_train = problem.sampled_modes.len();
+    let count = 2 * n_train + 4;
+    let spectrum = coarse_spectrum(problem.mesh, tensors, problem.densities, problem.fixed, count)?;
+    if spectrum.eigenvalues.len() < n_train {
+        return Err(CorrectionError::Invalid(format!(
+            "the coarse model has {} modes, fewer than the {n_train} to match",
+            spectrum.eigenvalues.len()
+        )));
+    }
+    let tets = &problem.mesh.tets;
+    // Fine targets: cluster means, and the sampled modes in canonical form.
+    let mut target = problem.fine_eigenvalues.to_vec();
+    let mut sampled = Vec::with_capacity(n_train);
+    for range in clusters(problem.fine_eigenvalues) {
+        let mean = problem.fine_eigenvalues[range.clone()].iter().sum::<f64>() / range.len() as f64;
+        target[range.clone()].iter_mut().for_each(|t| *t = mean);
+        let admissible: Vec<Vec<f64>> = problem.sampled_modes[range]
+            .iter()
+            .map(|u| spectrum.admissible(u))
+            .collect();
+        sampled.extend(canonical_cluster(&spectrum, problem.shape, tets, tensors, &admissible));
+    }
+    let sampled_mass: Vec<Vec<f64>> = sampled.iter().map(|u| spectrum.mass_times(u)).collect();
+    let coarse_mass: Vec<Vec<f64>> = spectrum.modes.iter().map(|u| spectrum.mass_times(u)).collect();
+    let macs: Vec<Vec<f64>> = (0..n_train)
+        .map(|i| {
+            (0..spectrum.modes.len())
+                .map(|j| {
+                    mac(
+                        &spectrum,
+                        &sampled[i],
+                        &sampled_mass[i],
+                        &spectrum.modes[j],
+                        &coarse_mass[j],
+                    )
+                })
+                .collect()
+        })
+        .collect();
+    let pairs = pair_by_mac(&macs);
+
+    let k = unknowns(options.basis);
+    let ne = tensors.len();
+    let gravity = problem
+        .gravity
+        .filter(|_| options.static_weight > 0.0 && spectrum.rigid.is_empty());
+    // two symmetric 3x3 residual matrices, 6 coordinates each
+    let rows = n_train * if options.shape_weight > 0.0 { 2 } else { 1 } + if gravity.is_some() { 12 } else { 0 };
+    let mut jacobian = DMatrix::zeros(rows, ne * k);
+    let mut residuals = Vec::with_capacity(rows);
+    // d(aᵀKb)/dX_p = V_p sym((S ê_a)(S ê_b)ᵀ) in the basis of X.
+    let mut bilinear_row = |row: usize, a: &[f64], b: &[f64], scale: f64| {
+        let ea = element_strains(problem.shape, tets, a);
+        let eb = if std::ptr::eq(a, b) {
+            ea.clone()
+        } else {
+            element_strains(problem.shape, tets, b)
+        };
+        for p in 0..ne {
+            let (ga, gb) = (roots[p] * ea[p], roots[p] * eb[p]);
+            let c = coords(options.basis, &((ga * gb.transpose() + gb * ga.transpose()) * 0.5));
+            for (i, v) in c.into_iter().enumerate() {
+                jacobian[(row, p * k + i)] = problem.shape[p].volume * v * scale;
+            }
+        }
+    };
+    let mut frequency_error = Vec::with_capacity(n_train);
+    let mut mac_after = Vec::with_capacity(n_train);
+    for (i, &(j, m)) in pairs.iter().enumerate() {
+        let lambda = spectrum.eigenvalues[j];
+        residuals.push(lambda / target[i] - 1.0);
+        bilinear_row(i, &spectrum.modes[j], &spectrum.modes[j], 1.0 / target[i]);
+        frequency_error.push(((lambda / target[i]).max(0.0).sqrt() - 1.0).abs());
+        mac_after.push(m);
+    }
+    let mut shape_error = Vec::with_capacity(n_train);
+    for i in 0..n_train {
+        let strains = element_strains(problem.shape, tets, &sampled[i]);
+        let mm = super::coarse_spectrum::dot(&spectrum.system.dofs.restrict(&sampled[i]), &sampled_mass[i]);
+        let rq = stiffness_form(problem.shape, tensors, &strains) / mm;
+        shape_error.push((rq / target[i] - 1.0).abs());
+        if options.shape_weight > 0.0 {
+            let w = options.shape_weight.sqrt();
+            residuals.push(w * (rq / target[i] - 1.0));
+            bilinear_row(n_train + i, &sampled[i], &sampled[i], w / (mm * target[i]));
+        }
+    }
+    // Unit gravity in every direction, frame-independently: with the fine
+    // compliance G_f and W = G_f^-½, the coarse compliance W G_c W (G_c =
+    // Fᵀ K⁻¹ F, dG_c = −Uᵀ dK U) and the energy W Ũᵀ K Ũ W of the sampled
+    // fine responses must both be I; they are when the coarse response is
+    // the fine one. Residuals: the 6 coordinates of each symmetric matrix
+    // minus I (off-diagonals times √2), so their norm does not depend on
+    // the axes.
+    let mut compliance_error = Vec::new();
+    if let Some(gravity) = gravity {
+        let factor = spectrum
+            .system
+            .factor_shifted(0.0)
+            .map_err(|e| CorrectionError::Invalid(format!("coarse stiffness is not positive definite: {e}")))?;
+        let w_root = options.static_weight.sqrt();
+        let gf = (gravity.compliance + gravity.compliance.transpose()) * 0.5;
+        let eig = nalgebra::SymmetricEigen::new(gf);
+        if eig.eigenvalues.min() <= 0.0 {
+            return Err(CorrectionError::Invalid(
+                "fine gravity compliance is not positive definite".into(),
+            ));
+        }
+        let w = eig.eigenvectors
+            * nalgebra::Matrix3::from_diagonal(&eig.eigenvalues.map(|l| 1.0 / l.sqrt()))
+            * eig.eigenvectors.transpose();
+        let n_free = spectrum.system.dofs.num_free();
+        let combine = |fields: &[Vec<f64>]| -> Vec<Vec<f64>> {
+            (0..3)
+                .map(|i| {
+                    let mut v = vec![0.0; fields[0].len()];
+                    for (a, f) in fields.iter().enumerate() {
+                        v.iter_mut().zip(f).for_each(|(vi, fi)| *vi += w[(i, a)] * fi);
+                    }
+                    v
+                })
+                .collect()
+        };
+        // coarse responses to the combined loads W-combinations of M g_a
+        let loads: Vec<Vec<f64>> = (0..3)
+            .map(|a| {
+                let mut g = vec![0.0; spectrum.system.model.num_dofs()];
+                g.iter_mut().skip(a).step_by(3).for_each(|x| *x = 1.0);
+                spectrum.mass_times(&g)
+            })
+            .collect();
+        let mut block: Vec<f64> = loads.iter().flatten().copied().collect();
+        factor.solve_block_in_place(&mut block, 3);
+        let responses: Vec<Vec<f64>> = block.chunks(n_free).map(|u| spectrum.system.dofs.extend(u)).collect();
+        let gc = nalgebra::Matrix3::from_fn(|a, b| {
+            super::coarse_spectrum::dot(&loads[a], &spectrum.system.dofs.restrict(&responses[b]))
+        });
+        let ubar = combine(&responses);
+        let sampled: Vec<Vec<f64>> = gravity
+            .sampled
+            .iter()
+            .map(|u| spectrum.system.dofs.extend(&spectrum.system.dofs.restrict(u)))
+            .collect();
+        let sbar = combine(&sampled);
+        let strains: Vec<Vec<Vector6<f64>>> = sbar.iter().map(|u| element_strains(problem.shape, tets, u)).collect();
+        let energy = nalgebra::Matrix3::from_fn(|i, j| {
+            problem
+                .shape
+                .iter()
+                .zip(tensors)
+                .enumerate()
+                .map(|(p, (sg, c))| sg.volume * strains[i][p].dot(&(c * strains[j][p])))
+                .sum::<f64>()
+        });
+        let relative = w * gc * w;
+        let base = residuals.len();
+        let mut row = base;
+        for (matrix, fields, sign) in [(relative, &ubar, -1.0), (energy, &sbar, 1.0)] {
+            for i in 0..3 {
+                for j in i..3 {
+                    let f = if i == j { 1.0 } else { std::f64::consts::SQRT_2 };
+                    let target = if i == j { 1.0 } else { 0.0 };
+                    residuals.push(w_root * f * (matrix[(i, j)] - target));
+                    bilinear_row(row, &fields[i], &fields[j], sign * w_root * f);
+                    row += 1;
+                }
+            }
+        }
+        // reported: |gᵀG_c g / gᵀG_f g − 1| along x, y, z
+        compliance_error = (0..3).map(|a| (gc[(a, a)] / gf[(a, a)] - 1.0).abs()).collect();
+    }
+    Ok((
+        Evaluation {
+            residuals,
+            jacobian,
+            frequency_error,
+            mac: mac_after,
+            shape_error,
+            compliance_error,
+        },
+        spectrum,
+    ))
+}
+
+/// Volume weights of the pull (sum 1).
+fn weights(shape: &[ShapeGradients]) -> Vec<f64> {
+    let total: f64 = shape.iter().map(|s| s.volume).sum();
+    shape.iter().map(|s| s.volume / total).collect()
+}
+
+/// log(S Ĉ_loc⁻¹ S): where the local fit is, seen from the current tensor
+/// (its norm is the affine-invariant distance).
+fn log_from_local(root: &Matrix6<f64>, local_inv: &Matrix6<f64>) -> Matrix6<f64> {
+    sym_fn(&(root * local_inv * root), f64::ln)
+}
+
+/// Corrects `tensors` (Mandel form, one per coarse element, SPD) in place.
+pub fn correct(
+    problem: &CorrectionProblem,
+    tensors: &mut [Matrix6<f64>],
+    options: &CorrectionOptions,
+    progress: &(dyn Fn(f64) + Sync),
+    cancelled: &(dyn Fn() -> bool + Sync),
+) -> Result<CorrectionReport, CorrectionError> {
+    let t0 = std::time::Instant::now();
+    let ne = tensors.len();
+    if problem.shape.len() != ne || problem.sampled_modes.len() != problem.fine_eigenvalues.len() {
+        return Err(CorrectionError::Invalid("inconsistent problem sizes".into()));
+    }
+    // A coarse model with few DOFs cannot hold every fine mode: match the
+    // lowest it can (the report says how many).
+    let free = crate::fem::DofMap::with_fixed_vertices(problem.mesh.num_vertices(), problem.fixed).num_free();
+    let n_use = problem.sampled_modes.len().min(free.saturating_sub(7));
+    if n_use == 0 {
+        return Err(CorrectionError::NotApplicable(format!(
+            "the coarse model has {free} free DOFs, too few for a spectral correction"
+        )));
+    }
+    let problem = &CorrectionProblem {
+        fine_eigenvalues: &problem.fine_eigenvalues[..n_use],
+        sampled_modes: &problem.sampled_modes[..n_use],
+        ..*problem
+    };
+    let k = unknowns(options.basis);
+    let w = weights(problem.shape);
+    let local: Vec<Matrix6<f64>> = tensors.to_vec();
+    let local_inv: Vec<Matrix6<f64>> = local.iter().map(|c| sym_fn(c, |x| 1.0 / x)).collect();
+    let mut roots: Vec<Matrix6<f64>> = tensors.iter().map(|c| sym_fn(c, f64::sqrt)).collect();
+    let mu = options.regularization;
+
+    let regularizer = |roots: &[Matrix6<f64>]| -> (f64, Vec<f64>) {
+        let mut l = vec![0.0; ne * k];
+        let mut total = 0.0;
+        for p in 0..ne {
+            let lp = log_from_local(&roots[p], &local_inv[p]);
+            total += w[p] * lp.norm_squared();
+            for (a, v) in coords(options.basis, &lp).into_iter().enumerate() {
+                l[p * k + a] = v;
+            }
+        }
+        (mu * total, l)
+    };
+    let objective = |e: &Evaluation, reg: f64| e.residuals.iter().map(|r| r * r).sum::<f64>() + reg;
+
+    let (mut current, _) = evaluate(problem, tensors, &roots, options)?;
+    let (reg0, mut l) = regularizer(&roots);
+    let mut f = objective(&current, reg0);
+    let mut report = CorrectionReport {
+        basis: options.basis,
+        trained_modes: problem.sampled_modes.len(),
+        objective_initial: f,
+        frequency_error_before: current.frequency_error.clone(),
+        shape_error_before: current.shape_error.clone(),
+        compliance_error_before: current.compliance_error.clone(),
+        evaluations: 1,
+        ..CorrectionReport::default()
+    };
+    let mut damping = mu.max(1e-6);
+    let mut stop = "iteration cap".to_string();
+    let sqrt_w: Vec<f64> = w.iter().map(|x| x.sqrt()).collect();
+    for it in 0..options.max_iterations {
+        if cancelled() {
+            return Err(CorrectionError::Cancelled);
+        }
+        progress(it as f64 / options.max_iterations as f64);
+        if f < 1e-14 {
+            stop = "converged (objective at roundoff)".into();
+            break;
+        }
+        let mut accepted = false;
+        while damping < 1e8 {
+            // minimise ‖r + J x‖² + μ‖x + l‖²_w + λ‖x‖²_w in the dual:
+            // ν = μ+λ, l' = μ l / ν, z = √w (x + l'), J' = J / √w.
+            let nu = mu + damping;
+            let lp: Vec<f64> = l.iter().map(|v| mu * v / nu).collect();
+            let mut jp = current.jacobian.clone();
+            for p in 0..ne {
+                for a in 0..k {
+                    jp.column_mut(p * k + a).scale_mut(1.0 / sqrt_w[p]);
+                }
+            }
+            let r = DVector::from_vec(current.residuals.clone());
+            let rhs = &r - &current.jacobian * DVector::from_vec(lp.clone());
+            let gram = &jp * jp.transpose() + DMatrix::identity(r.len(), r.len()) * nu;
+            let Some(chol) = gram.cholesky() else {
+                damping *= 4.0;
+                continue;
+            };
+            let z = -(jp.transpose() * chol.solve(&rhs));
+            let mut x: Vec<f64> = (0..ne * k).map(|n| z[n] / sqrt_w[n / k] - lp[n]).collect();
+            // trust region on each element's log-change
+            let mut largest: f64 = 0.0;
+            for p in 0..ne {
+                let xp = tensor_of(options.basis, &x[p * k..(p + 1) * k]);
+                largest = largest.max(SymmetricEigen::new(xp).eigenvalues.abs().max());
+            }
+            if largest > MAX_STEP_LOG {
+                let s = MAX_STEP_LOG / largest;
+                x.iter_mut().for_each(|v| *v *= s);
+            }
+            // the objective the linear model predicts at x
+            let jx = &current.jacobian * DVector::from_column_slice(&x);
+            let predicted =
+                (&r + jx).norm_squared() + mu * (0..ne * k).map(|n| w[n / k] * (x[n] + l[n]).powi(2)).sum::<f64>();
+            let trial: Vec<Matrix6<f64>> = (0..ne)
+                .map(|p| {
+                    let e = sym_fn(&tensor_of(options.basis, &x[p * k..(p + 1) * k]), f64::exp);
+                    let c = roots[p] * e * roots[p];
+                    (c + c.transpose()) * 0.5
+                })
+                .collect();
+            let trial_roots: Vec<Matrix6<f64>> = trial.iter().map(|c| sym_fn(c, f64::sqrt)).collect();
+            report.evaluations += 1;
+            let (eval, _) = match evaluate(problem, &trial, &trial_roots, options) {
+                Ok(e) => e,
+                Err(CorrectionError::Modal(_)) => {
+                    damping *= 4.0;
+                    continue;
+                }
+                Err(e) => return Err(e),
+            };
+            let (treg, tl) = regularizer(&trial_roots);
+            let tf = objective(&eval, treg);
+            if tf < f {
+                let decrease = (f - tf) / f;
+                // gain ratio: how well the linear model predicted the decrease
+                let gain = (f - tf) / (f - predicted).max(f64::MIN_POSITIVE);
+                if gain > 0.75 {
+                    damping = (damping / 3.0).max(1e-9);
+                } else if gain < 0.25 {
+                    damping *= 2.0;
+                }
+                tensors.copy_from_slice(&trial);
+                roots = trial_roots;
+                current = eval;
+                l = tl;
+                f = tf;
+                accepted = true;
+                report.iterations = it + 1;
+                if decrease < CONVERGED_DECREASE {
+                    stop = format!("converged (relative decrease < {CONVERGED_DECREASE:e})");
+                }
+                break;
+            }
+            damping *= 4.0;
+        }
+        if !accepted {
+            stop = "no further decrease".into();
+            break;
+        }
+        if stop.starts_with("converged") {
+            break;
+        }
+    }
+    let mut distances: Vec<f64> = (0..ne)
+        .map(|p| log_from_local(&roots[p], &local_inv[p]).norm())
+        .collect();
+    report.log_change_max = distances.iter().copied().fold(0.0, f64::max);
+    report.log_change_median = crate::mesh::median(&mut distances).unwrap_or(0.0);
+    report.objective_final = f;
+    report.frequency_error_after = current.frequency_error;
+    report.mac_after = current.mac;
+    report.shape_error_after = current.shape_error;
+    report.compliance_error_after = current.compliance_error;
+    report.stop = stop;
+    report.seconds = t0.elapsed().as_secs_f64();
+    Ok(report)
+}

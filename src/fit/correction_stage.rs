@@ -1,0 +1,111 @@
+//! The correction as a pipeline stage: from the job and the local fits to
+//! the corrected elements (and its report).
+
+use nalgebra::Matrix6;
+
+use super::correction::{
+    CorrectionError, CorrectionOptions, CorrectionProblem, CorrectionReport, SampledGravity, correct,
+};
+use super::element_fit::spectrum;
+use super::homogenize::Homogenized;
+use crate::fem::FemModel;
+use crate::job::{self, CorrectionKind, Job};
+use crate::material::ElasticityTensor;
+use crate::mesh::{ShapeGradients, TetMesh, shape_gradients};
+use crate::modal::{GravityResponses, ModalBasis};
+use crate::transfer::TransferMap;
+
+/// What the correction needs of the fine model.
+pub struct FineReference<'a> {
+    pub model: &'a FemModel,
+    pub basis: &'a ModalBasis,
+    pub gravity: Option<&'a GravityResponses>,
+}
+
+/// Runs `job`'s correction (if any) on `homogenized` in place.
+pub fn run_correction(
+    job: &Job,
+    reference: &FineReference,
+    coarse: &TetMesh,
+    homogenized: &mut Homogenized,
+    progress: &(dyn Fn(&str, f64) + Sync),
+    cancelled: &(dyn Fn() -> bool + Sync),
+) -> Result<Option<CorrectionReport>, CorrectionError> {
+    let FineReference {
+        model: fine,
+        basis,
+        gravity,
+    } = *reference;
+    let spec = job.method.correction_or_default();
+    if spec.kind == CorrectionKind::None {
+        return Ok(None);
+    }
+    let modes = spec.modes.unwrap_or(basis.modes.len()).min(basis.modes.len());
+    if modes == 0 {
+        return Err(CorrectionError::Invalid("no fine modes to match".into()));
+    }
+    let shape: Vec<ShapeGradients> = (0..coarse.num_tets())
+        .map(|p| shape_gradients(&coarse.tet_points(p)))
+        .collect::<Option<_>>()
+        .ok_or_else(|| CorrectionError::Invalid("degenerate coarse tet".into()))?;
+    let transfer = TransferMap::new(&fine.mesh, &coarse.vertices);
+    let sampled: Vec<Vec<f64>> = basis.modes[..modes].iter().map(|m| transfer.apply(m)).collect();
+    let sampled_gravity = gravity.filter(|_| spec.static_weight > 0.0).map(|g| SampledGravity {
+        sampled: g.displacements.iter().map(|u| transfer.apply(u)).collect(),
+        compliance: nalgebra::Matrix3::from_fn(|a, b| g.compliance[a][b]),
+    });
+    let densities: Vec<f64> = homogenized.elements.iter().map(|e| e.density).collect();
+    let fixed = job::coarse_fixed_vertices(job, coarse);
+    let mut tensors: Vec<Matrix6<f64>> = homogenized
+        .elements
+        .iter()
+        .map(|e| ElasticityTensor::from_rows(&e.elasticity).to_mandel())
+        .collect();
+    let problem = CorrectionProblem {
+        mesh: coarse,
+        shape: &shape,
+        densities: &densities,
+        fixed: &fixed,
+        fine_eigenvalues: &basis.eigenvalues[..modes],
+        sampled_modes: &sampled,
+        gravity: sampled_gravity.as_ref(),
+    };
+    let options = CorrectionOptions {
+        modes,
+        basis: spec.basis,
+        regularization: spec.regularization,
+        shape_weight: spec.shape_weight,
+        static_weight: spec.static_weight,
+        ..CorrectionOptions::default()
+    };
+    progress("correction", 0.0);
+    let report = match correct(
+        &problem,
+        &mut tensors,
+        &options,
+        &|f| progress("correction", f),
+        cancelled,
+    ) {
+        Ok(r) => r,
+        Err(e @ CorrectionError::NotApplicable(_)) => {
+            homogenized.warnings.push(e.to_string());
+            return Ok(None);
+        }
+        Err(e) => return Err(e),
+    };
+    if report.trained_modes < modes {
+        homogenized.warnings.push(format!(
+            "correction: the coarse model matched {} of the {modes} fine modes (it has too few DOFs for more)",
+            report.trained_modes
+        ));
+    }
+    progress("correction", 1.0);
+    for (e, m) in homogenized.elements.iter_mut().zip(&tensors) {
+        let c = ElasticityTensor::from_mandel(m);
+        let (min_eigenvalue, condition_number) = spectrum(&c);
+        e.elasticity = c.to_rows();
+        e.fit.min_eigenvalue = min_eigenvalue;
+        e.fit.condition_number = condition_number;
+    }
+    Ok(Some(report))
+}
