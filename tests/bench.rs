@@ -6,16 +6,19 @@ use homogenizer::job::{Constraint, MethodName, Weighting};
 use homogenizer::scenes::Scene;
 use homogenizer::validate::bench::bench;
 use homogenizer::validate::sweep::{SweepSpace, sweep, to_csv};
+use homogenizer::validate::variants::of_names;
 
 #[test]
 fn bench_reports_every_method_with_the_static_metric() {
     let job = Scene::BarSag.job_with_fine_cells([4, 4, 17]);
-    let methods = [MethodName::NonlinearModal, MethodName::Kharevych, MethodName::Average];
+    let methods = of_names(&[MethodName::NonlinearModal, MethodName::Kharevych, MethodName::Average]);
     let report = bench("bar-sag", &job, &methods, &|_, _| {}).unwrap();
     assert_eq!(report.fine_elements, 4 * 4 * 17 * 6);
     assert_eq!(report.coarse_elements, 702);
     assert!(report.fine.step_ms.is_none(), "a static scene has no time step");
     assert_eq!(report.methods.len(), 3);
+    let labels: Vec<&str> = report.methods.iter().map(|m| m.label.as_str()).collect();
+    assert_eq!(labels, ["nonlinear-modal", "kharevych", "average"]);
     for m in &report.methods {
         assert!(m.error.is_none(), "{:?}: {:?}", m.name, m.error);
         assert!(m.t_h_s > 0.0 && m.freq_err_mean.is_finite() && m.freq_err_max >= m.freq_err_mean);

@@ -1,15 +1,20 @@
-//! `homogenizer bench --scene bar-swing|bar-twist|bar-sag [--json]`: the
-//! paper's Table 1 with accuracy columns, every method in one run.
+//! `homogenizer bench --scene NAME [--methods a,b] [--json]`: the paper's
+//! Table 1 with accuracy columns, every method variant in one run, on any
+//! built-in scene (`scenes::SCENE_NAMES`).
 
 use super::{Failure, StageBar};
-use crate::job::MethodName;
-use crate::scenes::Scene;
+use crate::scenes::scene_job;
 use crate::validate::bench;
+use crate::validate::variants::variants;
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
-    #[arg(long, value_enum)]
-    pub scene: Scene,
+    /// A built-in scene: bar-swing, bar-twist, bar-sag, oblique-layers, inclusions, contrast-10 ... (see README).
+    #[arg(long)]
+    pub scene: String,
+    /// Method variants, comma separated (default: the four methods).
+    #[arg(long, value_delimiter = ',')]
+    pub methods: Vec<String>,
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
@@ -20,23 +25,15 @@ pub struct BenchArgs {
     pub quiet: bool,
 }
 
-pub const METHODS: [MethodName; 4] = [
-    MethodName::NonlinearModal,
-    MethodName::LinearModal,
-    MethodName::Kharevych,
-    MethodName::Average,
-];
-
 fn opt(x: Option<f64>, scale: f64, digits: usize) -> String {
     x.map_or("-".to_string(), |v| format!("{:.*}", digits, v * scale))
 }
 
 pub fn run(args: &BenchArgs) -> Result<(), Failure> {
-    let job = args
-        .scene
-        .job_with_fine_cells(args.fine_cells.unwrap_or(crate::scenes::BAR_FINE_CELLS));
+    let job = scene_job(&args.scene, args.fine_cells).map_err(|e| Failure::Input(e.to_string()))?;
+    let variants = variants(&args.methods).map_err(Failure::Input)?;
     let bar = StageBar::new(args.quiet);
-    let report = bench::bench(args.scene.name(), &job, &METHODS, &|s, f| bar.update(s, f));
+    let report = bench::bench(&args.scene, &job, &variants, &|s, f| bar.update(s, f));
     bar.finish();
     let report = report.map_err(|e| Failure::Runtime(e.to_string()))?;
     if args.json {
@@ -57,8 +54,8 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
     println!("|---|---|---|---|---|---|---|");
     for m in &report.methods {
         println!(
-            "| {:?} | {:.2} | {} | {:.1} | {:.1} | {} | {} |{}",
-            m.name,
+            "| {} | {:.2} | {} | {:.1} | {:.1} | {} | {} |{}",
+            m.label,
             m.t_h_s,
             opt(m.step_ms, 1.0, 2),
             100.0 * m.freq_err_mean,

@@ -5,6 +5,7 @@
 mod bench;
 mod check;
 mod export;
+mod fidelity;
 mod job;
 mod modes;
 mod progress;
@@ -21,7 +22,6 @@ use std::path::{Path, PathBuf};
 use clap::{Parser, Subcommand};
 
 use crate::job::{Job, JobError, Problem, load_job};
-use crate::scenes::Scene;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -57,6 +57,8 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// The speed/accuracy trade of a scene: CSV, JSON and SVG plots.
     Sweep(sweep::SweepArgs),
+    /// Frequencies and untrained static loads of every scene and method variant, one table.
+    Fidelity(fidelity::FidelityArgs),
     /// Run the HTTP job service (see README.md, openapi.yaml); `--role api` serves HTTP only.
     Serve(crate::service::ServeConfig),
     /// Run job workers only (no HTTP) on a shared database: `homogenizer worker --database postgres://...`.
@@ -67,10 +69,9 @@ pub enum Command {
     Status(submit::JobIdArgs),
     /// Download a service job's result JSON.
     Fetch(submit::JobIdArgs),
-    /// Print a built-in benchmark scene as a complete job.
+    /// Print a built-in scene as a complete job (`bar-swing`, `oblique-layers`, `turtle-3x3x3`, ...).
     Example {
-        #[arg(value_enum)]
-        scene: Scene,
+        scene: String,
         /// Fine grid NXxNYxNZ (default 8x8x34; the scaling scenes use 16x16x68 and 24x24x102).
         #[arg(long, value_parser = parse_cells)]
         fine_cells: Option<[usize; 3]>,
@@ -137,6 +138,7 @@ pub fn main() -> i32 {
         Command::Validate(args) => validate::run(&args),
         Command::Bench(args) => bench::run(&args),
         Command::Sweep(args) => sweep::run(&args),
+        Command::Fidelity(args) => fidelity::run(&args),
         Command::Job(args) => job::run(&args),
         Command::Export(args) => export::run(&args),
         Command::Serve(config) => serve::run(&config),
@@ -144,10 +146,10 @@ pub fn main() -> i32 {
         Command::Submit(args) => submit::submit(&args),
         Command::Status(args) => submit::status(&args),
         Command::Fetch(args) => submit::fetch(&args),
-        Command::Example { scene, fine_cells } => write_json(
-            &scene.job_with_fine_cells(fine_cells.unwrap_or(crate::scenes::BAR_FINE_CELLS)),
-            None,
-        ),
+        Command::Example { scene, fine_cells } => match crate::scenes::scene_job(&scene, fine_cells) {
+            Ok(job) => write_json(&job, None),
+            Err(e) => Err(Failure::Input(e.to_string())),
+        },
     };
     match outcome {
         Ok(()) => 0,

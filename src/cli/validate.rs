@@ -82,19 +82,23 @@ pub fn run(args: &ValidateArgs) -> Result<(), Failure> {
     println!("mode  fine Hz     coarse Hz   error    MAC");
     for p in &report.frequencies.pairs {
         println!(
-            "{:>4}  {:>10.4}  {:>10.4}  {:>6.2} %  {:.3}  (coarse mode {})",
+            "{:>4}  {:>10.4}  {:>10.4}  {:>6.2} %  {:.3}  (coarse mode {}){}",
             p.fine_mode,
             p.fine_hz,
             p.coarse_hz,
             100.0 * p.relative_error,
             p.mac,
-            p.coarse_mode
+            p.coarse_mode,
+            if p.reliable { "" } else { "  UNRELIABLE: MAC < 0.5" }
         );
     }
     println!(
-        "freq_err: mean {:.2} %, max {:.2} %",
+        "freq_err: mean {:.2} %, max {:.2} %; {} of {} pairs unreliable (MAC < 0.5), paired against {} coarse modes",
         100.0 * report.frequencies.mean,
-        100.0 * report.frequencies.max
+        100.0 * report.frequencies.max,
+        report.frequencies.unreliable,
+        report.frequencies.pairs.len(),
+        report.frequencies.coarse_modes
     );
     if let Some(l) = &report.load_case {
         let ms = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2} ms"));

@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 use super::frequencies::{FREQUENCY_MODES, FrequencyReport, fine_reference, frequency_report};
 use super::metrics::displacement_error;
 use super::simulation::{Recorded, simulate_case};
+use super::variants::Variant;
 use crate::fem::FemModel;
 use crate::job::{self, Job, LoadCase, MethodName};
 use crate::modal::ModalBasis;
@@ -21,6 +22,8 @@ pub struct FineRow {
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct MethodRow {
+    /// The variant's label (`variants::variant`).
+    pub label: String,
     pub name: MethodName,
     /// Homogenization wall time, all cores.
     pub t_h_s: f64,
@@ -133,26 +136,27 @@ pub fn evaluate(job: &Job, fine: &FineSide) -> Result<Evaluation, BenchError> {
     })
 }
 
-/// Benchmarks `methods` on `job` (which must carry a load case).
+/// Benchmarks the method `variants` on `job` (which must carry a load case).
 pub fn bench(
     scene: &str,
     job: &Job,
-    methods: &[MethodName],
+    variants: &[Variant],
     progress: &(dyn Fn(&str, f64) + Sync),
 ) -> Result<BenchReport, BenchError> {
-    let total = methods.len() as f64 + 1.0;
+    let total = variants.len() as f64 + 1.0;
     progress("fine simulation", 0.0);
     let fine = FineSide::new(job)?;
     let mut rows = Vec::new();
     let mut coarse_elements = 0;
-    for (k, &name) in methods.iter().enumerate() {
-        progress(&format!("{name:?}"), (k as f64 + 1.0) / total);
+    for (k, v) in variants.iter().enumerate() {
+        progress(&v.label, (k as f64 + 1.0) / total);
         let mut mjob = job.clone();
-        mjob.method.name = name;
+        mjob.method = v.method.clone();
         let ev = evaluate(&mjob, &fine)?;
         coarse_elements = ev.result.elements.len();
         rows.push(MethodRow {
-            name,
+            label: v.label.clone(),
+            name: v.method.name,
             t_h_s: ev.result.timings_s.total,
             step_ms: ev.step_ms(&fine),
             freq_err_mean: ev.frequencies.mean,

@@ -13,9 +13,15 @@ use crate::transfer::TransferMap;
 /// BENCHMARKS.md: the first 10 modes.
 pub const FREQUENCY_MODES: usize = 10;
 
-/// Coarse modes computed beyond the fine ones, so a fine mode can find its
-/// partner even when the coarse spectrum is ordered differently.
-const EXTRA_COARSE_MODES: usize = 5;
+/// Coarse modes computed per fine mode (bounded by the coarse DOFs), so a
+/// fine mode can find its partner even when the coarse spectrum is ordered
+/// differently or has spurious modes in between: a fine mode is never
+/// forced onto a wrong partner for lack of candidates.
+pub const COARSE_MODES_PER_FINE: usize = 3;
+
+/// Pairs whose MAC is below this are flagged unreliable: the coarse mode
+/// is not the fine mode's shape, so its frequency error means little.
+pub const RELIABLE_MAC: f64 = 0.5;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FrequencyPair {
@@ -25,6 +31,8 @@ pub struct FrequencyPair {
     pub fine_hz: f64,
     pub coarse_hz: f64,
     pub relative_error: f64,
+    /// MAC >= `RELIABLE_MAC`: the coarse mode has the fine mode's shape.
+    pub reliable: bool,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -32,6 +40,10 @@ pub struct FrequencyReport {
     pub pairs: Vec<FrequencyPair>,
     pub mean: f64,
     pub max: f64,
+    /// Coarse modes the fine ones were paired against.
+    pub coarse_modes: usize,
+    /// Pairs with MAC < `RELIABLE_MAC`.
+    pub unreliable: usize,
 }
 
 /// The fine model's modes used as the reference (computed afresh: the
@@ -61,7 +73,7 @@ pub fn frequency_report(
     let system = FineSystem::new(coarse.clone(), &fixed)?;
     let n_fine = fine_basis.modes.len();
     let available = system.dofs.num_free().saturating_sub(7);
-    let n_coarse = (n_fine + EXTRA_COARSE_MODES).min(available).max(n_fine);
+    let n_coarse = (COARSE_MODES_PER_FINE * n_fine).min(available).max(n_fine);
     let (coarse_basis, _) = modal_basis(
         &system,
         &ModalOptions {
@@ -119,7 +131,15 @@ pub fn frequency_report(
             fine_hz: fine_hz[i],
             coarse_hz: coarse_all[j],
             relative_error: (coarse_all[j] - fine_hz[i]).abs() / fine_hz[i],
+            reliable: m >= RELIABLE_MAC,
         })
-        .collect();
-    Ok(FrequencyReport { pairs, mean, max })
+        .collect::<Vec<_>>();
+    let unreliable = pairs.iter().filter(|p| !p.reliable).count();
+    Ok(FrequencyReport {
+        pairs,
+        mean,
+        max,
+        coarse_modes: coarse_basis.modes.len(),
+        unreliable,
+    })
 }

@@ -51,6 +51,42 @@ pub fn mac_pairing(mac: &[Vec<f64>]) -> Vec<(usize, f64)> {
     out
 }
 
+/// The size of the main deflection of `u` (one displacement per probe):
+/// sqrt(Σ_p (u(p)·e(p))²), with `e(p)` the main direction at probe p
+/// (a unit vector, or zero where there is none).
+pub fn main_deflection(u: &[[f64; 3]], directions: &[[f64; 3]]) -> f64 {
+    assert_eq!(u.len(), directions.len());
+    let dot = |a: &[f64; 3], b: &[f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    u.iter()
+        .zip(directions)
+        .map(|(x, e)| dot(x, e).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// The spurious off-axis response: sqrt(Σ_p ‖u(p) − (u(p)·e(p)) e(p)‖²)
+/// (the part of `u` orthogonal to the main direction at each probe)
+/// divided by `reference`, the fine model's main deflection
+/// (`main_deflection` of the fine response). Infinite for a zero
+/// reference with a nonzero off-axis part, 0 when both are zero.
+pub fn off_axis_response(u: &[[f64; 3]], directions: &[[f64; 3]], reference: f64) -> f64 {
+    assert_eq!(u.len(), directions.len());
+    let off: f64 = u
+        .iter()
+        .zip(directions)
+        .map(|(x, e)| {
+            let along = x[0] * e[0] + x[1] * e[1] + x[2] * e[2];
+            (0..3).map(|i| (x[i] - along * e[i]).powi(2)).sum::<f64>()
+        })
+        .sum::<f64>()
+        .sqrt();
+    if reference == 0.0 {
+        if off == 0.0 { 0.0 } else { f64::INFINITY }
+    } else {
+        off / reference
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -2,13 +2,19 @@
 //! one on the metrics of BENCHMARKS.md.
 
 pub mod bench;
+pub mod fidelity;
 mod frequencies;
+pub mod generalisation;
 pub mod metrics;
 pub mod plot;
 mod simulation;
 pub mod sweep;
+pub mod variants;
 
 pub use simulation::{Recorded, simulate_case};
 
 pub use crate::simulate::coarse_model;
-pub use frequencies::{FREQUENCY_MODES, FrequencyPair, FrequencyReport, fine_reference, frequency_report};
+pub use frequencies::{
+    COARSE_MODES_PER_FINE, FREQUENCY_MODES, FrequencyPair, FrequencyReport, RELIABLE_MAC, fine_reference,
+    frequency_report,
+};

@@ -57,33 +57,53 @@ impl Scene {
 
     /// The scene's job on another fine grid (the scaling scenes refine it).
     pub fn job_with_fine_cells(self, cells: [usize; 3]) -> Job {
-        let bbox = bar_box();
-        let mesh = grid(&bbox, cells);
-        let element_materials = layer_materials(&mesh, self.layers());
-        let vertices = mesh.vertices.iter().map(|v| [v.x, v.y, v.z]).collect();
-        let eps = 1e-6;
-        Job {
-            fine_mesh: FineMesh {
-                vertices,
-                tets: mesh.tets,
-                materials: vec![STIFF, SOFT],
-                element_materials: Some(element_materials),
-                ..FineMesh::default()
-            },
-            coarse_mesh: None,
-            coarse_grid: Some(CoarseGrid {
-                cells: BAR_COARSE_CELLS,
+        let layers = self.layers();
+        let thickness = BAR_SIZE[2] / layers as f64;
+        bar_job(
+            cells,
+            BAR_COARSE_CELLS,
+            vec![STIFF, SOFT],
+            |c| ((c.z / thickness).floor() as usize).min(layers - 1) % 2,
+            self.load_case(),
+        )
+    }
+}
+
+/// A job on the bars' box: fine grid `fine_cells`, coarse grid
+/// `coarse_cells`, the top face fixed, each fine tet's material chosen by
+/// `material_of(centroid)` (an index into `materials`).
+pub fn bar_job(
+    fine_cells: [usize; 3],
+    coarse_cells: [usize; 3],
+    materials: Vec<IsotropicMaterial>,
+    material_of: impl Fn(&Vector3<f64>) -> usize,
+    load_case: LoadCase,
+) -> Job {
+    let mesh = grid(&bar_box(), fine_cells);
+    let element_materials = (0..mesh.num_tets())
+        .map(|t| material_of(&mesh.tet_centroid(t)))
+        .collect();
+    let vertices = mesh.vertices.iter().map(|v| [v.x, v.y, v.z]).collect();
+    let eps = 1e-6;
+    Job {
+        fine_mesh: FineMesh {
+            vertices,
+            tets: mesh.tets,
+            materials,
+            element_materials: Some(element_materials),
+            ..FineMesh::default()
+        },
+        coarse_mesh: None,
+        coarse_grid: Some(CoarseGrid { cells: coarse_cells }),
+        fixed: Some(FixedSpec {
+            vertices: None,
+            bbox: Some(FixedBox {
+                min: [-eps, -eps, BAR_SIZE[2] - eps],
+                max: [BAR_SIZE[0] + eps, BAR_SIZE[1] + eps, BAR_SIZE[2] + eps],
             }),
-            fixed: Some(FixedSpec {
-                vertices: None,
-                bbox: Some(FixedBox {
-                    min: [-eps, -eps, BAR_SIZE[2] - eps],
-                    max: [BAR_SIZE[0] + eps, BAR_SIZE[1] + eps, BAR_SIZE[2] + eps],
-                }),
-            }),
-            method: Method::default(),
-            validation: Some(self.load_case()),
-        }
+        }),
+        method: Method::default(),
+        validation: Some(load_case),
     }
 }
 

@@ -1,0 +1,119 @@
+//! `homogenizer fidelity [--scenes a,b] [--methods x,y] [--json]`: per
+//! scene and method variant, freq_err and the generalisation statics
+//! (gravity +/− transverse, +/− axis, twist), one table, no dynamics.
+
+use super::{Failure, StageBar};
+use crate::scenes::{SCENE_NAMES, scene_job};
+use crate::validate::fidelity::{SceneFidelity, fidelity};
+use crate::validate::variants::variants;
+
+#[derive(clap::Args, Debug)]
+pub struct FidelityArgs {
+    /// Scenes, comma separated (default: every built-in scene).
+    #[arg(long, value_delimiter = ',')]
+    pub scenes: Vec<String>,
+    /// Method variants, comma separated (default: the four methods).
+    #[arg(long, value_delimiter = ',')]
+    pub methods: Vec<String>,
+    /// Print the reports as JSON (one array).
+    #[arg(long)]
+    pub json: bool,
+    /// Fine grid NXxNYxNZ of the scenes on the bars' box (e.g. a quick 4x4x17).
+    #[arg(long, value_parser = super::parse_cells)]
+    pub fine_cells: Option<[usize; 3]>,
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+fn pct(x: Option<f64>) -> String {
+    x.map_or("-".to_string(), |v| format!("{:.1}", 100.0 * v))
+}
+
+fn num(x: Option<f64>) -> String {
+    x.map_or("-".to_string(), |v| format!("{v:.3}"))
+}
+
+pub fn run(args: &FidelityArgs) -> Result<(), Failure> {
+    let names: Vec<String> = if args.scenes.is_empty() {
+        SCENE_NAMES.iter().map(|s| s.to_string()).collect()
+    } else {
+        args.scenes.clone()
+    };
+    let variants = variants(&args.methods).map_err(Failure::Input)?;
+    let mut jobs = Vec::new();
+    for n in &names {
+        jobs.push(scene_job(n, args.fine_cells).map_err(|e| Failure::Input(e.to_string()))?);
+    }
+    let mut reports = Vec::new();
+    for (name, job) in names.iter().zip(&jobs) {
+        let bar = StageBar::new(args.quiet);
+        let r = fidelity(name, job, &variants, &|s, f| bar.update(&format!("{name}: {s}"), f));
+        bar.finish();
+        let r = r.map_err(|e| Failure::Runtime(format!("{name}: {e}")))?;
+        if !args.json {
+            print_scene(&r, reports.is_empty());
+        }
+        reports.push(r);
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&reports).map_err(|e| Failure::Runtime(e.to_string()))?
+        );
+    }
+    Ok(())
+}
+
+/// Rows of one scene; the header before the first scene. Loads are listed
+/// in the order of `generalisation_loads`: gravity +/− transverse, +/−
+/// axis, twist (their labels name the axes per scene).
+fn print_scene(r: &SceneFidelity, header: bool) {
+    if header {
+        println!(
+            "| scene | method | freq_err mean % | max % | MAC<0.5 | static_err per load | off-axis coarse / fine % per load |"
+        );
+        println!("|---|---|---|---|---|---|---|");
+    }
+    for row in &r.rows {
+        let statics: Vec<String> = row
+            .loads
+            .iter()
+            .map(|l| match l.error {
+                Some(_) => format!("{} fail", l.label),
+                None => format!("{} {}", l.label, num(l.static_err)),
+            })
+            .collect();
+        let off: Vec<String> = row
+            .loads
+            .iter()
+            .map(|l| format!("{} {}/{}", l.label, pct(l.off_axis_coarse), pct(l.off_axis_fine)))
+            .collect();
+        println!(
+            "| {} | {} | {} | {} | {} | {} | {} |{}",
+            r.scene,
+            row.label,
+            pct(row.freq_err_mean),
+            pct(row.freq_err_max),
+            row.unreliable_pairs.map_or("-".to_string(), |u| u.to_string()),
+            statics.join(", "),
+            off.join(", "),
+            row.error.as_ref().map_or(String::new(), |e| format!(" {e}"))
+        );
+    }
+    for l in &r.fine_loads {
+        if let Some(e) = &l.error {
+            eprintln!("{}: fine {} failed: {e}", r.scene, l.label);
+        }
+    }
+    for row in &r.rows {
+        for l in row.loads.iter().filter(|l| l.error.is_some()) {
+            eprintln!(
+                "{} / {} / {}: {}",
+                r.scene,
+                row.label,
+                l.label,
+                l.error.as_deref().unwrap_or("")
+            );
+        }
+    }
+}

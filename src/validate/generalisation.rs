@@ -1,0 +1,272 @@
+//! Generalisation: static loads no fit is trained on, on the fine and the
+//! coarse model, compared at the probes. Gravity along +/− a transverse
+//! axis and +/− the body's axis, and a twist of the free end about the
+//! axis; for each, `static_err` and the spurious off-axis response (what
+//! moves orthogonally to the load's main direction, relative to the fine
+//! main deflection), of the coarse model and, for reference, of the fine
+//! one (a real coupling shows in both).
+//!
+//! The frame comes from the job: the axis is the coordinate direction along
+//! which the body reaches farthest from the fixed vertices' centroid (the
+//! bars: −z), the free end the 2 % slab of the bounding box at that far
+//! side, the transverse axis the other coordinate with the smallest extent
+//! (ties: the first).
+
+use nalgebra::{Unit, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::metrics::{displacement_error, main_deflection, off_axis_response};
+use super::simulation::{Recorded, simulate_case};
+use crate::fem::FemModel;
+use crate::job::{self, FixedBox, Hold, HoldRotation, Job, LoadCase, Rayleigh};
+use crate::mesh::BoundingBox;
+use crate::scenes::probes::far_vertices;
+
+/// The twist of the free end (degrees).
+pub const TWIST_DEG: f64 = 5.0;
+/// Thickness of the held free-end slab, as a share of the axial extent.
+pub const END_SLAB: f64 = 0.02;
+/// Probes added to the job's own: vertices far from the fixed region.
+pub const EXTRA_PROBES: usize = 4;
+
+const AXES: [&str; 3] = ["x", "y", "z"];
+
+/// The body's frame (see the module doc).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Frame {
+    /// 0, 1, 2 for x, y, z.
+    pub axis: usize,
+    /// +1 when the free end is at the bounding box's max along `axis`.
+    pub sign: f64,
+    pub transverse: usize,
+}
+
+/// One generalisation load: its case (static) and the main direction at
+/// each of its probes (unit, or zero where there is none).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GeneralisationLoad {
+    /// `g+x`, `g-x`, ... (the gravity's direction) or `twist`.
+    pub label: String,
+    pub case: LoadCase,
+    pub directions: Vec<[f64; 3]>,
+}
+
+/// The frame of a job with fixed vertices (None when free-floating).
+pub fn frame(job: &Job) -> Option<Frame> {
+    let fixed = job::fixed_vertices(job);
+    if fixed.is_empty() {
+        return None;
+    }
+    let mesh = job::fine_mesh(job);
+    let b = mesh.bounding_box();
+    let c = fixed.iter().map(|&v| mesh.vertices[v]).sum::<Vector3<f64>>() / fixed.len() as f64;
+    let reach = |k: usize| (b.max[k] - c[k]).max(c[k] - b.min[k]);
+    let axis = (0..3).fold(0, |best, k| if reach(k) > reach(best) { k } else { best });
+    let sign = if b.max[axis] - c[axis] >= c[axis] - b.min[axis] {
+        1.0
+    } else {
+        -1.0
+    };
+    let e = b.extent();
+    let others: Vec<usize> = (0..3).filter(|&k| k != axis).collect();
+    let transverse = if e[others[1]] < e[others[0]] {
+        others[1]
+    } else {
+        others[0]
+    };
+    Some(Frame { axis, sign, transverse })
+}
+
+/// The held free-end slab (with a margin of 1e-6 of the box diagonal).
+fn end_slab(b: &BoundingBox, f: &Frame) -> FixedBox {
+    let eps = 1e-6 * b.diagonal();
+    let (mut min, mut max) = ([0.0; 3], [0.0; 3]);
+    for k in 0..3 {
+        min[k] = b.min[k] - eps;
+        max[k] = b.max[k] + eps;
+    }
+    let depth = END_SLAB * b.extent()[f.axis];
+    if f.sign > 0.0 {
+        min[f.axis] = b.max[f.axis] - depth - eps;
+    } else {
+        max[f.axis] = b.min[f.axis] + depth + eps;
+    }
+    FixedBox { min, max }
+}
+
+/// The job's probes plus `EXTRA_PROBES` vertices far from the fixed ones.
+fn probes(job: &Job) -> Vec<[f64; 3]> {
+    let mut out: Vec<[f64; 3]> = job.validation.as_ref().map_or(Vec::new(), |c| c.probes.clone());
+    let mesh = job::fine_mesh(job);
+    for v in far_vertices(&mesh.vertices, &job::fixed_vertices(job), EXTRA_PROBES, 0.25) {
+        let p = job.fine_mesh.vertices[v];
+        if !out.contains(&p) {
+            out.push(p);
+        }
+    }
+    out
+}
+
+/// The five loads of a job with fixed vertices (none when free-floating):
+/// gravity (of the job's load-case magnitude, 9.81 without one) along
+/// +/− transverse and +/− axis, then the twist (no gravity; probes inside
+/// the held slab left out, they would match by construction).
+pub fn generalisation_loads(job: &Job) -> Vec<GeneralisationLoad> {
+    let Some(f) = frame(job) else { return Vec::new() };
+    let mesh = job::fine_mesh(job);
+    let b = mesh.bounding_box();
+    let g = job
+        .validation
+        .as_ref()
+        .map(|c| Vector3::from(c.gravity).norm())
+        .filter(|&g| g > 0.0)
+        .unwrap_or(9.81);
+    let all = probes(job);
+    let case = |gravity: [f64; 3], hold: Option<Hold>, probes: Vec<[f64; 3]>| LoadCase {
+        gravity,
+        hold,
+        duration_s: 0.0,
+        time_step_s: 1e-3,
+        rayleigh: Rayleigh::default(),
+        probes,
+    };
+    let mut loads = Vec::new();
+    for k in [f.transverse, f.axis] {
+        for s in [1.0, -1.0] {
+            let mut e = [0.0; 3];
+            e[k] = s;
+            loads.push(GeneralisationLoad {
+                label: format!("g{}{}", if s > 0.0 { '+' } else { '-' }, AXES[k]),
+                case: case(e.map(|x| x * g), None, all.clone()),
+                directions: vec![e; all.len()],
+            });
+        }
+    }
+    let slab = end_slab(&b, &f);
+    let held: Vec<Vector3<f64>> = mesh
+        .vertices
+        .iter()
+        .filter(|x| slab.contains(&[x.x, x.y, x.z]))
+        .copied()
+        .collect();
+    let point = held.iter().sum::<Vector3<f64>>() / held.len().max(1) as f64;
+    let mut axis = [0.0; 3];
+    axis[f.axis] = 1.0;
+    let twist_probes: Vec<[f64; 3]> = all.iter().filter(|p| !slab.contains(p)).copied().collect();
+    let a = Unit::new_normalize(Vector3::from(axis));
+    let directions = twist_probes
+        .iter()
+        .map(|p| {
+            let t = a.cross(&(Vector3::from(*p) - point));
+            if t.norm() > 1e-6 * b.diagonal() {
+                t.normalize().into()
+            } else {
+                [0.0; 3]
+            }
+        })
+        .collect();
+    loads.push(GeneralisationLoad {
+        label: "twist".to_string(),
+        case: case(
+            [0.0; 3],
+            Some(Hold {
+                bbox: slab,
+                translation: [0.0; 3],
+                rotation: Some(HoldRotation {
+                    point: point.into(),
+                    axis,
+                    angle_deg: TWIST_DEG,
+                }),
+            }),
+            twist_probes,
+        ),
+        directions,
+    });
+    loads
+}
+
+/// The fine model's answers to the generalisation loads, computed once per
+/// scene and compared with every coarse model.
+pub struct FineStatics {
+    pub loads: Vec<GeneralisationLoad>,
+    pub runs: Vec<Result<Recorded, String>>,
+}
+
+impl FineStatics {
+    pub fn new(job: &Job, fine: &FemModel) -> Self {
+        let loads = generalisation_loads(job);
+        let fixed = job::fixed_vertices(job);
+        let runs = loads
+            .iter()
+            .map(|l| simulate_case(fine, &fixed, &l.case).map_err(|e| e.to_string()))
+            .collect();
+        Self { loads, runs }
+    }
+
+    /// Per load: the fine main deflection (m) and off-axis share.
+    pub fn fine_summary(&self) -> Vec<(f64, f64)> {
+        self.loads
+            .iter()
+            .zip(&self.runs)
+            .map(|(l, r)| match r {
+                Ok(r) => {
+                    let main = main_deflection(&r.probes, &l.directions);
+                    (main, off_axis_response(&r.probes, &l.directions, main))
+                }
+                Err(_) => (f64::NAN, f64::NAN),
+            })
+            .collect()
+    }
+}
+
+/// A coarse model's answer to one load, against the fine one's.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct LoadResult {
+    pub label: String,
+    pub static_err: Option<f64>,
+    /// Off-axis response of the coarse and the fine model, both relative to
+    /// the fine main deflection.
+    pub off_axis_coarse: Option<f64>,
+    pub off_axis_fine: Option<f64>,
+    /// The fine main deflection (m).
+    pub fine_main_m: Option<f64>,
+    /// Why the fine or the coarse solve failed, when one did.
+    pub error: Option<String>,
+}
+
+/// Compares one recorded pair (same load, same probes).
+pub fn compare_load(load: &GeneralisationLoad, fine: &Recorded, coarse: &Recorded) -> LoadResult {
+    let main = main_deflection(&fine.probes, &load.directions);
+    LoadResult {
+        label: load.label.clone(),
+        static_err: Some(displacement_error(&fine.probes, &coarse.probes)),
+        off_axis_coarse: Some(off_axis_response(&coarse.probes, &load.directions, main)),
+        off_axis_fine: Some(off_axis_response(&fine.probes, &load.directions, main)),
+        fine_main_m: Some(main),
+        error: None,
+    }
+}
+
+/// Solves every load on `coarse` (fixed as the job says) and compares.
+pub fn compare(job: &Job, fine: &FineStatics, coarse: &FemModel) -> Vec<LoadResult> {
+    let fixed = job::coarse_fixed_vertices(job, &coarse.mesh);
+    fine.loads
+        .iter()
+        .zip(&fine.runs)
+        .map(|(l, f)| {
+            let failed = |why: String| LoadResult {
+                label: l.label.clone(),
+                static_err: None,
+                off_axis_coarse: None,
+                off_axis_fine: None,
+                fine_main_m: None,
+                error: Some(why),
+            };
+            match (f, simulate_case(coarse, &fixed, &l.case)) {
+                (Ok(f), Ok(c)) => compare_load(l, f, &c),
+                (Err(e), _) => failed(format!("fine: {e}")),
+                (_, Err(e)) => failed(format!("coarse: {e}")),
+            }
+        })
+        .collect()
+}
