@@ -1,10 +1,13 @@
 //! The frequency validation: exact on an identity coarse mesh, and the
 //! ordering of methods on a small layered bar.
 
-use homogenizer::job::{MeshSpec, MethodName};
+use homogenizer::job::{CoarseGrid, MeshSpec, MethodName};
+use homogenizer::material::{IsotropicMaterial, StvkLaw};
 use homogenizer::pipeline::run;
+use homogenizer::scenes::SOFT;
 use homogenizer::scenes::Scene;
-use homogenizer::validate::{coarse_model, fine_reference, frequency_report};
+use homogenizer::scenes::rng::SceneRng;
+use homogenizer::validate::{COARSE_MODES_PER_FINE, RELIABLE_MAC, coarse_model, fine_reference, frequency_report};
 
 #[test]
 fn identity_coarse_mesh_has_the_fine_frequencies() {
@@ -22,7 +25,49 @@ fn identity_coarse_mesh_has_the_fine_frequencies() {
     assert!(report.max <= 1e-6, "{report:?}");
     for p in &report.pairs {
         assert!(p.mac > 1.0 - 1e-6, "{p:?}");
+        assert!(p.reliable);
     }
+    assert_eq!(report.unreliable, 0);
+    assert_eq!(report.coarse_modes, COARSE_MODES_PER_FINE * 6, "3x the fine modes");
+}
+
+#[test]
+fn pairs_under_mac_half_are_flagged_unreliable() {
+    let mut job = Scene::BarSwing.job_with_fine_cells([2, 2, 8]);
+    job.coarse_grid = Some(CoarseGrid { cells: [2, 2, 8] });
+    job.method.name = MethodName::Average;
+    let result = run(&job, None, &|_, _| {}).unwrap();
+    let (fine, basis) = fine_reference(&job, 10).unwrap();
+    let mut coarse = coarse_model(&result).unwrap();
+    let good = frequency_report(&job, &fine, &basis, &coarse).unwrap();
+    // stiffness scattered over six decades, element by element: the coarse
+    // modes localise in the soft elements and match no fine mode's shape
+    let mut rng = SceneRng::new(5);
+    for law in &mut coarse.laws {
+        *law = StvkLaw::Isotropic(
+            IsotropicMaterial {
+                youngs_modulus: 10f64.powf(rng.range(2.0, 8.0)),
+                ..SOFT
+            }
+            .lame(),
+        );
+    }
+    let bad = frequency_report(&job, &fine, &basis, &coarse).unwrap();
+    for r in [&good, &bad] {
+        assert_eq!(r.pairs.len(), 10);
+        assert_eq!(r.coarse_modes, 30);
+        for p in &r.pairs {
+            assert_eq!(p.reliable, p.mac >= RELIABLE_MAC, "{p:?}");
+        }
+        assert_eq!(r.unreliable, r.pairs.iter().filter(|p| p.mac < 0.5).count());
+    }
+    assert_eq!(good.unreliable, 0, "{:?}", good.pairs);
+    assert!(bad.unreliable > 0, "{:?}", bad.pairs);
+    // every fine mode has its own coarse partner
+    let mut partners: Vec<usize> = bad.pairs.iter().map(|p| p.coarse_mode).collect();
+    partners.sort_unstable();
+    partners.dedup();
+    assert_eq!(partners.len(), 10);
 }
 
 #[test]

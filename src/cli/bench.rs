@@ -50,18 +50,34 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
         report.coarse_elements,
         opt(report.fine.step_ms, 1.0, 1)
     );
-    println!("| method | t_h s | coarse step ms | freq_err mean % | max % | static_err | traj_err |");
-    println!("|---|---|---|---|---|---|---|");
+    println!(
+        "| method | t_h s | coarse step ms | freq_err mean % | max % | MAC<0.5 | static_err | traj_err | traj_err T1 | 0-0.25 s | 0-0.5 s | 0-1 s | envelope_err |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for m in &report.methods {
+        let t = m.trajectory.as_ref();
+        let horizon = |until: f64| {
+            opt(
+                t.and_then(|t| t.horizons.iter().find(|h| h.until_s == until).map(|h| h.traj_err)),
+                1.0,
+                3,
+            )
+        };
         println!(
-            "| {} | {:.2} | {} | {:.1} | {:.1} | {} | {} |{}",
+            "| {} | {:.2} | {} | {:.1} | {:.1} | {} | {} | {} | {} | {} | {} | {} | {} |{}",
             m.label,
             m.t_h_s,
             opt(m.step_ms, 1.0, 2),
             100.0 * m.freq_err_mean,
             100.0 * m.freq_err_max,
+            m.unreliable_pairs,
             opt(m.static_err, 1.0, 3),
             opt(m.traj_err, 1.0, 3),
+            opt(t.map(|t| t.traj_err_first_period), 1.0, 3),
+            horizon(0.25),
+            horizon(0.5),
+            horizon(1.0),
+            opt(t.map(|t| t.envelope_err), 1.0, 3),
             m.error
                 .as_ref()
                 .map_or(String::new(), |e| format!(" coarse simulation failed: {e}"))

@@ -8,6 +8,7 @@ use serde::Serialize;
 use super::{Failure, read_job};
 use crate::pipeline::HomogenizationResult;
 use crate::validate::bench::{load_case_errors, on_one_thread};
+use crate::validate::horizon::{TrajectoryMetrics, trajectory_metrics};
 use crate::validate::{
     FREQUENCY_MODES, FrequencyReport, coarse_model, fine_reference, frequency_report, simulate_case,
 };
@@ -32,6 +33,8 @@ struct Report {
 struct LoadCaseReport {
     static_err: Option<f64>,
     traj_err: Option<f64>,
+    /// Dynamic cases: horizon-limited traj_err and the envelope error.
+    trajectory: Option<TrajectoryMetrics>,
     fine_step_ms: Option<f64>,
     coarse_step_ms: Option<f64>,
     fine_static_s: f64,
@@ -64,9 +67,20 @@ pub fn run(args: &ValidateArgs) -> Result<(), Failure> {
                 .map_err(|e| runtime(&format!("coarse model: {e}")))?;
             let (static_err, traj_err) = load_case_errors(&f, &c, case.is_dynamic());
             let step = |r: &crate::validate::Recorded| case.is_dynamic().then_some(r.step_ms);
+            let first_period_s = basis.frequencies_hz().first().map_or(f64::NAN, |f| 1.0 / f);
+            let trajectory = case.is_dynamic().then(|| {
+                trajectory_metrics(
+                    &f.probes,
+                    &c.probes,
+                    case.probes.len(),
+                    case.time_step_s,
+                    first_period_s,
+                )
+            });
             Some(LoadCaseReport {
                 static_err,
                 traj_err,
+                trajectory,
                 fine_step_ms: step(&f),
                 coarse_step_ms: step(&c),
                 fine_static_s: f.static_s,
@@ -107,6 +121,20 @@ pub fn run(args: &ValidateArgs) -> Result<(), Failure> {
         }
         if let Some(e) = l.traj_err {
             println!("traj_err: {e:.4}");
+        }
+        if let Some(t) = &l.trajectory {
+            let horizons: Vec<String> = t
+                .horizons
+                .iter()
+                .map(|h| format!("0-{} s {:.4}", h.until_s, h.traj_err))
+                .collect();
+            println!(
+                "traj_err over the first fine period ({:.3} s): {:.4}; {}",
+                t.first_period_s,
+                t.traj_err_first_period,
+                horizons.join(", ")
+            );
+            println!("envelope_err (peak |u| per fine period): {:.4}", t.envelope_err);
         }
         println!(
             "step time (one thread): fine {}, coarse {}",

@@ -4,6 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::frequencies::{FREQUENCY_MODES, FrequencyReport, fine_reference, frequency_report};
+use super::horizon::{TrajectoryMetrics, trajectory_metrics};
 use super::metrics::displacement_error;
 use super::simulation::{Recorded, simulate_case};
 use super::variants::Variant;
@@ -30,8 +31,13 @@ pub struct MethodRow {
     pub step_ms: Option<f64>,
     pub freq_err_mean: f64,
     pub freq_err_max: f64,
+    /// Fine modes whose best coarse partner has MAC < 0.5.
+    pub unreliable_pairs: usize,
     pub static_err: Option<f64>,
     pub traj_err: Option<f64>,
+    /// Dynamic scenes: traj_err over the first fine period and 0.25 / 0.5 /
+    /// 1 s, and the amplitude-envelope error (see `horizon`).
+    pub trajectory: Option<TrajectoryMetrics>,
     /// Why the coarse simulation failed, when it did (metrics then null).
     pub error: Option<String>,
 }
@@ -92,6 +98,22 @@ impl FineSide {
             case,
         })
     }
+
+    /// The fine first mode's period (s).
+    pub fn first_period_s(&self) -> f64 {
+        self.basis.frequencies_hz().first().map_or(f64::NAN, |f| 1.0 / f)
+    }
+
+    /// The horizon metrics of a coarse run of the same dynamic case.
+    pub fn trajectory_metrics(&self, coarse: &Recorded) -> TrajectoryMetrics {
+        trajectory_metrics(
+            &self.run.probes,
+            &coarse.probes,
+            self.case.probes.len(),
+            self.case.time_step_s,
+            self.first_period_s(),
+        )
+    }
 }
 
 /// One homogenization of a job, measured against the fine side.
@@ -102,6 +124,7 @@ pub struct Evaluation {
     pub coarse_run: Result<Recorded, String>,
     pub static_err: Option<f64>,
     pub traj_err: Option<f64>,
+    pub trajectory: Option<TrajectoryMetrics>,
 }
 
 impl Evaluation {
@@ -127,12 +150,17 @@ pub fn evaluate(job: &Job, fine: &FineSide) -> Result<Evaluation, BenchError> {
         Ok(run) => load_case_errors(&fine.run, run, fine.case.is_dynamic()),
         Err(_) => (None, None),
     };
+    let trajectory = match &coarse_run {
+        Ok(run) if fine.case.is_dynamic() => Some(fine.trajectory_metrics(run)),
+        _ => None,
+    };
     Ok(Evaluation {
         result,
         frequencies,
         coarse_run,
         static_err,
         traj_err,
+        trajectory,
     })
 }
 
@@ -161,8 +189,10 @@ pub fn bench(
             step_ms: ev.step_ms(&fine),
             freq_err_mean: ev.frequencies.mean,
             freq_err_max: ev.frequencies.max,
+            unreliable_pairs: ev.frequencies.unreliable,
             static_err: ev.static_err,
             traj_err: ev.traj_err,
+            trajectory: ev.trajectory,
             error: ev.coarse_run.err(),
         });
     }

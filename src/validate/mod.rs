@@ -5,6 +5,7 @@ pub mod bench;
 pub mod fidelity;
 mod frequencies;
 pub mod generalisation;
+pub mod horizon;
 pub mod metrics;
 pub mod plot;
 mod simulation;
