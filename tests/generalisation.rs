@@ -103,7 +103,7 @@ fn statics_match_exactly_on_an_identity_coarse_mesh_and_differ_on_a_coarse_grid(
         ..MeshSpec::default()
     });
     let average = vec![variant("average").unwrap()];
-    let same = fidelity("identity", &job, &average, &|_, _| {}).unwrap();
+    let same = fidelity("identity", &job, &average, true, &|_, _| {}).unwrap();
     assert_eq!(same.coarse_elements, same.fine_elements);
     let row = &same.rows[0];
     assert!(row.error.is_none(), "{:?}", row.error);
@@ -123,7 +123,7 @@ fn statics_match_exactly_on_an_identity_coarse_mesh_and_differ_on_a_coarse_grid(
     }
     job.coarse_mesh = None;
     job.coarse_grid = Some(CoarseGrid { cells: [1, 1, 3] });
-    let coarse = fidelity("coarse", &job, &average, &|_, _| {}).unwrap();
+    let coarse = fidelity("coarse", &job, &average, true, &|_, _| {}).unwrap();
     for l in &coarse.rows[0].loads {
         assert!(
             l.static_err.unwrap() > 1e-3,
@@ -145,7 +145,7 @@ fn fidelity_rows_are_the_labelled_variants() {
     let mut job = job;
     job.coarse_grid = Some(CoarseGrid { cells: [1, 1, 4] });
     let vs = variants(&["kharevych".to_string(), "average".to_string()]).unwrap();
-    let r = fidelity("bar-sag", &job, &vs, &|_, _| {}).unwrap();
+    let r = fidelity("bar-sag", &job, &vs, true, &|_, _| {}).unwrap();
     assert_eq!(r.axis.as_deref(), Some("-z"));
     let labels: Vec<&str> = r.rows.iter().map(|r| r.label.as_str()).collect();
     assert_eq!(labels, ["kharevych", "average"]);
@@ -153,6 +153,9 @@ fn fidelity_rows_are_the_labelled_variants() {
         assert!(row.freq_err_mean.unwrap().is_finite() && row.t_h_s.unwrap() > 0.0);
         assert_eq!(row.loads.len(), r.fine_loads.len());
     }
+    let quick = fidelity("bar-sag", &job, &vs[..1], false, &|_, _| {}).unwrap();
+    assert!(quick.fine_loads.is_empty() && quick.rows[0].loads.is_empty());
+    assert_eq!(quick.rows[0].freq_err_mean, r.rows[0].freq_err_mean);
     assert_eq!(variants(&[]).unwrap().len(), DEFAULT_VARIANTS.len());
     assert!(variants(&["nope".to_string()]).unwrap_err().contains("nope"));
 }

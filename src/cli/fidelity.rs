@@ -18,6 +18,9 @@ pub struct FidelityArgs {
     /// Print the reports as JSON (one array).
     #[arg(long)]
     pub json: bool,
+    /// Frequencies only: no static load is solved (much faster).
+    #[arg(long)]
+    pub no_statics: bool,
     /// Fine grid NXxNYxNZ of the scenes on the bars' box (e.g. a quick 4x4x17).
     #[arg(long, value_parser = super::parse_cells)]
     pub fine_cells: Option<[usize; 3]>,
@@ -45,15 +48,29 @@ pub fn run(args: &FidelityArgs) -> Result<(), Failure> {
         jobs.push(scene_job(n, args.fine_cells).map_err(|e| Failure::Input(e.to_string()))?);
     }
     let mut reports = Vec::new();
-    for (name, job) in names.iter().zip(&jobs) {
+    let mut failed = Vec::new();
+    for (k, (name, job)) in names.iter().zip(&jobs).enumerate() {
         let bar = StageBar::new(args.quiet);
-        let r = fidelity(name, job, &variants, &|s, f| bar.update(&format!("{name}: {s}"), f));
+        let r = fidelity(name, job, &variants, !args.no_statics, &|s, f| {
+            bar.update(&format!("{name}: {s}"), f)
+        });
         bar.finish();
-        let r = r.map_err(|e| Failure::Runtime(format!("{name}: {e}")))?;
-        if !args.json {
-            print_scene(&r, reports.is_empty());
+        match r {
+            Ok(r) => {
+                if !args.json {
+                    print_scene(&r, k == 0);
+                }
+                reports.push(r);
+            }
+            // the fine side failed: no row can be measured; go on with the others
+            Err(e) => {
+                if !args.json {
+                    print_header_once(k == 0);
+                    println!("| {name} | (fine model) | - | - | - | - | - | {e}");
+                }
+                failed.push(format!("{name}: {e}"));
+            }
         }
-        reports.push(r);
     }
     if args.json {
         println!(
@@ -61,19 +78,31 @@ pub fn run(args: &FidelityArgs) -> Result<(), Failure> {
             serde_json::to_string_pretty(&reports).map_err(|e| Failure::Runtime(e.to_string()))?
         );
     }
-    Ok(())
+    if failed.is_empty() {
+        Ok(())
+    } else {
+        Err(Failure::Runtime(format!(
+            "{} scene(s) could not be measured:\n{}",
+            failed.len(),
+            failed.join("\n")
+        )))
+    }
+}
+
+fn print_header_once(first: bool) {
+    if first {
+        println!(
+            "| scene | method | freq_err mean % | max % | MAC<0.5 | static_err per load | off-axis coarse / fine % per load |"
+        );
+        println!("|---|---|---|---|---|---|---|");
+    }
 }
 
 /// Rows of one scene; the header before the first scene. Loads are listed
 /// in the order of `generalisation_loads`: gravity +/− transverse, +/−
 /// axis, twist (their labels name the axes per scene).
 fn print_scene(r: &SceneFidelity, header: bool) {
-    if header {
-        println!(
-            "| scene | method | freq_err mean % | max % | MAC<0.5 | static_err per load | off-axis coarse / fine % per load |"
-        );
-        println!("|---|---|---|---|---|---|---|");
-    }
+    print_header_once(header);
     for row in &r.rows {
         let statics: Vec<String> = row
             .loads

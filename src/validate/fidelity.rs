@@ -51,18 +51,24 @@ fn finite(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
 }
 
-/// Runs every variant on `job`. `progress(stage, fraction)`.
+/// Runs every variant on `job`; without `statics`, frequencies only (no
+/// load is solved, `loads` stay empty). `progress(stage, fraction)`.
 pub fn fidelity(
     scene: &str,
     job: &Job,
     variants: &[Variant],
+    statics: bool,
     progress: &(dyn Fn(&str, f64) + Sync),
 ) -> Result<SceneFidelity, BenchError> {
     let total = variants.len() as f64 + 1.0;
     progress("fine modes", 0.0);
     let (fine, basis) = fine_reference(job, FREQUENCY_MODES)?;
     progress("fine statics", 0.5 / total);
-    let statics = FineStatics::new(job, &fine);
+    let statics = if statics {
+        FineStatics::new(job, &fine)
+    } else {
+        FineStatics::none()
+    };
     let mut rows = Vec::new();
     let mut coarse_elements = 0;
     for (k, v) in variants.iter().enumerate() {

@@ -203,6 +203,14 @@ impl FineStatics {
         Self { loads, runs }
     }
 
+    /// No loads (a frequencies-only table).
+    pub fn none() -> Self {
+        Self {
+            loads: Vec::new(),
+            runs: Vec::new(),
+        }
+    }
+
     /// Per load: the fine main deflection (m) and off-axis share.
     pub fn fine_summary(&self) -> Vec<(f64, f64)> {
         self.loads
