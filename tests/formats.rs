@@ -369,7 +369,7 @@ fn job_import_fields_are_checked() {
     // A one-material job overrides the file's materials; the coarse mesh imports too.
     let (job, _) = load_job(
         &json!({"fine_mesh": {"format": "veg", "data": SMALL_VEG, "materials": mat},
-            "coarse_mesh": {"format": "veg", "data": SMALL_VEG}})
+            "coarse_mesh": {"format": "veg", "data": SMALL_VEG}, "method": {"modes": 2}})
         .to_string(),
     )
     .unwrap();
@@ -377,7 +377,8 @@ fn job_import_fields_are_checked() {
     assert_eq!(job.coarse_mesh.unwrap().tets.len(), 2);
     // An unresolved job handed straight to validation is refused.
     let mut raw: Job = homogenizer::job::parse_job(
-        &json!({"fine_mesh": {"format": "veg", "data": SMALL_VEG}, "coarse_grid": grid}).to_string(),
+        &json!({"fine_mesh": {"format": "veg", "data": SMALL_VEG}, "coarse_grid": grid, "method": {"modes": 2}})
+            .to_string(),
     )
     .unwrap();
     assert!(

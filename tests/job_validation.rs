@@ -448,3 +448,79 @@ fn scene_load_cases_follow_benchmarks_md() {
     assert!(!sag.is_dynamic() && sag.hold.is_none() && sag.gravity == [-9.81, 0.0, 0.0]);
     assert_eq!(sag.probes.len(), 6);
 }
+
+/// Issue 14, item 5: one job object and nothing after it; a struct is an
+/// object, never an array of its fields (serde's sequence-as-struct).
+#[test]
+fn parsing_is_strict_about_what_a_job_is() {
+    let text = base().to_string();
+    for (body, needle) in [
+        (format!("{text} garbage"), "trailing characters"),
+        (format!("{text}{text}"), "trailing characters"),
+        (
+            format!("[{}]", base()["fine_mesh"]),
+            "invalid type: sequence, expected struct Job",
+        ),
+    ] {
+        let e = parse_job(&body).expect_err("refused");
+        assert!(e.to_string().contains(needle), "{e}");
+    }
+    let mut v = base();
+    v["fine_mesh"]["materials"][1] = json!([1e5, 0.4, 900.0]);
+    let e = parse_job(&v.to_string()).expect_err("materials as an array");
+    assert_eq!(e.path, "fine_mesh.materials[1]", "{e}");
+    let mut v = base();
+    v["fixed"]["box"] = json!([[-0.1, -0.1, -0.1], [1.1, 1.1, 0.1]]);
+    assert_eq!(
+        parse_job(&v.to_string()).expect_err("box as an array").path,
+        "fixed.box"
+    );
+    // whitespace after the job is fine, and an integer-valued float is an integer
+    let mut v = base();
+    v["method"]["modes"] = json!(3.0);
+    v["fine_mesh"]["element_materials"] = json!([0.0, 1.0]);
+    assert_eq!(parse(&v).method.modes, 3);
+    assert!(parse_job(&format!("{text}\n  \n")).is_ok());
+    assert!(parse_job(&text.replace("\"modes\":4", "\"modes\":4.5")).is_err());
+}
+
+/// Issue 14, items 1 and 4: copies of a tet, subnormal or absurd material
+/// values, and more modes than the model has are errors at validation.
+#[test]
+fn duplicate_tets_absurd_materials_and_too_many_modes_are_errors() {
+    let mut v = base();
+    v["fine_mesh"]["tets"] = json!([[0, 1, 2, 3], [1, 2, 3, 4], [1, 2, 0, 3]]);
+    v["fine_mesh"]["element_materials"] = json!([0, 1, 0]);
+    let errors = errors_of(|j| *j = v.clone());
+    assert_eq!(errors.len(), 1, "{errors:#?}");
+    assert!(
+        errors[0]
+            .starts_with("fine_mesh.tets[2]: duplicate tet [1, 2, 0, 3]: has the same vertices as fine_mesh.tets[0]"),
+        "{errors:#?}"
+    );
+    assert_one_error(
+        |j| j["fine_mesh"]["materials"][0]["youngs_modulus"] = json!(5e-324),
+        "fine_mesh.materials[0].youngs_modulus",
+        &["[1e-3, 1e15] Pa", "got 5e-324"],
+    );
+    assert_one_error(
+        |j| j["fine_mesh"]["materials"][1]["density"] = json!(1e30),
+        "fine_mesh.materials[1].density",
+        &["got 1e30"],
+    );
+    // base: 5 vertices, those at z = 0 fixed (3): 6 free DOFs
+    assert_one_error(
+        |j| j["method"]["modes"] = json!(7),
+        "method.modes",
+        &["7 modes asked", "6 free degrees of freedom", "at most 6"],
+    );
+    assert!(errors_of(|j| j["method"]["modes"] = json!(6)).is_empty());
+    // the average method needs no modes
+    assert!(
+        errors_of(|j| {
+            j["method"]["modes"] = json!(1000);
+            j["method"]["name"] = json!("average");
+        })
+        .is_empty()
+    );
+}

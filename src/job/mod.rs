@@ -6,9 +6,11 @@
 
 mod build;
 mod format;
+mod limits;
 mod load_case;
 mod parse;
 mod resolve;
+mod strict;
 mod summary;
 mod validate;
 
@@ -17,6 +19,7 @@ pub use format::{
     CoarseGrid, Constraint, DEFAULT_MODES, DEFAULT_STRAIN_LEVELS, FineMesh, FixedBox, FixedSpec, Job, MeshSpec, Method,
     MethodName, Weighting,
 };
+pub use limits::{Limits, element_count, estimated_result_bytes};
 pub use load_case::{Hold, HoldRotation, LoadCase, Rayleigh};
 pub use parse::{ParseError, parse_job};
 pub use resolve::{TETGEN_ELE, apply_materials, import_mesh, resolve_imports};
@@ -36,9 +39,25 @@ pub enum JobError {
 /// Parses, imports mesh files given as text (`format` + `data`) into the
 /// explicit form, and validates; returns the job with its warnings.
 pub fn load_job(text: &str) -> Result<(Job, Vec<Problem>), JobError> {
+    load_job_within(text, &Limits::NONE)
+}
+
+/// `load_job` within a server's `limits`: the one intake of the CLI, of a
+/// submission and of the worker that runs it. The element bound is
+/// checked after the import (every job form counts alike) and before
+/// validation (whose cost grows with the mesh).
+pub fn load_job_within(text: &str, limits: &Limits) -> Result<(Job, Vec<Problem>), JobError> {
     let mut job = parse_job(text)?;
     resolve_imports(&mut job).map_err(JobError::Invalid)?;
-    let report = validate(&job);
+    if let Some(p) = limits::check_elements(&job, limits) {
+        return Err(JobError::Invalid(vec![p]));
+    }
+    let mut report = validate(&job);
+    if report.errors.is_empty()
+        && let Some(p) = limits::check_result_size(&job, limits)
+    {
+        report.errors.push(p);
+    }
     if report.errors.is_empty() {
         Ok((job, report.warnings))
     } else {

@@ -10,9 +10,11 @@ pub struct ParseError {
 }
 
 /// Parses the job JSON, naming the field path, line and column of a problem.
+/// Strict (see `strict`): one JSON object and nothing after it but
+/// whitespace, objects wherever the format has a struct.
 pub fn parse_job(text: &str) -> Result<super::Job, ParseError> {
-    let de = &mut serde_json::Deserializer::from_str(text);
-    serde_path_to_error::deserialize(de).map_err(|err| {
+    let mut de = serde_json::Deserializer::from_str(text);
+    let job = serde_path_to_error::deserialize(super::strict::Strict(&mut de)).map_err(|err| {
         let path = err.path().to_string();
         let inner = err.into_inner();
         ParseError {
@@ -21,7 +23,14 @@ pub fn parse_job(text: &str) -> Result<super::Job, ParseError> {
             column: inner.column(),
             message: strip_position(&inner.to_string()),
         }
-    })
+    })?;
+    de.end().map_err(|e| ParseError {
+        path: String::new(),
+        line: e.line(),
+        column: e.column(),
+        message: "trailing characters after the job: send exactly one job object".into(),
+    })?;
+    Ok(job)
 }
 
 /// serde_json appends " at line L column C"; we report those separately.

@@ -23,6 +23,12 @@ const DEGENERATE_SHAPE: f64 = 1e-12;
 /// ... or when its longest edge is below this × the mesh's median edge.
 const DEGENERATE_SIZE: f64 = 1e-9;
 
+/// Accepted Young's moduli (Pa): from soft gels (~1e2) to beyond diamond
+/// (1.2e12) with margin; outside, the job is a typo or an attack (5e-324).
+const YOUNGS_MODULUS_RANGE: (f64, f64) = (1e-3, 1e15);
+/// Accepted densities (kg/m³): aerogels (~1) to beyond osmium (2.3e4).
+const DENSITY_RANGE: (f64, f64) = (1e-6, 1e6);
+
 #[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 pub struct Problem {
     /// JSON path of the field, e.g. `fine_mesh.tets[12]`.
@@ -119,6 +125,10 @@ pub fn validate(job: &Job) -> Report {
     }
     check_fixed(&mut c, job, fine_ok);
     check_method(&mut c, job);
+    // only for a mesh and method that are otherwise valid
+    if fine_ok && c.report.errors.is_empty() {
+        check_modes_fit(&mut c, job);
+    }
     if let Some(case) = &job.validation {
         check_load_case(&mut c, job, case);
     }
@@ -175,25 +185,30 @@ fn check_mesh(c: &mut Collector, name: &str, vertices: &[[f64; 3]], tets: &[[usi
         .flat_map(|t| tet_edge_lengths(&points(t)))
         .collect();
     let scale = crate::mesh::median(&mut edges).unwrap_or(0.0);
+    let mut reported = vec![false; tets.len()];
     for (t, tet) in tets.iter().enumerate() {
         if !usable(tet) {
+            reported[t] = true;
             continue; // already reported
         }
         let p = points(tet);
         let volume = signed_volume(&p[0], &p[1], &p[2], &p[3]);
         let longest = tet_edge_lengths(&p).into_iter().fold(0.0, f64::max);
         if 6.0 * volume.abs() <= DEGENERATE_SHAPE * longest.powi(3) || longest <= DEGENERATE_SIZE * scale {
+            reported[t] = true;
             c.error(
                 format!("{name}.tets[{t}]"),
                 format!("degenerate tet {tet:?}: volume {volume:e} m³, longest edge {longest:e} m"),
             );
         } else if volume < 0.0 {
+            reported[t] = true;
             c.error(
                 format!("{name}.tets[{t}]"),
                 format!("inverted tet {tet:?}: volume {volume:e} m³ is negative (swap two vertices for positive orientation)"),
             );
         }
     }
+    check_coincident(c, name, vertices, tets, &reported);
     if !indices_ok {
         return false;
     }
@@ -229,12 +244,59 @@ fn check_mesh(c: &mut Collector, name: &str, vertices: &[[f64; 3]], tets: &[[usi
     true
 }
 
+/// Tets with the same four vertices, or with four vertices at the same
+/// four positions (`reported`: tets with an error already), are an error: they double the material there, and N
+/// copies of one tet make the later stages grow like N³.
+fn check_coincident(c: &mut Collector, name: &str, vertices: &[[f64; 3]], tets: &[[usize; 4]], reported: &[bool]) {
+    use std::collections::HashMap;
+    // every vertex to the first vertex at its position (-0.0 + 0.0 = 0.0)
+    let mut at: HashMap<[u64; 3], usize> = HashMap::with_capacity(vertices.len());
+    let canonical: Vec<usize> = vertices
+        .iter()
+        .enumerate()
+        .map(|(v, p)| *at.entry(p.map(|x| (x + 0.0).to_bits())).or_insert(v))
+        .collect();
+    let mut first: HashMap<[usize; 4], usize> = HashMap::with_capacity(tets.len());
+    // one error per tet: those already reported (bad index, degenerate, inverted) are left out
+    for (t, tet) in tets.iter().enumerate() {
+        if reported[t] {
+            continue;
+        }
+        let mut same = *tet;
+        same.sort_unstable();
+        let mut key = tet.map(|v| canonical[v]);
+        key.sort_unstable();
+        if let Some(&s) = first.get(&key) {
+            let mut other = tets[s];
+            other.sort_unstable();
+            let how = if other == same {
+                "has the same vertices"
+            } else {
+                "has its vertices at the same positions"
+            };
+            c.error(
+                format!("{name}.tets[{t}]"),
+                format!(
+                    "duplicate tet {tet:?}: {how} as {name}.tets[{s}] {:?} (remove one)",
+                    tets[s]
+                ),
+            );
+        } else {
+            first.insert(key, t);
+        }
+    }
+}
+
 fn check_material(c: &mut Collector, i: usize, m: &IsotropicMaterial) {
     let field = |f: &str| format!("fine_mesh.materials[{i}].{f}");
-    if !(m.youngs_modulus.is_finite() && m.youngs_modulus > 0.0) {
+    let (e_min, e_max) = YOUNGS_MODULUS_RANGE;
+    if !(m.youngs_modulus.is_finite() && m.youngs_modulus >= e_min && m.youngs_modulus <= e_max) {
         c.error(
             field("youngs_modulus"),
-            format!("must be finite and > 0 Pa, got {}", m.youngs_modulus),
+            format!(
+                "must lie in [{e_min:e}, {e_max:e}] Pa (finite, > 0), got {:e}",
+                m.youngs_modulus
+            ),
         );
     }
     if !(m.poisson_ratio.is_finite() && m.poisson_ratio > -1.0 && m.poisson_ratio < 0.5) {
@@ -243,10 +305,14 @@ fn check_material(c: &mut Collector, i: usize, m: &IsotropicMaterial) {
             format!("must lie in (-1, 0.5), got {}", m.poisson_ratio),
         );
     }
-    if !(m.density.is_finite() && m.density > 0.0) {
+    let (rho_min, rho_max) = DENSITY_RANGE;
+    if !(m.density.is_finite() && m.density >= rho_min && m.density <= rho_max) {
         c.error(
             field("density"),
-            format!("must be finite and > 0 kg/m³, got {}", m.density),
+            format!(
+                "must lie in [{rho_min:e}, {rho_max:e}] kg/m³ (finite, > 0), got {:e}",
+                m.density
+            ),
         );
     }
 }
@@ -343,6 +409,52 @@ fn check_method(c: &mut Collector, job: &Job) {
                 format!("must lie in (0, 1], got {s}"),
             );
         }
+    }
+}
+
+/// The modal methods need `modes` non-rigid modes of the fine model: at
+/// most its free degrees of freedom less the rigid ones.
+fn check_modes_fit(c: &mut Collector, job: &Job) {
+    use super::format::MethodName;
+    let m = &job.method;
+    if !matches!(m.name, MethodName::NonlinearModal | MethodName::LinearModal) || m.modes < 1 {
+        return;
+    }
+    let fine = &job.fine_mesh;
+    let mut referenced = vec![false; fine.vertices.len()];
+    for tet in &fine.tets {
+        for &v in tet {
+            referenced[v] = true;
+        }
+    }
+    let mut fixed = vec![false; fine.vertices.len()];
+    let rigid = match &job.fixed {
+        None => 6,
+        Some(spec) => {
+            if let Some(list) = &spec.vertices {
+                let nv = fixed.len();
+                for &v in list.iter().filter(|&&v| v < nv) {
+                    fixed[v] = true;
+                }
+            } else if let Some(b) = &spec.bbox {
+                for (v, p) in fine.vertices.iter().enumerate() {
+                    fixed[v] = b.contains(p);
+                }
+            }
+            0
+        }
+    };
+    let free = 3 * (0..referenced.len()).filter(|&v| referenced[v] && !fixed[v]).count();
+    let available = free.saturating_sub(rigid);
+    if m.modes > available {
+        c.error(
+            "method.modes",
+            format!(
+                "{} modes asked, but the fine model has {free} free degrees of freedom{}: at most {available}",
+                m.modes,
+                if rigid > 0 { " less 6 rigid modes" } else { "" }
+            ),
+        );
     }
 }
 
