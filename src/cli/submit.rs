@@ -2,7 +2,7 @@
 //! [--out RESULT.json]`, `homogenizer status ID`, `homogenizer fetch ID`.
 
 use std::path::PathBuf;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use reqwest::StatusCode;
 use reqwest::blocking::{Client, RequestBuilder, Response};
@@ -37,6 +37,11 @@ pub struct SubmitArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// With --wait: seconds to keep retrying while the server cannot be reached or answers 5xx
+    /// (a restart, a load balancer between nodes); then give up (exit 1). The job itself is safe
+    /// in the server's database meanwhile.
+    #[arg(long, default_value_t = 300.0)]
+    pub retry_for: f64,
 }
 
 #[derive(clap::Args, Debug)]
@@ -77,29 +82,97 @@ impl Api {
     }
 
     fn send(&self, request: RequestBuilder) -> Result<Response, Failure> {
-        let response = self
-            .auth(request)
-            .send()
-            .map_err(|e| Failure::Runtime(format!("{}: {e}", self.base)))?;
-        if response.status().is_success() {
+        self.try_send(request).map_err(Attempt::into_failure)
+    }
+
+    /// One request; a failure says whether trying again may help.
+    fn try_send(&self, request: RequestBuilder) -> Result<Response, Attempt> {
+        let response = self.auth(request).send().map_err(|e| Attempt {
+            // not reached, cut off, or no answer in time: the server may be restarting
+            transient: e.is_connect() || e.is_timeout() || e.is_request() || e.is_body(),
+            failure: Failure::Runtime(format!("{}: {e}", self.base)),
+        })?;
+        let status = response.status();
+        if status.is_success() {
             Ok(response)
         } else {
-            Err(problem(response))
+            Err(Attempt {
+                transient: status.is_server_error() || status == StatusCode::TOO_MANY_REQUESTS,
+                failure: problem(response),
+            })
         }
     }
 
+    /// A GET of `path` whose body `read` turns into the answer, tried again
+    /// with backoff (0.2 s doubling to 5 s) while failures are transient,
+    /// for up to `retry_for` since the first failure.
+    fn get_with_retry<T>(
+        &self,
+        path: &str,
+        retry_for: Duration,
+        read: impl Fn(Response) -> Result<T, String>,
+    ) -> Result<T, Failure> {
+        let mut failing_since: Option<Instant> = None;
+        let mut backoff = Duration::from_millis(200);
+        loop {
+            let attempt = self
+                .try_send(self.client.get(format!("{}{path}", self.base)))
+                .and_then(|r| {
+                    read(r).map_err(|e| Attempt {
+                        transient: true,
+                        failure: Failure::Runtime(e),
+                    })
+                });
+            match attempt {
+                Ok(value) => return Ok(value),
+                Err(a) if a.transient && failing_since.is_none_or(|t| t.elapsed() < retry_for) => {
+                    let since = *failing_since.get_or_insert_with(Instant::now);
+                    eprintln!(
+                        "{}; trying again in {:.1} s (for up to {:.0} s more)",
+                        match &a.failure {
+                            Failure::Input(m) | Failure::Runtime(m) => m,
+                        },
+                        backoff.as_secs_f64(),
+                        retry_for.saturating_sub(since.elapsed()).as_secs_f64()
+                    );
+                    std::thread::sleep(backoff);
+                    backoff = (backoff * 2).min(Duration::from_secs(5));
+                }
+                Err(a) => return Err(a.failure),
+            }
+        }
+    }
+
+    fn job_with_retry(&self, id: &str, retry_for: Duration) -> Result<Value, Failure> {
+        self.get_with_retry(&format!("/v1/jobs/{id}"), retry_for, |r| {
+            r.json().map_err(|e| format!("bad status answer: {e}"))
+        })
+    }
+
+    fn result_with_retry(&self, id: &str, retry_for: Duration) -> Result<String, Failure> {
+        self.get_with_retry(&format!("/v1/jobs/{id}/result"), retry_for, |r| {
+            r.text().map_err(|e| format!("cannot read the result: {e}"))
+        })
+    }
+
     fn job(&self, id: &str) -> Result<Value, Failure> {
-        let response = self.send(self.client.get(format!("{}/v1/jobs/{id}", self.base)))?;
-        response
-            .json()
-            .map_err(|e| Failure::Runtime(format!("bad status answer: {e}")))
+        self.job_with_retry(id, Duration::ZERO)
     }
 
     fn result(&self, id: &str) -> Result<String, Failure> {
-        let response = self.send(self.client.get(format!("{}/v1/jobs/{id}/result", self.base)))?;
-        response
-            .text()
-            .map_err(|e| Failure::Runtime(format!("cannot read the result: {e}")))
+        self.result_with_retry(id, Duration::ZERO)
+    }
+}
+
+/// A failed request, and whether it may succeed if tried again.
+struct Attempt {
+    transient: bool,
+    failure: Failure,
+}
+
+impl Attempt {
+    fn into_failure(self) -> Failure {
+        self.failure
     }
 }
 
@@ -155,9 +228,10 @@ pub fn submit(args: &SubmitArgs) -> Result<(), Failure> {
     if !args.quiet {
         eprintln!("job {id} accepted");
     }
+    let retry_for = Duration::from_secs_f64(args.retry_for.max(0.0));
     let bar = StageBar::new(args.quiet);
     let status = loop {
-        let job = api.job(&id)?;
+        let job = api.job_with_retry(&id, retry_for)?;
         let status = job["status"].as_str().unwrap_or("").to_string();
         if let Some(stage) = job["stage"].as_str() {
             bar.update(stage, job["progress"].as_f64().unwrap_or(0.0));
@@ -169,7 +243,7 @@ pub fn submit(args: &SubmitArgs) -> Result<(), Failure> {
     };
     bar.finish();
     match status["status"].as_str() {
-        Some("succeeded") => write_text(&api.result(&id)?, args.out.as_deref()),
+        Some("succeeded") => write_text(&api.result_with_retry(&id, retry_for)?, args.out.as_deref()),
         other => Err(Failure::Runtime(format!(
             "job {id} {}: {}: {}",
             other.unwrap_or("?"),

@@ -50,6 +50,26 @@ pub struct ServeConfig {
     /// Largest accepted job: fine tets plus coarse tets (larger: 422).
     #[arg(long, env = "HOMOGENIZER_MAX_ELEMENTS", default_value_t = 2_000_000)]
     pub max_elements: usize,
+    /// Largest result stored, MiB: a job whose result is estimated larger is refused at submission
+    /// (422), one whose result turns out larger fails (`result_too_large`). At most the database's
+    /// own limit on a value (SQLite's 1e9 bytes, PostgreSQL's 1 GiB) less 1 MiB.
+    #[arg(long, env = "HOMOGENIZER_MAX_RESULT_MB", default_value_t = 512, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub max_result_mb: u64,
+    /// Seconds a run may take (wall clock) before it is stopped and the job fails (`too_slow`);
+    /// default: no limit.
+    #[arg(long, env = "HOMOGENIZER_MAX_JOB_SECONDS", value_parser = parse_positive)]
+    pub max_job_seconds: Option<f64>,
+    /// Seconds a client has to send a request's headers, also the longest idle time of a kept-alive
+    /// connection between requests; then the connection is closed.
+    #[arg(long, env = "HOMOGENIZER_HEADER_TIMEOUT", default_value_t = 10.0, value_parser = parse_positive)]
+    pub header_timeout: f64,
+    /// Seconds a client has to send a request's body (more: 408).
+    #[arg(long, env = "HOMOGENIZER_BODY_TIMEOUT", default_value_t = 60.0, value_parser = parse_positive)]
+    pub body_timeout: f64,
+    /// Open HTTP connections at most; further ones wait in the listen backlog until one closes.
+    /// (The process raises its open-file limit to fit them where the system allows.)
+    #[arg(long, env = "HOMOGENIZER_MAX_CONNECTIONS", default_value_t = 4096, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    pub max_connections: u32,
     /// Queued jobs at most (more: 429 with Retry-After).
     #[arg(long, env = "HOMOGENIZER_QUEUE_CAPACITY", default_value_t = 100)]
     pub queue_capacity: u32,
@@ -122,6 +142,15 @@ fn parse_cache(s: &str) -> Result<CacheConfig, String> {
     }
 }
 
+fn parse_positive(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("{v} is not a positive number of seconds"))
+    }
+}
+
 fn parse_lease(s: &str) -> Result<f64, String> {
     let v: f64 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
     if (0.2..=86_400.0).contains(&v) {
@@ -143,6 +172,22 @@ impl ServeConfig {
         let mut config = Wrap::parse_from(["serve"]).config;
         config.database = database.as_ref().to_string_lossy().into_owned();
         config
+    }
+
+    /// The largest result stored, bytes: `--max-result-mb`, within what
+    /// either database holds in one value (SQLite 1e9 bytes, PostgreSQL
+    /// 1 GiB) less 1 MiB for the transaction's other work.
+    pub fn max_result_bytes(&self) -> u64 {
+        const DATABASE_VALUE_LIMIT: u64 = 1_000_000_000 - (1 << 20);
+        self.max_result_mb.saturating_mul(1 << 20).min(DATABASE_VALUE_LIMIT)
+    }
+
+    /// What a submission is checked against.
+    pub fn limits(&self) -> crate::job::Limits {
+        crate::job::Limits {
+            max_elements: self.max_elements,
+            max_result_bytes: self.max_result_bytes(),
+        }
     }
 
     pub fn cache_max_bytes(&self) -> i64 {

@@ -22,6 +22,7 @@ pub mod config;
 pub mod error;
 pub mod events;
 pub mod fine_cache;
+pub mod http;
 pub mod metrics;
 pub mod routes;
 pub mod sse;
@@ -31,6 +32,7 @@ pub mod worker;
 
 use std::future::Future;
 use std::sync::Arc;
+use std::time::Duration;
 
 use tokio::net::TcpListener;
 use tokio::sync::{Notify, watch};
@@ -118,14 +120,14 @@ async fn run(
             } else {
                 routes::ops_router(state.clone())
             };
-            info!(addr = %listener.local_addr()?, role = ?state.config.role, node = %state.node, workers = workers.len(), threads = state.config.threads_per_job(), backend = ?state.store.backend(), "serving");
-            Some(tokio::spawn(async move {
-                axum::serve(listener, app)
-                    .with_graceful_shutdown(async move {
-                        let _ = http_stop_rx.await;
-                    })
-                    .await
-            }))
+            let limits = http::HttpLimits {
+                max_connections: http::connection_bound(state.config.max_connections as usize),
+                header_timeout: Duration::from_secs_f64(state.config.header_timeout),
+            };
+            info!(addr = %listener.local_addr()?, role = ?state.config.role, node = %state.node, workers = workers.len(), threads = state.config.threads_per_job(), backend = ?state.store.backend(), max_connections = limits.max_connections, "serving");
+            Some(tokio::spawn(http::serve(listener, app, limits, async move {
+                let _ = http_stop_rx.await;
+            })))
         }
         None => {
             info!(node = %state.node, workers = workers.len(), threads = state.config.threads_per_job(), backend = ?state.store.backend(), "running workers");

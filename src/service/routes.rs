@@ -8,8 +8,9 @@ use std::time::Instant;
 use axum::Router;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
-use axum::extract::{DefaultBodyLimit, MatchedPath, Path, Query, Request, State};
-use axum::http::{HeaderMap, HeaderValue, Method, StatusCode, header};
+use axum::extract::{DefaultBodyLimit, FromRequest, FromRequestParts, MatchedPath, Path, Query, Request, State};
+use axum::http::request::Parts;
+use axum::http::{HeaderValue, Method, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
@@ -22,7 +23,7 @@ use super::AppState;
 use super::error::ApiError;
 use super::events::JobEvent;
 use super::store::{Insert, JobRow, Status};
-use crate::job::{Job, Problem, parse_job, validate};
+use crate::job::{JobError as LoadError, Limits, Problem, load_job_within};
 
 /// Every (method, path) the router serves; tests check it against openapi.yaml.
 pub const ROUTES: &[(&str, &str)] = &[
@@ -95,22 +96,47 @@ async fn request_id(State(state): State<Arc<AppState>>, request: Request, next: 
     span.in_scope(|| {
         info!(status, ms = start.elapsed().as_secs_f64() * 1e3, "request done");
     });
-    state.metrics.request(&format!("{method} {route}"), status);
+    state
+        .metrics
+        .request(&format!("{} {route}", method_label(&method)), status);
     if let Ok(v) = HeaderValue::from_str(&id) {
         response.headers_mut().insert("x-request-id", v);
     }
     response
 }
 
-/// With a token configured: `Authorization: Bearer <token>`, compared in
-/// constant time (of SHA-256 digests, so not even the length leaks).
+/// The method as a metrics label: one of the standard methods, else
+/// `OTHER` (a client's made-up methods must not grow /metrics).
+fn method_label(method: &Method) -> &'static str {
+    const KNOWN: [(Method, &str); 9] = [
+        (Method::GET, "GET"),
+        (Method::POST, "POST"),
+        (Method::PUT, "PUT"),
+        (Method::DELETE, "DELETE"),
+        (Method::HEAD, "HEAD"),
+        (Method::OPTIONS, "OPTIONS"),
+        (Method::PATCH, "PATCH"),
+        (Method::TRACE, "TRACE"),
+        (Method::CONNECT, "CONNECT"),
+    ];
+    KNOWN
+        .iter()
+        .find(|(m, _)| m == method)
+        .map_or("OTHER", |(_, label)| label)
+}
+
+/// With a token configured: `Authorization: Bearer <token>` (the scheme
+/// case-insensitive, RFC 9110 § 11.1), compared in constant time (of
+/// SHA-256 digests, so not even the length leaks).
 async fn auth(State(state): State<Arc<AppState>>, request: Request, next: Next) -> Result<Response, ApiError> {
     if let Some(expected) = &state.token_digest {
         let given = request
             .headers()
             .get(header::AUTHORIZATION)
             .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.strip_prefix("Bearer "))
+            .and_then(|v| v.trim_start().split_once(' '))
+            .filter(|(scheme, _)| scheme.eq_ignore_ascii_case("bearer"))
+            .map(|(_, token)| token)
             .ok_or_else(|| ApiError::unauthorized("missing 'Authorization: Bearer <token>' header"))?;
         let digest = Sha256::digest(given.trim().as_bytes());
         if !bool::from(digest.as_slice().ct_eq(expected.as_slice())) {
@@ -242,6 +268,22 @@ fn job_response(status: StatusCode, row: JobRow) -> Response {
     response
 }
 
+/// The `{id}` of a job route, a UUID: anything else, a path segment that is
+/// not UTF-8 (`%ff`) included, is a problem+json 400 before the database
+/// sees it.
+pub struct JobId(pub String);
+
+impl<S: Send + Sync> FromRequestParts<S> for JobId {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, ApiError> {
+        let Path(id) = Path::<String>::from_request_parts(parts, state)
+            .await
+            .map_err(|e| ApiError::bad_request(format!("job id: {}", e.body_text())))?;
+        parse_id(&id).map(JobId)
+    }
+}
+
 /// Job ids are UUIDs; anything else is refused before the database sees it.
 pub(super) fn parse_id(id: &str) -> Result<String, ApiError> {
     uuid::Uuid::try_parse(id)
@@ -265,56 +307,31 @@ pub(super) async fn find(state: &AppState, id: &str) -> Result<JobRow, ApiError>
         .ok_or_else(|| ApiError::not_found(format!("no job with id {id}")))
 }
 
-/// Tets of the fine mesh plus tets of the coarse mesh or grid.
-fn element_count(job: &Job) -> usize {
-    let coarse = match (&job.coarse_mesh, &job.coarse_grid) {
-        (Some(mesh), _) => mesh.tets.len(),
-        (None, Some(grid)) => grid.cells.iter().fold(6usize, |acc, &n| acc.saturating_mul(n)),
-        (None, None) => 0,
-    };
-    job.fine_mesh.tets.len().saturating_add(coarse)
-}
-
-/// Parses and validates a job body (CPU work: called on a blocking thread).
-fn check_job(body: &[u8], max_elements: usize) -> Result<Vec<Problem>, ApiError> {
+/// Parses, imports, bounds and validates a job body through the CLI's
+/// intake (CPU work: called on a blocking thread).
+fn check_job(body: &[u8], limits: &Limits) -> Result<Vec<Problem>, ApiError> {
     let text = std::str::from_utf8(body).map_err(|e| {
         ApiError::malformed_job(Problem {
             field: "job".into(),
             message: format!("the body is not UTF-8 ({e})"),
         })
     })?;
-    let job = parse_job(text).map_err(|e| {
-        ApiError::malformed_job(Problem {
+    match load_job_within(text, limits) {
+        Ok((_, warnings)) => Ok(warnings),
+        Err(LoadError::Parse(e)) => Err(ApiError::malformed_job(Problem {
             field: if e.path.is_empty() || e.path == "." {
                 "job".into()
             } else {
                 e.path.clone()
             },
             message: format!("line {}, column {}: {}", e.line, e.column, e.message),
-        })
-    })?;
-    let elements = element_count(&job);
-    if elements > max_elements {
-        return Err(ApiError::invalid_job(vec![Problem {
-            field: "fine_mesh.tets".into(),
-            message: format!(
-                "the job has {elements} elements (fine plus coarse tets); this server accepts at most {max_elements}"
-            ),
-        }]));
-    }
-    let report = validate(&job);
-    if report.errors.is_empty() {
-        Ok(report.warnings)
-    } else {
-        Err(ApiError::invalid_job(report.errors))
+        })),
+        Err(LoadError::Invalid(errors)) => Err(ApiError::invalid_job(errors)),
     }
 }
 
-async fn submit(
-    State(state): State<Arc<AppState>>,
-    headers: HeaderMap,
-    body: Result<Bytes, BytesRejection>,
-) -> Result<Response, ApiError> {
+async fn submit(State(state): State<Arc<AppState>>, request: Request) -> Result<Response, ApiError> {
+    let headers = request.headers().clone();
     if *state.stop.borrow() {
         return Err(ApiError::unavailable("the server is shutting down; submit again later"));
     }
@@ -351,7 +368,22 @@ async fn submit(
             Some(key.to_string())
         }
     };
-    let body = body.map_err(|e| {
+    // the body within --body-timeout (a stalled upload holds no worker, but a connection)
+    let timeout = std::time::Duration::from_secs_f64(state.config.body_timeout);
+    let body = tokio::time::timeout(timeout, Bytes::from_request(request, &()))
+        .await
+        .map_err(|_| {
+            ApiError::new(
+                StatusCode::REQUEST_TIMEOUT,
+                "request-timeout",
+                "Request timeout",
+                format!(
+                    "the request body did not arrive within this server's {} s",
+                    state.config.body_timeout
+                ),
+            )
+        })?;
+    let body = body.map_err(|e: BytesRejection| {
         if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
             ApiError::new(
                 StatusCode::PAYLOAD_TOO_LARGE,
@@ -372,8 +404,8 @@ async fn submit(
             message: "the body is empty; send the job JSON".into(),
         }));
     }
-    let max_elements = state.config.max_elements;
-    let warnings = tokio::task::spawn_blocking(move || check_job(&body, max_elements).map(|w| (w, body)))
+    let limits = state.config.limits();
+    let warnings = tokio::task::spawn_blocking(move || check_job(&body, &limits).map(|w| (w, body)))
         .await
         .map_err(|e| ApiError::internal(format!("validation failed: {e}")))?;
     let (warnings, body) = warnings?;
@@ -423,13 +455,11 @@ async fn submit(
     }
 }
 
-async fn get_job(State(state): State<Arc<AppState>>, Path(id): Path<String>) -> Result<Response, ApiError> {
-    let id = parse_id(&id)?;
+async fn get_job(State(state): State<Arc<AppState>>, JobId(id): JobId) -> Result<Response, ApiError> {
     Ok(json(StatusCode::OK, &JobView::from(find(&state, &id).await?)))
 }
 
-async fn get_result(State(state): State<Arc<AppState>>, Path(id): Path<String>) -> Result<Response, ApiError> {
-    let id = parse_id(&id)?;
+async fn get_result(State(state): State<Arc<AppState>>, JobId(id): JobId) -> Result<Response, ApiError> {
     let row = find(&state, &id).await?;
     if row.status != Status::Succeeded {
         let why = match (&row.status, &row.error_message) {
@@ -447,8 +477,7 @@ async fn get_result(State(state): State<Arc<AppState>>, Path(id): Path<String>) 
     Ok((StatusCode::OK, [(header::CONTENT_TYPE, "application/json")], result).into_response())
 }
 
-async fn cancel_job(State(state): State<Arc<AppState>>, Path(id): Path<String>) -> Result<Response, ApiError> {
-    let id = parse_id(&id)?;
+async fn cancel_job(State(state): State<Arc<AppState>>, JobId(id): JobId) -> Result<Response, ApiError> {
     let row = find(&state, &id).await?;
     if row.status == Status::Queued && state.store.cancel_queued(&id).await? {
         info!(job_id = %id, "queued job cancelled");

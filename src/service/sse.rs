@@ -5,7 +5,7 @@ use std::convert::Infallible;
 use std::sync::Arc;
 use std::time::Duration;
 
-use axum::extract::{Path, State};
+use axum::extract::State;
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
@@ -14,7 +14,7 @@ use tracing::Instrument;
 use super::AppState;
 use super::error::ApiError;
 use super::events::JobEvent;
-use super::routes::{JobView, find, parse_id};
+use super::routes::{JobId, JobView, find};
 use super::store::JobRow;
 
 /// How often an event stream re-reads its job's row (for jobs run on
@@ -38,8 +38,7 @@ fn job_event(row: JobRow) -> Event {
 /// event of a finished job. Events of jobs run in this process come at once;
 /// jobs run by workers on other nodes are followed by re-reading the row
 /// every [`EVENTS_POLL`].
-pub async fn events(State(state): State<Arc<AppState>>, Path(id): Path<String>) -> Result<Response, ApiError> {
-    let id = parse_id(&id)?;
+pub async fn events(State(state): State<Arc<AppState>>, JobId(id): JobId) -> Result<Response, ApiError> {
     let mut rx = state.events.subscribe(); // before the snapshot: nothing is missed
     let row = find(&state, &id).await?;
     let (tx, out) = tokio::sync::mpsc::channel::<Event>(64);

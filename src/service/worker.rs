@@ -14,7 +14,7 @@ use tracing::{Instrument, error, info, info_span, warn};
 use super::events::JobEvent;
 use super::store::{Claimed, Status};
 use super::{AppState, CacheConfig, fine_cache};
-use crate::job::parse_job;
+use crate::job::load_job;
 use crate::pipeline::{self, DirCache, FineCache, PipelineError};
 
 /// What stops a running job: a user's DELETE, shutdown after the grace
@@ -24,6 +24,8 @@ pub struct Flags {
     pub cancel: AtomicBool,
     pub abort: AtomicBool,
     pub lease_lost: AtomicBool,
+    /// The run exceeded `--max-job-seconds`.
+    pub timed_out: AtomicBool,
 }
 
 /// Flags of the jobs running in this process, by id. The lock is held only
@@ -145,6 +147,11 @@ async fn worker(index: u32, state: Arc<AppState>, pool: Arc<rayon::ThreadPool>) 
     info!(worker = %name, "worker stopped");
 }
 
+/// A run's outcome on its blocking thread: the result and timings JSON,
+/// or the pipeline's error; outside, a failure of the run itself (code,
+/// message): the job does not load, the result is too large.
+type RunOutcome = Result<Result<(String, String), PipelineError>, (&'static str, String)>;
+
 /// What the progress callback shares with the async side.
 struct Live {
     stage: String,
@@ -186,9 +193,12 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, claimed: 
     let handle = {
         let (state, pool, flags, live, id) = (state.clone(), pool.clone(), flags.clone(), live.clone(), id.clone());
         let span = tracing::Span::current();
-        tokio::task::spawn_blocking(move || -> Result<Result<(String, String), PipelineError>, String> {
+        let max_result = state.config.max_result_bytes();
+        tokio::task::spawn_blocking(move || -> RunOutcome {
             let _entered = span.enter();
-            let job = parse_job(&text).map_err(|e| format!("the stored job does not parse: {e}"))?;
+            // the intake of the submission and the CLI: imports mesh files given as text
+            let (job, _) =
+                load_job(&text).map_err(|e| ("invalid_job", format!("the stored job does not load: {e}")))?;
             let progress = |stage: &str, fraction: f64| {
                 let mut l = live.lock().unwrap_or_else(|p| p.into_inner());
                 let changed = l.stage != stage;
@@ -210,20 +220,38 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, claimed: 
                     });
                 }
             };
-            let cancelled = || flags.cancel.load(Ordering::SeqCst) || flags.abort.load(Ordering::SeqCst);
+            let cancelled = || {
+                flags.cancel.load(Ordering::SeqCst)
+                    || flags.abort.load(Ordering::SeqCst)
+                    || flags.timed_out.load(Ordering::SeqCst)
+            };
             let cache = cache.as_deref().map(|c| c as &dyn FineCache);
             let result = pool.install(|| pipeline::run_cancellable(&job, cache, &progress, &cancelled));
             let l = live.lock().unwrap_or_else(|p| p.into_inner());
             if !l.stage.is_empty() {
                 state.metrics.stage(&l.stage, l.stage_started.elapsed().as_secs_f64());
             }
-            Ok(result.map(|r| {
-                let text = serde_json::to_string(&r).expect("results serialise");
-                let timings = serde_json::to_string(&r.timings_s).expect("timings serialise");
-                (text, timings)
-            }))
+            match result {
+                Ok(r) => {
+                    let text = serde_json::to_string(&r).expect("results serialise");
+                    if text.len() as u64 > max_result {
+                        return Err((
+                            "result_too_large",
+                            format!(
+                                "the result has {} bytes; this server stores results of at most {max_result} bytes (--max-result-mb): use a coarser mesh",
+                                text.len()
+                            ),
+                        ));
+                    }
+                    let timings = serde_json::to_string(&r.timings_s).expect("timings serialise");
+                    Ok(Ok((text, timings)))
+                }
+                Err(e) => Ok(Err(e)),
+            }
         })
     };
+    let started = Instant::now();
+    let max_run = state.config.max_job_seconds.map(Duration::from_secs_f64);
     tokio::pin!(handle);
     let tick_every = Duration::from_millis(state.config.progress_interval_ms.max(10)).min(state.config.heartbeat());
     let mut tick = tokio::time::interval(tick_every);
@@ -245,6 +273,9 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, claimed: 
                 };
                 if flags.lease_lost.load(Ordering::SeqCst) {
                     continue;
+                }
+                if max_run.is_some_and(|m| started.elapsed() > m) && !flags.timed_out.swap(true, Ordering::SeqCst) {
+                    warn!(seconds = started.elapsed().as_secs_f64(), "the run exceeded --max-job-seconds: stopping it");
                 }
                 if renewed.elapsed() > give_up {
                     warn!(seconds = renewed.elapsed().as_secs_f64(), "no lease renewal for 90 % of the lease: stopping this run without writing");
@@ -282,10 +313,39 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, claimed: 
         return;
     }
     let stored = match outcome {
-        Ok(Ok(Ok((result, timings)))) => {
-            info!("job succeeded");
-            state.metrics.finished(Status::Succeeded, None);
-            state.store.succeed(&id, &lease, &result, &timings).await
+        Ok(Ok(Ok((result, timings)))) => match state.store.succeed(&id, &lease, &result, &timings).await {
+            Ok(stored) => {
+                if stored {
+                    info!("job succeeded");
+                    state.metrics.finished(Status::Succeeded, None);
+                }
+                Ok(stored)
+            }
+            // the run is done and would only fail the same way again: the
+            // job fails now, with the reason, instead of running again
+            // once its lease expires
+            Err(e) => {
+                let message = format!("the run succeeded but its result could not be stored: {e}");
+                error!(error = %message, "job failed");
+                state.metrics.finished(Status::Failed, Some("result_not_stored"));
+                state
+                    .store
+                    .finish(&id, &lease, Status::Failed, "result_not_stored", &message)
+                    .await
+            }
+        },
+        Ok(Ok(Err(PipelineError::Cancelled { stage }))) if flags.timed_out.load(Ordering::SeqCst) => {
+            let limit = state.config.max_job_seconds.unwrap_or_default();
+            let message = format!(
+                "the run exceeded this server's limit of {limit} s (--max-job-seconds); stopped after {:.1} s during {stage}",
+                started.elapsed().as_secs_f64()
+            );
+            info!(error = %message, "job failed");
+            state.metrics.finished(Status::Failed, Some("time_limit"));
+            state
+                .store
+                .finish(&id, &lease, Status::Failed, "time_limit", &message)
+                .await
         }
         Ok(Ok(Err(PipelineError::Cancelled { stage })))
             if flags.abort.load(Ordering::SeqCst) && !flags.cancel.load(Ordering::SeqCst) =>
@@ -307,13 +367,10 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, claimed: 
                 .finished(status, (status == Status::Failed).then_some(code));
             state.store.finish(&id, &lease, status, code, &message).await
         }
-        Ok(Err(message)) => {
-            error!(error = %message, "job failed");
-            state.metrics.finished(Status::Failed, Some("invalid_job"));
-            state
-                .store
-                .finish(&id, &lease, Status::Failed, "invalid_job", &message)
-                .await
+        Ok(Err((code, message))) => {
+            error!(error = %message, code, "job failed");
+            state.metrics.finished(Status::Failed, Some(code));
+            state.store.finish(&id, &lease, Status::Failed, code, &message).await
         }
         Err(join) => {
             let message = format!("internal error: the pipeline panicked ({join})");

@@ -128,6 +128,30 @@ macro_rules! both_backends {
     };
 }
 
+/// Runs `sql` statements on `database` (a SQLite path or a PostgreSQL URL)
+/// over a connection of its own, beside any server using it.
+pub fn execute_sql(database: &str, statements: &[&'static str]) {
+    use sqlx::{Connection, Executor};
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    runtime.block_on(async {
+        if Backend::of(database) == Backend::Postgres {
+            let mut conn = sqlx::PgConnection::connect(database).await.unwrap();
+            for sql in statements {
+                conn.execute(*sql).await.unwrap();
+            }
+        } else {
+            let options = sqlx::sqlite::SqliteConnectOptions::new().filename(database);
+            let mut conn = sqlx::SqliteConnection::connect_with(&options).await.unwrap();
+            for sql in statements {
+                conn.execute(*sql).await.unwrap();
+            }
+        }
+    });
+}
+
 /// A server in this process, on its own runtime thread.
 pub struct Server {
     pub base: String,
@@ -246,9 +270,14 @@ fn listening(stdout: &mut BufReader<std::process::ChildStdout>) -> String {
 
 impl Process {
     pub fn start(database: &str, extra: &[&str]) -> Self {
+        Self::start_at("127.0.0.1:0", database, extra)
+    }
+
+    /// `start` on a given address (e.g. the one a killed server had).
+    pub fn start_at(bind: &str, database: &str, extra: &[&str]) -> Self {
         let (child, mut stdout) = spawn(
             Command::new(env!("CARGO_BIN_EXE_homogenizer"))
-                .args(["serve", "--bind", "127.0.0.1:0", "--database", database])
+                .args(["serve", "--bind", bind, "--database", database])
                 .args(["--progress-interval-ms", "50"])
                 .args(extra),
         );
