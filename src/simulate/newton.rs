@@ -13,6 +13,11 @@
 use super::system::{Level, dot, norm};
 use crate::fem::{CholeskyError, SparseCholesky, SymmetricSparse};
 
+/// The roundoff floor's factor: bar-sag's residuals stall at 2-25 times
+/// ε ‖diag K‖₂ × extent at loads of 1e-5..1e-6 g (tests/newton_floor.rs);
+/// at 1 g the floor is a tenth of the relative tolerance.
+const ROUNDOFF: f64 = 256.0;
+
 /// When a Newton solve has converged, and how hard it may try.
 #[derive(Clone, Debug, PartialEq)]
 pub struct NewtonOptions {
@@ -21,7 +26,11 @@ pub struct NewtonOptions {
     /// terms (statics: ‖f_int‖ over all DOFs, reactions included, + ‖f_ext‖;
     /// dynamics: those + ‖M(u − ũ)/Δt²‖ + ‖C(u − uₙ)/Δt‖ + ‖M vₙ‖/Δt).
     pub rtol: f64,
-    /// Absolute floor of the tolerance (N).
+    /// Absolute floor of the tolerance (N), on top of the roundoff floor
+    /// that every solve adds: 256 ε ‖diag K‖₂ × the largest |rest coordinate|,
+    /// the rounding of forces computed from positions, which does not
+    /// shrink with the load (without it a solve at 1e-6 g stalled at
+    /// 1.6e-12 N above a tolerance of 1e-18 N).
     pub atol: f64,
     /// Newton iterations (factorisations + solves) allowed per solve.
     pub max_iterations: usize,
@@ -171,13 +180,15 @@ pub(crate) fn minimise(
     if !reuse {
         *factor = None;
     }
+    // the roundoff floor (see `NewtonOptions::atol`), once a tangent is known
+    let mut floor = 0.0;
     loop {
         let r = norm(&ev.gradient);
         out.residual = r;
         if !r.is_finite() || !ev.value.is_finite() {
             return (out, Err(Failure::NonFinite));
         }
-        if r <= opts.rtol * ev.scale + opts.atol {
+        if r <= opts.rtol * ev.scale + opts.atol + floor {
             return (out, Ok(()));
         }
         if out.iterations >= opts.max_iterations {
@@ -190,6 +201,13 @@ pub(crate) fn minimise(
                     out.projected += p.projected as usize;
                     out.regularized += p.regularized as usize;
                     *factor = Some(p.factor);
+                    if floor == 0.0 {
+                        let diag: f64 = diagonal_slots(work).iter().map(|&s| work.val()[s].powi(2)).sum();
+                        floor = ROUNDOFF * f64::EPSILON * diag.sqrt() * level.extent;
+                        if r <= opts.rtol * ev.scale + opts.atol + floor {
+                            return (out, Ok(()));
+                        }
+                    }
                 }
                 Err(f) => return (out, Err(f)),
             }

@@ -52,6 +52,9 @@ pub(crate) struct Level {
     pub dofs: DofMap,
     pub pattern: SparsePattern,
     pub symbolic: CholeskySymbolic,
+    /// Largest |coordinate| of the rest positions (m): the scale of the
+    /// roundoff in forces computed from positions (Newton's residual floor).
+    pub extent: f64,
 }
 
 impl Level {
@@ -68,10 +71,16 @@ impl Level {
             time: 0.0,
             reason: e.to_string(),
         })?;
+        let extent = model
+            .mesh
+            .vertices
+            .iter()
+            .fold(0.0f64, |m, p| m.max(p.x.abs()).max(p.y.abs()).max(p.z.abs()));
         Ok(Self {
             dofs,
             pattern,
             symbolic,
+            extent,
         })
     }
 
