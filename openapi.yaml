@@ -41,6 +41,11 @@ paths:
               schema: {$ref: '#/components/schemas/JobStatus'}
         '400': {$ref: '#/components/responses/BadRequest'}
         '401': {$ref: '#/components/responses/Unauthorized'}
+        '408':
+          description: The body did not arrive within --body-timeout.
+          content:
+            application/problem+json:
+              schema: {$ref: '#/components/schemas/Problem'}
         '413': {$ref: '#/components/responses/TooLarge'}
         '415': {$ref: '#/components/responses/Problem'}
         '422': {$ref: '#/components/responses/Invalid'}
@@ -196,7 +201,7 @@ components:
         application/problem+json:
           schema: {$ref: '#/components/schemas/Problem'}
     BadRequest:
-      description: Malformed request (the job does not parse, bad id, bad query parameter).
+      description: Malformed request (the job does not parse, is not exactly one JSON object, or has an array where the format has an object; bad id, also one that is not UTF-8; bad query parameter).
       content:
         application/problem+json:
           schema: {$ref: '#/components/schemas/Problem'}
@@ -221,7 +226,7 @@ components:
         application/problem+json:
           schema: {$ref: '#/components/schemas/Problem'}
     Invalid:
-      description: The job parses but does not validate (every problem listed), or exceeds --max-elements.
+      description: The job parses but does not validate (every problem listed), or exceeds --max-elements or --max-result-mb (the problem names the estimate and the limit).
       content:
         application/problem+json:
           schema: {$ref: '#/components/schemas/Problem'}
@@ -280,7 +285,7 @@ components:
               additionalProperties: false
               required: [code, message]
               properties:
-                code: {type: string, enum: [cancelled, fine_model, modal_analysis, homogenization, too_many_attempts, invalid_job, internal]}
+                code: {type: string, enum: [cancelled, fine_model, modal_analysis, homogenization, too_many_attempts, invalid_job, internal, result_too_large, result_not_stored, time_limit]}
                 message: {type: string}
         timings:
           type: object
