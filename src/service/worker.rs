@@ -313,27 +313,31 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, claimed: 
         return;
     }
     let stored = match outcome {
-        Ok(Ok(Ok((result, timings)))) => match state.store.succeed(&id, &lease, &result, &timings).await {
-            Ok(stored) => {
-                if stored {
-                    info!("job succeeded");
-                    state.metrics.finished(Status::Succeeded, None);
+        Ok(Ok(Ok((result, timings)))) => {
+            // counted before the write, so that /metrics is never behind the database
+            // (a result the database then refuses counts as a failure too)
+            state.metrics.finished(Status::Succeeded, None);
+            match state.store.succeed(&id, &lease, &result, &timings).await {
+                Ok(stored) => {
+                    if stored {
+                        info!("job succeeded");
+                    }
+                    Ok(stored)
                 }
-                Ok(stored)
+                // the run is done and would only fail the same way again: the
+                // job fails now, with the reason, instead of running again
+                // once its lease expires
+                Err(e) => {
+                    let message = format!("the run succeeded but its result could not be stored: {e}");
+                    error!(error = %message, "job failed");
+                    state.metrics.finished(Status::Failed, Some("result_not_stored"));
+                    state
+                        .store
+                        .finish(&id, &lease, Status::Failed, "result_not_stored", &message)
+                        .await
+                }
             }
-            // the run is done and would only fail the same way again: the
-            // job fails now, with the reason, instead of running again
-            // once its lease expires
-            Err(e) => {
-                let message = format!("the run succeeded but its result could not be stored: {e}");
-                error!(error = %message, "job failed");
-                state.metrics.finished(Status::Failed, Some("result_not_stored"));
-                state
-                    .store
-                    .finish(&id, &lease, Status::Failed, "result_not_stored", &message)
-                    .await
-            }
-        },
+        }
         Ok(Ok(Err(PipelineError::Cancelled { stage }))) if flags.timed_out.load(Ordering::SeqCst) => {
             let limit = state.config.max_job_seconds.unwrap_or_default();
             let message = format!(
