@@ -177,13 +177,18 @@ pub fn fine_stage_cancellable(
     check("fem")?;
     let t = Instant::now();
     progress("modes", 0.0);
-    let (basis, factor) = modal::modal_basis(
+    let (basis, factor) = modal::modal_basis_cancellable(
         &system,
         &ModalOptions {
             modes: job.method.modes,
             ..ModalOptions::default()
         },
-    )?;
+        cancelled,
+    )
+    .map_err(|e| match e {
+        modal::ModalError::Cancelled { .. } => PipelineError::Cancelled { stage: "modes" },
+        e => e.into(),
+    })?;
     progress("modes", 1.0);
     let modes = t.elapsed().as_secs_f64();
 

@@ -172,6 +172,22 @@ fn refused_inputs_name_the_problem_and_store_nothing(backend: Backend) {
     // item 7: an integer-valued float is an integer
     let r = post_text(&c, &jobs, edited(&|j| j["method"]["modes"] = json!(4.0)));
     assert_eq!(r.status(), 202, "{}", r.text().unwrap());
+    let id = r.json::<Value>().unwrap()["id"].as_str().unwrap().to_string();
+    // (finished before /metrics is measured below: its stages add histogram lines)
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let status: Value = authed(&c, reqwest::Method::GET, &server.url(&format!("/v1/jobs/{id}")))
+            .send()
+            .unwrap()
+            .json()
+            .unwrap();
+        if terminal(&status) {
+            assert_eq!(status["status"], "succeeded", "{status}");
+            break;
+        }
+        assert!(Instant::now() < deadline, "{status}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
 
     // item 9: a job id that is not UTF-8, and the scheme's case
     assert_problem(
@@ -436,6 +452,34 @@ fn a_run_over_max_job_seconds_fails_with_that_reason(backend: Backend) {
     server.stop().unwrap();
 }
 
+/// Item 3: a cancel is seen inside the modes stage (at every Lanczos step),
+/// not only after it: this job's modes stage takes about 10 s on the 2-core
+/// dev VM (150 modes of the 13k-tet bar), the cancel under a second.
+fn a_cancel_is_seen_inside_the_modes_stage(backend: Backend) {
+    let server = Server::start(backend, |c| c.threads = Some(2));
+    let c = client();
+    let mut job = homogenizer::scenes::Scene::BarSwing.job();
+    job.method.modes = 150;
+    job.method.name = homogenizer::job::MethodName::LinearModal;
+    let r = post_job(&c, &server.url("/v1/jobs"), &serde_json::to_value(job).unwrap());
+    assert_eq!(r.status(), 202);
+    let id = r.json::<Value>().unwrap()["id"].as_str().unwrap().to_string();
+    let url = server.url(&format!("/v1/jobs/{id}"));
+    wait_for(&c, &url, Duration::from_secs(60), |j| j["stage"] == "modes");
+    // past the factorisation, into the Lanczos iterations
+    std::thread::sleep(Duration::from_millis(300));
+    let asked = Instant::now();
+    let r = c.delete(&url).send().unwrap();
+    assert_eq!(r.status(), 202, "{}", r.text().unwrap());
+    let done = wait_for(&c, &url, Duration::from_secs(60), terminal);
+    let took = asked.elapsed();
+    assert_eq!(done["status"], "cancelled", "{done}");
+    assert!(done["error"]["message"].as_str().unwrap().contains("modes"), "{done}");
+    // the uncancelled stage has ~9 s to go here; a cancel between stages took that long
+    assert!(took < Duration::from_secs(5), "the cancel took {took:?}");
+    server.stop().unwrap();
+}
+
 /// Item 8: `submit --wait` outlives a server restart during the job.
 fn submit_wait_survives_a_server_restart(backend: Backend) {
     let dir = TempDir::new("restart");
@@ -484,4 +528,5 @@ both_backends!(
     idle_and_slow_connections_are_closed_and_health_still_answers,
     a_run_over_max_job_seconds_fails_with_that_reason,
     submit_wait_survives_a_server_restart,
+    a_cancel_is_seen_inside_the_modes_stage,
 );

@@ -1,6 +1,6 @@
 use std::time::Instant;
 
-use super::eigensolver::{EigenError, EigenOptions, lowest_eigenpairs_with};
+use super::eigensolver::{EigenError, EigenOptions, lowest_eigenpairs_cancellable};
 use super::rigid::expected_rigid_modes;
 use crate::fem::{CholeskyError, CholeskySymbolic, DofMap, FemModel, SparseCholesky, SparsePattern, SymmetricSparse};
 
@@ -20,6 +20,8 @@ pub enum ModalError {
     NotConverged { stage: &'static str, residuals: Vec<f64> },
     #[error("{stage}: {reason}")]
     Invalid { stage: &'static str, reason: String },
+    #[error("modal analysis: cancelled after {steps} Lanczos steps")]
+    Cancelled { steps: usize },
 }
 
 impl From<EigenError> for ModalError {
@@ -42,6 +44,7 @@ impl From<EigenError> for ModalError {
                 stage: "modal analysis",
                 reason,
             },
+            EigenError::Cancelled { steps } => ModalError::Cancelled { steps },
         }
     }
 }
@@ -181,6 +184,16 @@ const RIGID_SHIFT: f64 = -1e-4;
 /// motions (λ = 0) separate cleanly from the elastic ones. (At −1e-6 the
 /// shifted matrix's condition number, ~1e6, limited the residuals to ~1e-10.)
 pub fn modal_basis(system: &FineSystem, options: &ModalOptions) -> Result<(ModalBasis, SparseCholesky), ModalError> {
+    modal_basis_cancellable(system, options, &|| false)
+}
+
+/// [`modal_basis`], polling `cancelled` at every Lanczos step
+/// (`ModalError::Cancelled`).
+pub fn modal_basis_cancellable(
+    system: &FineSystem,
+    options: &ModalOptions,
+    cancelled: &dyn Fn() -> bool,
+) -> Result<(ModalBasis, SparseCholesky), ModalError> {
     let n = system.dofs.num_free();
     let expected_rigid = expected_rigid_modes(&system.model.mesh, &system.dofs);
     let scale = system.eigenvalue_scale();
@@ -226,12 +239,13 @@ pub fn modal_basis(system: &FineSystem, options: &ModalOptions) -> Result<(Modal
             tol: options.tol,
             ..EigenOptions::default()
         };
-        let pairs = lowest_eigenpairs_with(
+        let pairs = lowest_eigenpairs_cancellable(
             system.stiffness.as_ref(),
             system.mass.as_ref(),
             shift,
             &|x: &mut [f64]| factor.solve_in_place(x),
             &opts,
+            cancelled,
         )?;
         let top = pairs.values.iter().fold(0.0f64, |m, &l| m.max(l.abs()));
         let is_rigid = |l: f64| l.abs() <= RIGID_RELATIVE * top.max(f64::MIN_POSITIVE);

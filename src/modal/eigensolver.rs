@@ -77,6 +77,8 @@ pub enum EigenError {
     NotConverged { restarts: usize, residuals: Vec<f64> },
     #[error("modal analysis: invalid input: {reason}")]
     InvalidInput { reason: String },
+    #[error("modal analysis: cancelled after {steps} Lanczos steps")]
+    Cancelled { steps: usize },
 }
 
 /// Problems with at most this many DOFs (or `2 * count + 2`) are solved densely:
@@ -127,6 +129,20 @@ pub fn lowest_eigenpairs_with(
     solve: &(dyn Fn(&mut [f64]) + Sync),
     opts: &EigenOptions,
 ) -> Result<EigenPairs, EigenError> {
+    lowest_eigenpairs_cancellable(k, m, shift, solve, opts, &|| false)
+}
+
+/// [`lowest_eigenpairs_with`], polling `cancelled` at every Lanczos step
+/// (one shifted solve: milliseconds to tenths of a second), so that a job's
+/// cancel is seen inside the longest stage.
+pub fn lowest_eigenpairs_cancellable(
+    k: SparseColMatRef<'_, usize, f64>,
+    m: SparseColMatRef<'_, usize, f64>,
+    shift: f64,
+    solve: &(dyn Fn(&mut [f64]) + Sync),
+    opts: &EigenOptions,
+    cancelled: &dyn Fn() -> bool,
+) -> Result<EigenPairs, EigenError> {
     let start = Instant::now();
     let n = k.nrows();
     validate(k, m, opts)?;
@@ -141,7 +157,7 @@ pub fn lowest_eigenpairs_with(
         let (values, vectors) = dense_lowest(k, m, count)?;
         (values, vectors, 0)
     } else {
-        let op = Operator { k, m, solve };
+        let op = Operator { k, m, solve, cancelled };
         let dim = opts
             .subspace
             .unwrap_or((2 * count + 20).max(40))
@@ -283,6 +299,7 @@ struct Operator<'a> {
     k: SparseColMatRef<'a, usize, f64>,
     m: SparseColMatRef<'a, usize, f64>,
     solve: &'a (dyn Fn(&mut [f64]) + Sync),
+    cancelled: &'a dyn Fn() -> bool,
 }
 
 impl Operator<'_> {
@@ -415,8 +432,13 @@ fn lanczos(
         return Err(stuck(0, Vec::new()));
     }
     let mut p = 0;
+    let mut steps = 0;
     loop {
         while p < dim {
+            if (op.cancelled)() {
+                return Err(EigenError::Cancelled { steps });
+            }
+            steps += 1;
             let mut x = op.solve(&basis.mv[p]);
             let h = basis.orthogonalize(&mut x);
             for (i, &hi) in h.iter().enumerate() {

@@ -12,7 +12,7 @@ mod derivatives;
 pub mod eigensolver;
 mod rigid;
 
-pub use analysis::{FineSystem, ModalBasis, ModalError, ModalOptions, modal_basis};
+pub use analysis::{FineSystem, ModalBasis, ModalError, ModalOptions, modal_basis, modal_basis_cancellable};
 pub use deformations::{
     DEFAULT_DERIVATIVE_CUTOFF, Deformation, DeformationOptions, Source, deformation_set, derivative_pairs,
     eigenvalue_clusters, max_element_strain,
