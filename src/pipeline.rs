@@ -191,13 +191,18 @@ pub fn fine_stage_cancellable(
     check("fem")?;
     let t = Instant::now();
     progress("modes", 0.0);
-    let (mut basis, factor) = modal::modal_basis(
+    let (mut basis, factor) = modal::modal_basis_cancellable(
         &system,
         &ModalOptions {
             modes: job.method.modes,
             ..ModalOptions::default()
         },
-    )?;
+        cancelled,
+    )
+    .map_err(|e| match e {
+        modal::ModalError::Cancelled { .. } => PipelineError::Cancelled { stage: "modes" },
+        e => e.into(),
+    })?;
     // before the derivatives: everything downstream then depends on the
     // degenerate eigenspaces, not on the basis the solver returned in them
     modal::canonicalize_clusters(&system, &mut basis);

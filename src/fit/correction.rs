@@ -558,3 +558,132 @@ pub fn correct(
     report.seconds = t0.elapsed().as_secs_f64();
     Ok(report)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::{BoundingBox, grid, shape_gradients};
+    use nalgebra::Vector3;
+
+    /// A small clamped bar with distinct anisotropic SPD tensors.
+    fn small_problem() -> (TetMesh, Vec<ShapeGradients>, Vec<usize>, Vec<Matrix6<f64>>) {
+        let bbox = BoundingBox {
+            min: Vector3::zeros(),
+            max: Vector3::new(0.1, 0.1, 0.3),
+        };
+        let mesh = grid(&bbox, [1, 1, 3]);
+        let shape: Vec<ShapeGradients> = (0..mesh.num_tets())
+            .map(|p| shape_gradients(&mesh.tet_points(p)).unwrap())
+            .collect();
+        let fixed: Vec<usize> = (0..mesh.num_vertices()).filter(|&v| mesh.vertices[v].z > 0.3 - 1e-9).collect();
+        let tensors = (0..mesh.num_tets())
+            .map(|p| {
+                let a = Matrix6::from_fn(|i, j| (((p * 31 + i * 7 + j * 3) % 11) as f64 / 11.0 - 0.5) * 0.4);
+                (Matrix6::identity() + a * a.transpose()) * 1e6
+            })
+            .collect();
+        (mesh, shape, fixed, tensors)
+    }
+
+    #[test]
+    fn the_jacobian_matches_finite_differences_of_the_residuals() {
+        let (mesh, shape, fixed, tensors) = small_problem();
+        let densities = vec![1000.0; mesh.num_tets()];
+        let own = coarse_spectrum(&mesh, &tensors, &densities, &fixed, 6).unwrap();
+        // targets away from the current spectrum, fields that are not modes
+        let eigenvalues: Vec<f64> = own.eigenvalues[..3].iter().enumerate().map(|(i, l)| l * (1.2 + 0.1 * i as f64)).collect();
+        let sampled: Vec<Vec<f64>> = (0..3)
+            .map(|i| {
+                own.modes[i]
+                    .iter()
+                    .zip(&own.modes[i + 3])
+                    .map(|(a, b)| a + 0.3 * b)
+                    .collect()
+            })
+            .collect();
+        let gravity = SampledGravity {
+            sampled: (0..3).map(|i| own.modes[i].iter().map(|x| x * 1e-3).collect()).collect(),
+            compliance: nalgebra::Matrix3::new(2.0, 0.1, 0.0, 0.1, 1.5, 0.2, 0.0, 0.2, 1.0) * 1e-6,
+        };
+        let problem = CorrectionProblem {
+            mesh: &mesh,
+            shape: &shape,
+            densities: &densities,
+            fixed: &fixed,
+            fine_eigenvalues: &eigenvalues,
+            sampled_modes: &sampled,
+            gravity: Some(&gravity),
+        };
+        for basis in [CorrectionBasis::Tensor, CorrectionBasis::Scale] {
+            let options = CorrectionOptions {
+                basis,
+                ..CorrectionOptions::default()
+            };
+            let roots: Vec<Matrix6<f64>> = tensors.iter().map(|c| sym_fn(c, f64::sqrt)).collect();
+            let (eval, _) = evaluate(&problem, &tensors, &roots, &options).unwrap();
+            let k = unknowns(basis);
+            let x: Vec<f64> = (0..tensors.len() * k).map(|n| (n * 37 % 17) as f64 / 17.0 - 0.5).collect();
+            let at = |h: f64| {
+                let t: Vec<Matrix6<f64>> = (0..tensors.len())
+                    .map(|p| {
+                        let xs: Vec<f64> = x[p * k..(p + 1) * k].iter().map(|v| v * h).collect();
+                        roots[p] * sym_fn(&tensor_of(basis, &xs), f64::exp) * roots[p]
+                    })
+                    .collect();
+                let r: Vec<Matrix6<f64>> = t.iter().map(|c| sym_fn(c, f64::sqrt)).collect();
+                evaluate(&problem, &t, &r, &options).unwrap().0.residuals
+            };
+            let h = 1e-6;
+            let (plus, minus) = (at(h), at(-h));
+            let jx = &eval.jacobian * DVector::from_vec(x.clone());
+            assert_eq!(eval.residuals.len(), 3 * 2 + 12);
+            for i in 0..eval.residuals.len() {
+                let fd = (plus[i] - minus[i]) / (2.0 * h);
+                let scale = jx.amax().max(1e-12);
+                assert!(
+                    (fd - jx[i]).abs() <= 1e-5 * scale,
+                    "{basis:?} residual {i}: analytic {} vs finite difference {fd}",
+                    jx[i]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_correction_lowers_the_objective_keeps_spd_and_does_nothing_at_a_match() {
+        let (mesh, shape, fixed, tensors) = small_problem();
+        let densities = vec![1000.0; mesh.num_tets()];
+        let own = coarse_spectrum(&mesh, &tensors, &densities, &fixed, 4).unwrap();
+        // the model's own spectrum and modes: nothing to correct
+        let problem = CorrectionProblem {
+            mesh: &mesh,
+            shape: &shape,
+            densities: &densities,
+            fixed: &fixed,
+            fine_eigenvalues: &own.eigenvalues[..3],
+            sampled_modes: &own.modes[..3],
+            gravity: None,
+        };
+        let mut same = tensors.clone();
+        let report = correct(&problem, &mut same, &CorrectionOptions::default(), &|_| {}, &|| false).unwrap();
+        assert!(report.objective_initial < 1e-12, "{}", report.objective_initial);
+        for (a, b) in tensors.iter().zip(&same) {
+            assert!((a - b).norm() <= 1e-9 * a.norm());
+        }
+        // a spectrum 20 % stiffer: matched, SPD kept
+        let stiffer: Vec<f64> = own.eigenvalues[..3].iter().map(|l| l * 1.2).collect();
+        let problem = CorrectionProblem {
+            fine_eigenvalues: &stiffer,
+            ..problem
+        };
+        let mut corrected = tensors.clone();
+        let report = correct(&problem, &mut corrected, &CorrectionOptions::default(), &|_| {}, &|| false).unwrap();
+        assert!(report.objective_final < 0.1 * report.objective_initial, "{report:?}");
+        for e in &report.frequency_error_after {
+            assert!(*e < 0.02, "{report:?}");
+        }
+        for c in &corrected {
+            assert!(SymmetricEigen::new(*c).eigenvalues.min() > 0.0);
+        }
+    }
+}

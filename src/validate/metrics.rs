@@ -32,23 +32,9 @@ pub fn displacement_error(fine: &[[f64; 3]], coarse: &[[f64; 3]]) -> f64 {
 /// onto the matching pair of coarse modes, whatever basis either solver
 /// picked). Returns, per fine mode, the coarse index and its MAC.
 pub fn mac_pairing(mac: &[Vec<f64>]) -> Vec<(usize, f64)> {
-    let nf = mac.len();
     let nc = mac.first().map_or(0, |r| r.len());
-    assert!(nc >= nf, "need at least as many coarse modes as fine modes");
-    let mut candidates: Vec<(f64, usize, usize)> = (0..nf)
-        .flat_map(|i| (0..nc).map(move |j| (i, j)))
-        .map(|(i, j)| (mac[i][j], i, j))
-        .collect();
-    candidates.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
-    let mut out = vec![(usize::MAX, 0.0); nf];
-    let mut coarse_taken = vec![false; nc];
-    for (m, i, j) in candidates {
-        if out[i].0 == usize::MAX && !coarse_taken[j] {
-            out[i] = (j, m);
-            coarse_taken[j] = true;
-        }
-    }
-    out
+    assert!(nc >= mac.len(), "need at least as many coarse modes as fine modes");
+    crate::fit::pair_by_mac(mac)
 }
 
 /// The size of the main deflection of `u` (one displacement per probe):

@@ -4,7 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::job::{Method, MethodName};
+use crate::fit::CorrectionBasis;
+use crate::job::{CorrectionKind, CorrectionSpec, Method, MethodName, Preset};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Variant {
@@ -15,7 +16,21 @@ pub struct Variant {
 
 /// The rows of a table when none are asked for: the four methods with
 /// their defaults.
-pub const DEFAULT_VARIANTS: [&str; 4] = ["nonlinear-modal", "linear-modal", "kharevych", "average"];
+pub const DEFAULT_VARIANTS: [&str; 5] = ["nonlinear-modal", "linear-modal", "kharevych", "average", "paper"];
+
+/// Further labels: the ablation of README (one lever off at a time).
+pub const EXTRA_VARIANTS: [&str; 10] = [
+    "nm-local",
+    "nm-no-harmonic",
+    "nm-local-no-harmonic",
+    "nm-no-shape",
+    "nm-no-gravity",
+    "nm-scale",
+    "nm-mu-1e-1",
+    "nm-mu-1e-3",
+    "nm-train-6",
+    "kharevych-corrected",
+];
 
 /// The method a label stands for, or None for an unknown label.
 pub fn variant(label: &str) -> Option<Variant> {
@@ -23,11 +38,47 @@ pub fn variant(label: &str) -> Option<Variant> {
         name,
         ..Method::default()
     };
+    let nm = || named(MethodName::NonlinearModal);
+    let corrected = |f: &dyn Fn(&mut CorrectionSpec)| {
+        let mut m = nm();
+        let mut c = CorrectionSpec::default();
+        f(&mut c);
+        m.correction = Some(c);
+        m
+    };
     let method = match label {
-        "nonlinear-modal" => named(MethodName::NonlinearModal),
+        "nonlinear-modal" => nm(),
         "linear-modal" => named(MethodName::LinearModal),
         "kharevych" => named(MethodName::Kharevych),
         "average" => named(MethodName::Average),
+        // the paper as written: eq. 3 weights, its constraints, one level
+        "paper" => Method {
+            preset: Some(Preset::Paper),
+            ..nm()
+        },
+        // ablation (README): one lever off at a time
+        "nm-local" => corrected(&|c| c.kind = CorrectionKind::None),
+        "nm-no-harmonic" => Method {
+            harmonic_weight: 0.0,
+            ..nm()
+        },
+        "nm-local-no-harmonic" => Method {
+            harmonic_weight: 0.0,
+            correction: Some(CorrectionSpec::none()),
+            ..nm()
+        },
+        "nm-no-shape" => corrected(&|c| c.shape_weight = 0.0),
+        "nm-no-gravity" => corrected(&|c| c.static_weight = 0.0),
+        "nm-scale" => corrected(&|c| c.basis = CorrectionBasis::Scale),
+        "nm-mu-1e-1" => corrected(&|c| c.regularization = 1e-1),
+        "nm-mu-1e-3" => corrected(&|c| c.regularization = 1e-3),
+        // trained on modes 1-6 only: 7-10 are held out
+        "nm-train-6" => corrected(&|c| c.modes = Some(6)),
+        "kharevych-corrected" => Method {
+            name: MethodName::Kharevych,
+            correction: Some(CorrectionSpec::default()),
+            ..Method::default()
+        },
         _ => return None,
     };
     Some(Variant {
@@ -49,9 +100,10 @@ pub fn variants(labels: &[String]) -> Result<Vec<Variant>, String> {
         .collect();
     if !unknown.is_empty() {
         return Err(format!(
-            "unknown method variant(s) {} (known: {})",
+            "unknown method variant(s) {} (known: {}, {})",
             unknown.join(", "),
-            DEFAULT_VARIANTS.join(", ")
+            DEFAULT_VARIANTS.join(", "),
+            EXTRA_VARIANTS.join(", ")
         ));
     }
     Ok(labels.iter().filter_map(|l| variant(l)).collect())
