@@ -14,12 +14,8 @@ pub mod eigensolver;
 mod rigid;
 mod static_responses;
 
-<<<<<<< HEAD
-pub use analysis::{FineSystem, ModalBasis, ModalError, ModalOptions, modal_basis};
-pub use canonical::{DEGENERATE_RELATIVE, canonicalize_clusters, degenerate_clusters};
-=======
 pub use analysis::{FineSystem, ModalBasis, ModalError, ModalOptions, modal_basis, modal_basis_cancellable};
->>>>>>> c5c9cd3799853603a39ace39145dfbdc3c16e1ac
+pub use canonical::{DEGENERATE_RELATIVE, canonicalize_clusters, degenerate_clusters};
 pub use deformations::{
     DEFAULT_DERIVATIVE_CUTOFF, Deformation, DeformationOptions, Source, deformation_set, derivative_pairs,
     eigenvalue_clusters, max_element_strain,
