@@ -81,8 +81,15 @@ fn horizons_count_states_up_to_the_time_and_windows_take_peaks() {
         [0.0, 2.0, 0.0],
         [6.0, 0.0, 0.0],
     ];
-    assert_eq!(envelope(&u, 1, 2), vec![5.0, 2.0], "whole windows only");
+    assert_eq!(
+        envelope(&u, 1, 2),
+        vec![5.0, 1.0, 2.0, 6.0],
+        "running peak over 2 states"
+    );
+    assert_eq!(envelope(&u, 1, 3), vec![5.0, 2.0, 6.0]);
     assert_eq!(envelope(&u[..1], 1, 2), vec![5.0], "shorter than a window: one window");
+    let two: Vec<[f64; 3]> = u.iter().flat_map(|x| [*x, [0.0, 0.0, 1.0]]).collect();
+    assert_eq!(envelope(&two, 2, 3), vec![5.0, 1.0, 2.0, 1.0, 6.0, 1.0], "per probe");
     assert_eq!(envelope_err(&u, &u, 1, 2), 0.0);
     // a short run covers only the horizons within it
     let short = series(4.0, 0.1, 0.0)[..2 * 301].to_vec();

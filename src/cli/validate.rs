@@ -134,7 +134,10 @@ pub fn run(args: &ValidateArgs) -> Result<(), Failure> {
                 t.traj_err_first_period,
                 horizons.join(", ")
             );
-            println!("envelope_err (peak |u| per fine period): {:.4}", t.envelope_err);
+            println!(
+                "envelope_err (running peak |u| over one fine period): {:.4}",
+                t.envelope_err
+            );
         }
         println!(
             "step time (one thread): fine {}, coarse {}",

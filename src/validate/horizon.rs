@@ -1,7 +1,8 @@
 //! Trajectory metrics that a phase drift cannot hide: `traj_err` over
 //! limited horizons (the first fine period of the first mode, and
-//! 0–0.25 / 0–0.5 / 0–1 s) and an amplitude-envelope error (the peak |u|
-//! at each probe in windows of one fine period, fine against coarse). A
+//! 0–0.25 / 0–0.5 / 0–1 s) and an amplitude-envelope error (the running
+//! peak |u| at each probe over the last fine period, fine against coarse,
+//! from the end of the first period on). A
 //! coarse model that oscillates with the right amplitude but drifts in
 //! phase has a small envelope error and a large late-horizon traj_err; one
 //! that overshoots the amplitude has a large envelope error.
@@ -31,7 +32,7 @@ pub struct TrajectoryMetrics {
     pub traj_err_first_period: f64,
     /// Each of `HORIZONS_S` that the run covers.
     pub horizons: Vec<HorizonError>,
-    /// Envelope error over windows of one fine period.
+    /// Envelope error: running peak |u| over one fine period (`envelope`).
     pub envelope_err: f64,
 }
 
@@ -48,26 +49,30 @@ pub fn traj_err_until(fine: &[[f64; 3]], coarse: &[[f64; 3]], probes: usize, dt:
     displacement_error(&fine[..n * probes], &coarse[..n * probes])
 }
 
-/// Peak |u| per window of `window` states and per probe, window-major.
-/// Only whole windows count (a trailing part of a period would compare
-/// peaks of different phases), except that a series shorter than one
-/// window is one window.
+/// The running peak |u| over the last `window` states, per probe: for
+/// every state k >= window − 1, max over states k − window + 1 ..= k
+/// (state-major, probe-minor). Only whole windows count: over a whole
+/// period the peak does not depend on the phase, over a part of one it
+/// does. A series shorter than one window is one window.
 pub fn envelope(series: &[[f64; 3]], probes: usize, window: usize) -> Vec<f64> {
     let norm = |u: &[f64; 3]| (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
-    let len = probes * window.max(1);
-    let whole = if series.len() < len {
-        series.len()
-    } else {
-        series.len() - series.len() % len
-    };
-    series[..whole]
-        .chunks(len)
-        .flat_map(|w| (0..probes).map(move |p| w.iter().skip(p).step_by(probes).map(norm).fold(0.0, f64::max)))
-        .collect()
+    let n = states(series, probes);
+    let w = window.clamp(1, n.max(1));
+    let mut out = Vec::with_capacity((n + 1 - w.min(n)) * probes);
+    for k in (w - 1)..n {
+        for p in 0..probes {
+            let peak = (k + 1 - w..=k)
+                .map(|j| norm(&series[j * probes + p]))
+                .fold(0.0, f64::max);
+            out.push(peak);
+        }
+    }
+    out
 }
 
-/// sqrt(Σ (A_c − A_f)²) / sqrt(Σ A_f²) over windows of `window` states
-/// and probes, A = the peak |u| (`envelope`); over the states both runs have.
+/// sqrt(Σ (A_c − A_f)²) / sqrt(Σ A_f²) over states and probes, A = the
+/// running peak |u| over `window` states (`envelope`); over the states
+/// both runs have.
 pub fn envelope_err(fine: &[[f64; 3]], coarse: &[[f64; 3]], probes: usize, window: usize) -> f64 {
     let n = states(fine, probes).min(states(coarse, probes)) * probes;
     let (a, b) = (
