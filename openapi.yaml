@@ -269,7 +269,7 @@ components:
       properties:
         id: {type: string, format: uuid}
         status: {$ref: '#/components/schemas/Status'}
-        stage: {type: [string, 'null'], description: 'fem, modes, derivatives, overlaps, transfer, fit'}
+        stage: {type: [string, 'null'], description: 'fem, modes, derivatives, overlaps, transfer, fit, correction'}
         progress: {type: number, minimum: 0, maximum: 1, description: fraction of the current stage}
         attempts: {type: integer, minimum: 0, description: 'runs started (a worker that dies loses its lease and the job is queued again; a clean shutdown does not count)'}
         cancel_requested: {type: boolean}
@@ -324,6 +324,7 @@ components:
         transfer: {type: number}
         overlaps: {type: number}
         fit: {type: number}
+        correction: {type: number, description: the global spectral correction (0 when none ran)}
         total: {type: number}
     Matrix6:
       type: array
@@ -448,6 +449,21 @@ components:
             constraint: {type: string, enum: [spd, paper, none], default: spd}
             derivative_cutoff: {type: number, minimum: 0, default: 1.0e-6, description: "modal-derivative pairs whose eq.-3 weight λ1²/(λj λk) is below this are skipped"}
             weighting: {type: string, enum: [paper, uniform], default: uniform}
+            preset: {type: string, enum: [paper], description: "the paper as written: eq. 3 weights, its constraints, one strain level (0.1), average prior, no harmonic equations, no correction"}
+            prior: {type: string, enum: [average, harmonic], default: harmonic, description: the tensor unexcited strain directions fall back to}
+            tikhonov: {type: number, minimum: 0, default: 1.0e-4, description: weight of that pull relative to the mean diagonal of an element's normal matrix}
+            harmonic_weight: {type: number, minimum: 0, default: 10, description: "weight of KMOD09's 21 bilinear energy equations in each element's fit, relative to the modal samples"}
+            correction:
+              type: object
+              additionalProperties: false
+              description: "the global correction after the local fits (absent: spectral for the modal methods, none for kharevych, average and the paper constraint)"
+              properties:
+                kind: {type: string, enum: [none, spectral], default: spectral}
+                modes: {type: integer, minimum: 1, description: fine modes matched (the lowest); default all of method.modes}
+                basis: {type: string, enum: [tensor, scale], default: tensor}
+                regularization: {type: number, exclusiveMinimum: 0, default: 0.01}
+                shape_weight: {type: number, minimum: 0, default: 1}
+                static_weight: {type: number, minimum: 0, default: 1}
         validation:
           type: object
           additionalProperties: false

@@ -105,7 +105,6 @@ pub struct CorrectionReport {
     pub log_change_median: f64,
     pub log_change_max: f64,
     pub stop: String,
-    pub seconds: f64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -394,7 +393,6 @@ pub fn correct(
     progress: &(dyn Fn(f64) + Sync),
     cancelled: &(dyn Fn() -> bool + Sync),
 ) -> Result<CorrectionReport, CorrectionError> {
-    let t0 = std::time::Instant::now();
     let ne = tensors.len();
     if problem.shape.len() != ne || problem.sampled_modes.len() != problem.fine_eigenvalues.len() {
         return Err(CorrectionError::Invalid("inconsistent problem sizes".into()));
@@ -555,7 +553,6 @@ pub fn correct(
     report.shape_error_after = current.shape_error;
     report.compliance_error_after = current.compliance_error;
     report.stop = stop;
-    report.seconds = t0.elapsed().as_secs_f64();
     Ok(report)
 }
 
@@ -575,7 +572,9 @@ mod tests {
         let shape: Vec<ShapeGradients> = (0..mesh.num_tets())
             .map(|p| shape_gradients(&mesh.tet_points(p)).unwrap())
             .collect();
-        let fixed: Vec<usize> = (0..mesh.num_vertices()).filter(|&v| mesh.vertices[v].z > 0.3 - 1e-9).collect();
+        let fixed: Vec<usize> = (0..mesh.num_vertices())
+            .filter(|&v| mesh.vertices[v].z > 0.3 - 1e-9)
+            .collect();
         let tensors = (0..mesh.num_tets())
             .map(|p| {
                 let a = Matrix6::from_fn(|i, j| (((p * 31 + i * 7 + j * 3) % 11) as f64 / 11.0 - 0.5) * 0.4);
@@ -591,7 +590,11 @@ mod tests {
         let densities = vec![1000.0; mesh.num_tets()];
         let own = coarse_spectrum(&mesh, &tensors, &densities, &fixed, 6).unwrap();
         // targets away from the current spectrum, fields that are not modes
-        let eigenvalues: Vec<f64> = own.eigenvalues[..3].iter().enumerate().map(|(i, l)| l * (1.2 + 0.1 * i as f64)).collect();
+        let eigenvalues: Vec<f64> = own.eigenvalues[..3]
+            .iter()
+            .enumerate()
+            .map(|(i, l)| l * (1.2 + 0.1 * i as f64))
+            .collect();
         let sampled: Vec<Vec<f64>> = (0..3)
             .map(|i| {
                 own.modes[i]
@@ -602,7 +605,9 @@ mod tests {
             })
             .collect();
         let gravity = SampledGravity {
-            sampled: (0..3).map(|i| own.modes[i].iter().map(|x| x * 1e-3).collect()).collect(),
+            sampled: (0..3)
+                .map(|i| own.modes[i].iter().map(|x| x * 1e-3).collect())
+                .collect(),
             compliance: nalgebra::Matrix3::new(2.0, 0.1, 0.0, 0.1, 1.5, 0.2, 0.0, 0.2, 1.0) * 1e-6,
         };
         let problem = CorrectionProblem {
@@ -622,7 +627,9 @@ mod tests {
             let roots: Vec<Matrix6<f64>> = tensors.iter().map(|c| sym_fn(c, f64::sqrt)).collect();
             let (eval, _) = evaluate(&problem, &tensors, &roots, &options).unwrap();
             let k = unknowns(basis);
-            let x: Vec<f64> = (0..tensors.len() * k).map(|n| (n * 37 % 17) as f64 / 17.0 - 0.5).collect();
+            let x: Vec<f64> = (0..tensors.len() * k)
+                .map(|n| (n * 37 % 17) as f64 / 17.0 - 0.5)
+                .collect();
             let at = |h: f64| {
                 let t: Vec<Matrix6<f64>> = (0..tensors.len())
                     .map(|p| {
@@ -677,7 +684,14 @@ mod tests {
             ..problem
         };
         let mut corrected = tensors.clone();
-        let report = correct(&problem, &mut corrected, &CorrectionOptions::default(), &|_| {}, &|| false).unwrap();
+        let report = correct(
+            &problem,
+            &mut corrected,
+            &CorrectionOptions::default(),
+            &|_| {},
+            &|| false,
+        )
+        .unwrap();
         assert!(report.objective_final < 0.1 * report.objective_initial, "{report:?}");
         for e in &report.frequency_error_after {
             assert!(*e < 0.02, "{report:?}");

@@ -18,11 +18,11 @@ mod samples;
 pub mod solve;
 
 pub use average::{ElementAverage, SPD_FLOOR_RELATIVE, VOID_FRACTION, element_averages};
+pub use coarse_spectrum::pair_by_mac;
 pub use correction::{
     CorrectionBasis, CorrectionError, CorrectionOptions, CorrectionProblem, CorrectionReport, DEFAULT_REGULARIZATION,
     correct,
 };
-pub use coarse_spectrum::pair_by_mac;
 pub use correction_stage::{FineReference, run_correction};
 pub use design::energy_row;
 pub use element_fit::{FitReport, TIKHONOV_RELATIVE, fit_element, spectrum};

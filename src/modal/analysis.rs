@@ -173,6 +173,9 @@ impl ModalBasis {
 /// very slender body stays far above 1e-9 of the tenth mode.
 const RIGID_RELATIVE: f64 = 1e-9;
 
+/// The looser tolerance a stalled modal analysis is redone at.
+const STALLED_TOL: f64 = 1e-6;
+
 /// Shift (relative to the eigenvalue scale) used when K0 is singular.
 const RIGID_SHIFT: f64 = -1e-4;
 
@@ -239,14 +242,31 @@ pub fn modal_basis_cancellable(
             tol: options.tol,
             ..EigenOptions::default()
         };
-        let pairs = lowest_eigenpairs_cancellable(
-            system.stiffness.as_ref(),
-            system.mass.as_ref(),
-            shift,
-            &|x: &mut [f64]| factor.solve_in_place(x),
-            &opts,
-            cancelled,
-        )?;
+        let solve = |opts: &EigenOptions| {
+            lowest_eigenpairs_cancellable(
+                system.stiffness.as_ref(),
+                system.mass.as_ref(),
+                shift,
+                &|x: &mut [f64]| factor.solve_in_place(x),
+                opts,
+                cancelled,
+            )
+        };
+        // The residual floor is ~eps·cond(K0): at stiffness contrast 1e4 it
+        // sits above 1e-8. A stalled run whose residuals all reached
+        // `STALLED_TOL` is redone at that tolerance (eigenvalues are still
+        // exact to ~its square) rather than failing the job.
+        let pairs = match solve(&opts) {
+            Err(EigenError::NotConverged { residuals, .. })
+                if options.tol < STALLED_TOL && residuals.iter().all(|&r| r <= STALLED_TOL) =>
+            {
+                solve(&EigenOptions {
+                    tol: STALLED_TOL,
+                    ..opts.clone()
+                })?
+            }
+            r => r?,
+        };
         let top = pairs.values.iter().fold(0.0f64, |m, &l| m.max(l.abs()));
         let is_rigid = |l: f64| l.abs() <= RIGID_RELATIVE * top.max(f64::MIN_POSITIVE);
         let elastic: Vec<usize> = (0..pairs.values.len())

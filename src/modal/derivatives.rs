@@ -18,6 +18,11 @@ pub struct ModalDerivative {
 
 /// Relative residual every derivative solve must reach.
 const SOLVE_TOL: f64 = 1e-11;
+
+/// Largest accepted relative residual of a derivative solve: its floor is
+/// ~eps·cond(K0) (2.3e-10 at stiffness contrast 1e3), and a training field
+/// needs far less.
+const ACCEPT_TOL: f64 = 1e-8;
 const MAX_PCG_ITERATIONS: usize = 500;
 
 /// Solves for the derivatives of `pairs`, reusing the modal factorisation.
@@ -65,7 +70,7 @@ pub fn modal_derivatives(
     };
     let mut out = Vec::with_capacity(pairs.len());
     for (&pair, (x, res)) in pairs.iter().zip(solutions) {
-        if !(res <= SOLVE_TOL * 10.0) || x.iter().any(|v| !v.is_finite()) {
+        if !(res <= ACCEPT_TOL) || x.iter().any(|v| !v.is_finite()) {
             return Err(ModalError::NotConverged {
                 stage: "modal derivatives",
                 residuals: vec![res],
