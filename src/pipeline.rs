@@ -299,6 +299,9 @@ pub struct Diagnostics {
     /// What the global correction did (absent when none ran).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub correction: Option<CorrectionReport>,
+    /// The tensors against the Hill bounds and the SPD floor.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tensor_bounds: Option<crate::fit::TensorBounds>,
 }
 
 /// The result of a job (JSON; extend, never rename).
@@ -353,6 +356,16 @@ pub fn run_cancellable(
         cancelled,
     )?;
     let correction_s = tc.elapsed().as_secs_f64();
+    let (tensor_bounds, overly_stiff) =
+        crate::fit::tensor_bounds(&fine.model, &h.coarse_volumes, &h.overlaps, &h.elements);
+    if !overly_stiff.is_empty() {
+        h.warnings.push(format!(
+            "{} coarse elements are stiffer than {}x the stiffest fine material they overlap (first: {:?})",
+            overly_stiff.len(),
+            crate::fit::STIFFNESS_WARNING_FACTOR,
+            &overly_stiff[..overly_stiff.len().min(10)]
+        ));
+    }
     let (ft, ht) = (
         if fine.cache_hit {
             FineTimings::default()
@@ -391,6 +404,7 @@ pub fn run_cancellable(
             cache_hit: fine.cache_hit,
             cache_key: fine.cache_key.clone(),
             correction,
+            tensor_bounds: Some(tensor_bounds),
         },
     })
 }

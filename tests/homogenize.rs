@@ -109,6 +109,13 @@ fn identity_coarse_mesh_gives_back_every_fine_tensor() {
             );
             assert!((e.density - model.densities[p]).abs() <= 1e-12 * model.densities[p]);
         }
+        // every coarse tet is one fine tet: Voigt = Reuss = C, within roundoff
+        let b = result.diagnostics.tensor_bounds.as_ref().expect("bounds reported");
+        assert!(
+            (b.above_voigt_max - 1.0).abs() <= 1e-5 && (b.below_reuss_min - 1.0).abs() <= 1e-5,
+            "{constraint:?}: {b:?}"
+        );
+        assert_eq!(b.overly_stiff, 0);
     }
 }
 

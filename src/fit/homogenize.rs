@@ -11,7 +11,7 @@ use super::kharevych::{harmonic_displacements, harmonic_energies, kharevych_tens
 use super::samples::{TrainingField, add_harmonic_rows, normal_equations};
 use super::solve::FitError;
 use crate::fem::FemModel;
-use crate::job::{Method, MethodName, Prior, Weighting};
+use crate::job::{Constraint, Method, MethodName, Prior, Weighting};
 use crate::material::ElasticityTensor;
 use crate::mesh::{ShapeGradients, TetMesh, shape_gradients};
 use crate::modal::{DeformationOptions, ModalBasis, ModalDerivative, ModalError, Source, deformation_set};
@@ -57,6 +57,10 @@ pub struct Homogenized {
     pub timings: HomogenizeTimings,
     /// Training deformations used (0 for `average` / `kharevych`).
     pub deformations: usize,
+    /// Fine/coarse overlap volumes and the coarse volumes (for the bounds
+    /// report after any correction).
+    pub overlaps: crate::transfer::OverlapTable,
+    pub coarse_volumes: Vec<f64>,
 }
 
 /// Homogenizes `fine` onto `coarse`. `modal` is needed by the modal methods.
@@ -181,6 +185,7 @@ pub fn homogenize(
                 }
             }
             let done = std::sync::atomic::AtomicUsize::new(0);
+            let paper_fallbacks = std::sync::Mutex::new(Vec::new());
             let n = ne.len();
             let fitted: Vec<Result<(ElasticityTensor, FitReport), HomogenizeError>> = ne
                 .par_iter()
@@ -191,8 +196,17 @@ pub fn homogenize(
                     let out = if avg.is_void() {
                         Ok((avg.tensor, average_report(avg, "void")))
                     } else {
-                        fit_element(ne, prior, avg.spd_floor(), method.constraint, method.tikhonov)
-                            .map_err(|source| HomogenizeError::Fit { element: p, source })
+                        match fit_element(ne, prior, avg.spd_floor(), method.constraint, method.tikhonov) {
+                            // SLSQP on the paper's constraints does not always
+                            // converge (one strain level, eq. 3 weights): such
+                            // an element is fitted under `spd` and counted
+                            Err(_) if method.constraint == Constraint::Paper => {
+                                paper_fallbacks.lock().expect("no panics while held").push(p);
+                                fit_element(ne, prior, avg.spd_floor(), Constraint::Spd, method.tikhonov)
+                            }
+                            r => r,
+                        }
+                        .map_err(|source| HomogenizeError::Fit { element: p, source })
                     };
                     let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                     if k.is_multiple_of(64) {
@@ -201,6 +215,15 @@ pub fn homogenize(
                     out
                 })
                 .collect();
+            let mut fallbacks = paper_fallbacks.into_inner().expect("no panics while held");
+            if !fallbacks.is_empty() {
+                fallbacks.sort_unstable();
+                warnings.push(format!(
+                    "{} coarse elements: SLSQP on the paper's constraints did not converge; fitted under spd instead (first: {:?})",
+                    fallbacks.len(),
+                    &fallbacks[..fallbacks.len().min(10)]
+                ));
+            }
             let mut tensors = Vec::with_capacity(n);
             let mut reports = Vec::with_capacity(n);
             for r in fitted {
@@ -220,6 +243,8 @@ pub fn homogenize(
         warnings,
         timings,
         deformations,
+        overlaps,
+        coarse_volumes: volumes,
     })
 }
 

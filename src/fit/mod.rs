@@ -7,6 +7,7 @@
 //! `homogenize` runs the whole stage in parallel over elements.
 
 mod average;
+mod bounds;
 mod coarse_spectrum;
 mod correction;
 mod correction_stage;
@@ -18,6 +19,7 @@ mod samples;
 pub mod solve;
 
 pub use average::{ElementAverage, SPD_FLOOR_RELATIVE, VOID_FRACTION, element_averages};
+pub use bounds::{STIFFNESS_WARNING_FACTOR, TensorBounds, tensor_bounds};
 pub use coarse_spectrum::pair_by_mac;
 pub use correction::{
     CorrectionBasis, CorrectionError, CorrectionOptions, CorrectionProblem, CorrectionReport, DEFAULT_REGULARIZATION,
