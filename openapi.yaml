@@ -285,7 +285,7 @@ components:
               additionalProperties: false
               required: [code, message]
               properties:
-                code: {type: string, enum: [cancelled, fine_model, modal_analysis, homogenization, too_many_attempts, invalid_job, internal, result_too_large, result_not_stored, time_limit]}
+                code: {type: string, enum: [cancelled, fine_model, modal_analysis, homogenization, correction, too_many_attempts, invalid_job, internal, result_too_large, result_not_stored, time_limit]}
                 message: {type: string}
         timings:
           type: object
