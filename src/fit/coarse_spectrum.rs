@@ -10,10 +10,6 @@ use crate::material::{ElasticityTensor, StvkLaw, strain_to_voigt, strain_voigt_t
 use crate::mesh::{ShapeGradients, TetMesh};
 use crate::modal::{FineSystem, ModalError, ModalOptions, modal_basis};
 
-/// Fine eigenvalues closer than this (relative) form one cluster: their
-/// modes are a subspace, whatever basis the solver returned inside it.
-pub const CLUSTER_RELATIVE: f64 = 1e-3;
-
 /// The coarse model at one set of tensors.
 pub struct CoarseSpectrum {
     pub system: FineSystem,
@@ -107,23 +103,6 @@ impl CoarseSpectrum {
         }
         self.system.dofs.extend(&x)
     }
-}
-
-/// Groups ascending eigenvalues into clusters (index ranges).
-pub fn clusters(eigenvalues: &[f64]) -> Vec<std::ops::Range<usize>> {
-    let mut out = Vec::new();
-    let mut start = 0;
-    while start < eigenvalues.len() {
-        let mut end = start + 1;
-        while end < eigenvalues.len()
-            && eigenvalues[end] - eigenvalues[end - 1] <= CLUSTER_RELATIVE * eigenvalues[end].abs()
-        {
-            end += 1;
-        }
-        out.push(start..end);
-        start = end;
-    }
-    out
 }
 
 /// The sampled fine modes of one cluster rotated to the eigenvectors of the

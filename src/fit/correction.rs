@@ -26,7 +26,7 @@ use nalgebra::{DMatrix, DVector, Matrix6, SymmetricEigen, Vector6};
 use serde::{Deserialize, Serialize};
 
 use super::coarse_spectrum::{
-    CoarseSpectrum, canonical_cluster, clusters, coarse_spectrum, element_strains, mac, pair_by_mac, stiffness_form,
+    CoarseSpectrum, canonical_cluster, coarse_spectrum, element_strains, mac, pair_by_mac, stiffness_form,
 };
 use super::solve::vector_from_tensor;
 use crate::mesh::{ShapeGradients, TetMesh};
@@ -202,7 +202,7 @@ fn evaluate(
     // Fine targets: cluster means, and the sampled modes in canonical form.
     let mut target = problem.fine_eigenvalues.to_vec();
     let mut sampled = Vec::with_capacity(n_train);
-    for range in clusters(problem.fine_eigenvalues) {
+    for range in crate::modal::cluster_ranges(problem.fine_eigenvalues) {
         let mean = problem.fine_eigenvalues[range.clone()].iter().sum::<f64>() / range.len() as f64;
         target[range.clone()].iter_mut().for_each(|t| *t = mean);
         let admissible: Vec<Vec<f64>> = problem.sampled_modes[range]

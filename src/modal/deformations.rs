@@ -40,9 +40,10 @@ pub struct DeformationOptions {
     pub derivative_cutoff: f64,
 }
 
-/// Cluster representative eigenvalue of each mode: the mean over its cluster.
-pub fn eigenvalue_clusters(eigenvalues: &[f64]) -> Vec<f64> {
-    let mut rep = eigenvalues.to_vec();
+/// Index ranges of the clusters of ascending eigenvalues (neighbours closer
+/// than `CLUSTER_RELATIVE`): such modes are treated as one subspace.
+pub fn cluster_ranges(eigenvalues: &[f64]) -> Vec<std::ops::Range<usize>> {
+    let mut out = Vec::new();
     let mut start = 0;
     while start < eigenvalues.len() {
         let mut end = start + 1;
@@ -51,9 +52,18 @@ pub fn eigenvalue_clusters(eigenvalues: &[f64]) -> Vec<f64> {
         {
             end += 1;
         }
-        let mean = eigenvalues[start..end].iter().sum::<f64>() / (end - start) as f64;
-        rep[start..end].iter_mut().for_each(|r| *r = mean);
+        out.push(start..end);
         start = end;
+    }
+    out
+}
+
+/// Cluster representative eigenvalue of each mode: the mean over its cluster.
+pub fn eigenvalue_clusters(eigenvalues: &[f64]) -> Vec<f64> {
+    let mut rep = eigenvalues.to_vec();
+    for range in cluster_ranges(eigenvalues) {
+        let mean = eigenvalues[range.clone()].iter().sum::<f64>() / range.len() as f64;
+        rep[range].iter_mut().for_each(|r| *r = mean);
     }
     rep
 }

@@ -17,8 +17,8 @@ mod static_responses;
 pub use analysis::{FineSystem, ModalBasis, ModalError, ModalOptions, modal_basis, modal_basis_cancellable};
 pub use canonical::{DEGENERATE_RELATIVE, canonicalize_clusters, degenerate_clusters};
 pub use deformations::{
-    DEFAULT_DERIVATIVE_CUTOFF, Deformation, DeformationOptions, Source, deformation_set, derivative_pairs,
-    eigenvalue_clusters, max_element_strain,
+    DEFAULT_DERIVATIVE_CUTOFF, Deformation, DeformationOptions, Source, cluster_ranges, deformation_set,
+    derivative_pairs, eigenvalue_clusters, max_element_strain,
 };
 pub use derivatives::{ModalDerivative, modal_derivatives, solve_projected};
 pub use rigid::{expected_rigid_modes, rigid_body_modes};
