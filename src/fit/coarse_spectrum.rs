@@ -20,8 +20,70 @@ pub struct CoarseSpectrum {
     pub rigid: Vec<Vec<f64>>,
 }
 
+/// The coarse mesh's DOFs, sparsity pattern, mass matrix and symbolic
+/// factorisation: what does not change when only the tensors do (built once
+/// per correction, not once per evaluation).
+pub struct CoarseSystem {
+    template: FineSystem,
+}
+
+impl CoarseSystem {
+    pub fn new(
+        mesh: &TetMesh,
+        tensors: &[Matrix6<f64>],
+        densities: &[f64],
+        fixed: &[usize],
+    ) -> Result<Self, ModalError> {
+        let model =
+            FemModel::new(mesh.clone(), laws(tensors), densities.to_vec()).map_err(|e| ModalError::Invalid {
+                stage: "correction",
+                reason: e.to_string(),
+            })?;
+        Ok(Self {
+            template: FineSystem::new(model, fixed)?,
+        })
+    }
+
+    /// The coarse model with Mandel tensors `tensors` and its lowest `count`
+    /// elastic modes to relative residual `tol`.
+    pub fn spectrum(&self, tensors: &[Matrix6<f64>], count: usize, tol: f64) -> Result<CoarseSpectrum, ModalError> {
+        let elements = self.template.model.laws.len();
+        if tensors.len() != elements {
+            return Err(ModalError::Invalid {
+                stage: "correction",
+                reason: format!("{} tensors for {elements} coarse elements", tensors.len()),
+            });
+        }
+        let mut system = self.template.clone();
+        system.model.laws = laws(tensors);
+        system.stiffness = system
+            .model
+            .tangent_stiffness(&system.pattern, &vec![0.0; system.model.num_dofs()]);
+        let available = system.dofs.num_free().saturating_sub(7).max(1);
+        let options = ModalOptions {
+            modes: count.min(available),
+            tol,
+        };
+        let (basis, _) = modal_basis(&system, &options)?;
+        Ok(CoarseSpectrum {
+            system,
+            eigenvalues: basis.eigenvalues,
+            modes: basis.modes,
+            rigid: basis.rigid,
+        })
+    }
+}
+
+fn laws(tensors: &[Matrix6<f64>]) -> Vec<StvkLaw> {
+    tensors
+        .iter()
+        .map(|m| StvkLaw::Anisotropic(ElasticityTensor::from_mandel(m)))
+        .collect()
+}
+
 /// Builds the coarse model with Mandel tensors `tensors` and computes its
-/// lowest `count` elastic modes.
+/// lowest `count` elastic modes (a cold solve).
+#[cfg(test)]
 pub fn coarse_spectrum(
     mesh: &TetMesh,
     tensors: &[Matrix6<f64>],
@@ -29,30 +91,7 @@ pub fn coarse_spectrum(
     fixed: &[usize],
     count: usize,
 ) -> Result<CoarseSpectrum, ModalError> {
-    let laws = tensors
-        .iter()
-        .map(|m| StvkLaw::Anisotropic(ElasticityTensor::from_mandel(m)))
-        .collect();
-    let model = FemModel::new(mesh.clone(), laws, densities.to_vec()).map_err(|e| ModalError::Invalid {
-        stage: "correction",
-        reason: e.to_string(),
-    })?;
-    let system = FineSystem::new(model, fixed)?;
-    let available = system.dofs.num_free().saturating_sub(7).max(1);
-    let (basis, _) = modal_basis(
-        &system,
-        &ModalOptions {
-            modes: count.min(available),
-            // eigenvalues are then exact to ~1e-12 (quadratic in the residual)
-            tol: 1e-6,
-        },
-    )?;
-    Ok(CoarseSpectrum {
-        system,
-        eigenvalues: basis.eigenvalues,
-        modes: basis.modes,
-        rigid: basis.rigid,
-    })
+    CoarseSystem::new(mesh, tensors, densities, fixed)?.spectrum(tensors, count, super::correction::REPORT_TOL)
 }
 
 /// Mandel small strain sym(∇u) of every coarse element for a full-DOF field.

@@ -25,8 +25,10 @@
 use nalgebra::{DMatrix, DVector, Matrix6, SymmetricEigen, Vector6};
 use serde::{Deserialize, Serialize};
 
+use rayon::prelude::*;
+
 use super::coarse_spectrum::{
-    CoarseSpectrum, canonical_cluster, coarse_spectrum, element_strains, mac, pair_by_mac, stiffness_form,
+    CoarseSpectrum, CoarseSystem, canonical_cluster, element_strains, mac, pair_by_mac, stiffness_form,
 };
 use super::solve::vector_from_tensor;
 use crate::mesh::{ShapeGradients, TetMesh};
@@ -76,7 +78,21 @@ pub const DEFAULT_REGULARIZATION: f64 = 1e-2;
 /// region: exp(1) ≈ 2.7x per step at most).
 const MAX_STEP_LOG: f64 = 1.0;
 
-/// An accepted step that lowers the objective by less than this fraction ends the loop.
+/// Relative residual of the coarse eigenpairs of the first and the last
+/// evaluation (the report's): eigenvalues are then exact to ~1e-12
+/// (quadratic in the residual).
+pub(super) const REPORT_TOL: f64 = 1e-6;
+
+/// ... and of the trial evaluations in between: their eigenvalues are still
+/// exact to ~1e-8, far below the objective changes the iteration acts on
+/// (its convergence test is a 1e-3 relative decrease of an objective of
+/// ~1e-2), and the Lanczos run stops earlier.
+const TRIAL_TOL: f64 = 1e-4;
+
+/// An accepted step that lowers the objective by less than this fraction
+/// ends the loop. Not looser: the iteration has plateaus (bar-swing: 0.4 %
+/// at iteration 7, then 31 % at the next), and 1e-2 stopped there with the
+/// frequency errors twice as large (0.7 % mean instead of 0.3 %).
 const CONVERGED_DECREASE: f64 = 1e-3;
 
 /// What the correction did (result diagnostics).
@@ -141,11 +157,21 @@ pub struct SampledGravity {
     pub compliance: nalgebra::Matrix3<f64>,
 }
 
-/// One evaluation: residuals, their Jacobian (rows: residuals, columns:
-/// element-major unknowns), the objective's parts.
+/// A residual that is a bilinear form of two coarse fields:
+/// r = scale · aᵀ K b + const, so dr/dX_p = scale · V_p sym((S ê_a)(S ê_b)ᵀ).
+struct BilinearRow {
+    a: usize,
+    b: usize,
+    scale: f64,
+}
+
+/// One evaluation: the residuals, the objective's parts, and what the
+/// Jacobian is made of (it is built only for accepted points, [`jacobian`]).
 struct Evaluation {
     residuals: Vec<f64>,
-    jacobian: DMatrix<f64>,
+    /// Full-DOF coarse fields the rows refer to.
+    fields: Vec<Vec<f64>>,
+    rows: Vec<BilinearRow>,
     frequency_error: Vec<f64>,
     mac: Vec<f64>,
     shape_error: Vec<f64>,
@@ -183,15 +209,26 @@ fn sym_fn(m: &Matrix6<f64>, f: impl Fn(f64) -> f64) -> Matrix6<f64> {
     e.eigenvectors * d * e.eigenvectors.transpose()
 }
 
-fn evaluate(
+/// The coarse spectrum at `tensors` with the fine modes MAC-paired to it:
+/// the spectrum, the targets (fine cluster means), the sampled fine modes in
+/// canonical form with their M-products, and per fine mode its partner and MAC.
+struct Paired {
+    spectrum: CoarseSpectrum,
+    target: Vec<f64>,
+    sampled: Vec<Vec<f64>>,
+    sampled_mass: Vec<Vec<f64>>,
+    pairs: Vec<(usize, f64)>,
+}
+
+fn paired_spectrum(
     problem: &CorrectionProblem,
+    system: &CoarseSystem,
     tensors: &[Matrix6<f64>],
-    roots: &[Matrix6<f64>],
-    options: &CorrectionOptions,
-) -> Result<(Evaluation, CoarseSpectrum), CorrectionError> {
+    count: usize,
+    tol: f64,
+) -> Result<Paired, CorrectionError> {
     let n_train = problem.sampled_modes.len();
-    let count = 2 * n_train + 4;
-    let spectrum = coarse_spectrum(problem.mesh, tensors, problem.densities, problem.fixed, count)?;
+    let spectrum = system.spectrum(tensors, count, tol)?;
     if spectrum.eigenvalues.len() < n_train {
         return Err(CorrectionError::Invalid(format!(
             "the coarse model has {} modes, fewer than the {n_train} to match",
@@ -229,51 +266,97 @@ fn evaluate(
         })
         .collect();
     let pairs = pair_by_mac(&macs);
+    Ok(Paired {
+        spectrum,
+        target,
+        sampled,
+        sampled_mass,
+        pairs,
+    })
+}
 
-    let k = unknowns(options.basis);
-    let ne = tensors.len();
+/// Coarse modes the report's evaluations pair against: the fine modes may
+/// pair with coarse modes far above their index before the correction.
+fn report_count(n_train: usize) -> usize {
+    2 * n_train + 4
+}
+
+/// ... and the trial evaluations first (the Lanczos run's cost grows with
+/// the count): enough once the pairing is near the diagonal, and redone
+/// with `report_count` when a fine mode pairs with one of the two highest
+/// or under MAC 0.5.
+fn trial_count(n_train: usize) -> usize {
+    n_train + 6
+}
+
+fn evaluate(
+    problem: &CorrectionProblem,
+    system: &CoarseSystem,
+    tensors: &[Matrix6<f64>],
+    options: &CorrectionOptions,
+    trial: bool,
+) -> Result<Evaluation, CorrectionError> {
+    let n_train = problem.sampled_modes.len();
+    let tets = &problem.mesh.tets;
+    let mut paired = if trial {
+        paired_spectrum(problem, system, tensors, trial_count(n_train), TRIAL_TOL)?
+    } else {
+        paired_spectrum(problem, system, tensors, report_count(n_train), REPORT_TOL)?
+    };
+    let computed = paired.spectrum.modes.len();
+    if trial && paired.pairs.iter().any(|&(j, m)| j + 2 >= computed || m < 0.5) {
+        paired = paired_spectrum(problem, system, tensors, report_count(n_train), TRIAL_TOL)?;
+    }
+    let Paired {
+        spectrum,
+        target,
+        sampled,
+        sampled_mass,
+        pairs,
+    } = paired;
+
     let gravity = problem
         .gravity
         .filter(|_| options.static_weight > 0.0 && spectrum.rigid.is_empty());
-    // two symmetric 3x3 residual matrices, 6 coordinates each
-    let rows = n_train * if options.shape_weight > 0.0 { 2 } else { 1 } + if gravity.is_some() { 12 } else { 0 };
-    let mut jacobian = DMatrix::zeros(rows, ne * k);
-    let mut residuals = Vec::with_capacity(rows);
-    // d(aᵀKb)/dX_p = V_p sym((S ê_a)(S ê_b)ᵀ) in the basis of X.
-    let mut bilinear_row = |row: usize, a: &[f64], b: &[f64], scale: f64| {
-        let ea = element_strains(problem.shape, tets, a);
-        let eb = if std::ptr::eq(a, b) {
-            ea.clone()
-        } else {
-            element_strains(problem.shape, tets, b)
-        };
-        for p in 0..ne {
-            let (ga, gb) = (roots[p] * ea[p], roots[p] * eb[p]);
-            let c = coords(options.basis, &((ga * gb.transpose() + gb * ga.transpose()) * 0.5));
-            for (i, v) in c.into_iter().enumerate() {
-                jacobian[(row, p * k + i)] = problem.shape[p].volume * v * scale;
-            }
-        }
+    let mut fields: Vec<Vec<f64>> = Vec::new();
+    let mut rows: Vec<BilinearRow> = Vec::new();
+    let mut residuals = Vec::new();
+    let add_field = |fields: &mut Vec<Vec<f64>>, u: &[f64]| {
+        fields.push(u.to_vec());
+        fields.len() - 1
     };
     let mut frequency_error = Vec::with_capacity(n_train);
     let mut mac_after = Vec::with_capacity(n_train);
     for (i, &(j, m)) in pairs.iter().enumerate() {
         let lambda = spectrum.eigenvalues[j];
         residuals.push(lambda / target[i] - 1.0);
-        bilinear_row(i, &spectrum.modes[j], &spectrum.modes[j], 1.0 / target[i]);
+        let a = add_field(&mut fields, &spectrum.modes[j]);
+        rows.push(BilinearRow {
+            a,
+            b: a,
+            scale: 1.0 / target[i],
+        });
         frequency_error.push(((lambda / target[i]).max(0.0).sqrt() - 1.0).abs());
         mac_after.push(m);
     }
+    let sampled_strains: Vec<Vec<Vector6<f64>>> = sampled
+        .par_iter()
+        .map(|u| element_strains(problem.shape, tets, u))
+        .collect();
     let mut shape_error = Vec::with_capacity(n_train);
     for i in 0..n_train {
-        let strains = element_strains(problem.shape, tets, &sampled[i]);
         let mm = super::coarse_spectrum::dot(&spectrum.system.dofs.restrict(&sampled[i]), &sampled_mass[i]);
-        let rq = stiffness_form(problem.shape, tensors, &strains) / mm;
+        let rq = stiffness_form(problem.shape, tensors, &sampled_strains[i]) / mm;
         shape_error.push((rq / target[i] - 1.0).abs());
         if options.shape_weight > 0.0 {
             let w = options.shape_weight.sqrt();
             residuals.push(w * (rq / target[i] - 1.0));
-            bilinear_row(n_train + i, &sampled[i], &sampled[i], w / (mm * target[i]));
+            let a = add_field(&mut fields, &sampled[i]);
+            rows.push(BilinearRow {
+                a,
+                b: a,
+                scale: w / (mm * target[i]),
+            });
         }
     }
     // Unit gravity in every direction, frame-independently: with the fine
@@ -344,33 +427,75 @@ fn evaluate(
                 .sum::<f64>()
         });
         let relative = w * gc * w;
-        let base = residuals.len();
-        let mut row = base;
-        for (matrix, fields, sign) in [(relative, &ubar, -1.0), (energy, &sbar, 1.0)] {
+        let ubar_at: Vec<usize> = ubar.iter().map(|u| add_field(&mut fields, u)).collect();
+        let sbar_at: Vec<usize> = sbar.iter().map(|u| add_field(&mut fields, u)).collect();
+        for (matrix, at, sign) in [(relative, &ubar_at, -1.0), (energy, &sbar_at, 1.0)] {
             for i in 0..3 {
                 for j in i..3 {
                     let f = if i == j { 1.0 } else { std::f64::consts::SQRT_2 };
                     let target = if i == j { 1.0 } else { 0.0 };
                     residuals.push(w_root * f * (matrix[(i, j)] - target));
-                    bilinear_row(row, &fields[i], &fields[j], sign * w_root * f);
-                    row += 1;
+                    rows.push(BilinearRow {
+                        a: at[i],
+                        b: at[j],
+                        scale: sign * w_root * f,
+                    });
                 }
             }
         }
         // reported: |gᵀG_c g / gᵀG_f g − 1| along x, y, z
         compliance_error = (0..3).map(|a| (gc[(a, a)] / gf[(a, a)] - 1.0).abs()).collect();
     }
-    Ok((
-        Evaluation {
-            residuals,
-            jacobian,
-            frequency_error,
-            mac: mac_after,
-            shape_error,
-            compliance_error,
-        },
-        spectrum,
-    ))
+    Ok(Evaluation {
+        residuals,
+        fields,
+        rows,
+        frequency_error,
+        mac: mac_after,
+        shape_error,
+        compliance_error,
+    })
+}
+
+/// The transposed Jacobian of `eval`'s residuals (rows: element-major
+/// unknowns, columns: residuals) at the tensors with square roots `roots`.
+fn jacobian_transposed(
+    problem: &CorrectionProblem,
+    eval: &Evaluation,
+    roots: &[Matrix6<f64>],
+    basis: CorrectionBasis,
+) -> DMatrix<f64> {
+    let k = unknowns(basis);
+    let ne = roots.len();
+    // S ê of every field in every element
+    let rooted: Vec<Vec<Vector6<f64>>> = eval
+        .fields
+        .par_iter()
+        .map(|u| {
+            element_strains(problem.shape, &problem.mesh.tets, u)
+                .into_iter()
+                .zip(roots)
+                .map(|(e, s)| s * e)
+                .collect()
+        })
+        .collect();
+    let columns: Vec<Vec<f64>> = eval
+        .rows
+        .par_iter()
+        .map(|row| {
+            let mut column = vec![0.0; ne * k];
+            for p in 0..ne {
+                let (ga, gb) = (rooted[row.a][p], rooted[row.b][p]);
+                let c = coords(basis, &((ga * gb.transpose() + gb * ga.transpose()) * 0.5));
+                let scale = problem.shape[p].volume * row.scale;
+                for (i, v) in c.into_iter().enumerate() {
+                    column[p * k + i] = v * scale;
+                }
+            }
+            column
+        })
+        .collect();
+    DMatrix::from_iterator(ne * k, eval.rows.len(), columns.into_iter().flatten())
 }
 
 /// Volume weights of the pull (sum 1).
@@ -383,6 +508,21 @@ fn weights(shape: &[ShapeGradients]) -> Vec<f64> {
 /// (its norm is the affine-invariant distance).
 fn log_from_local(root: &Matrix6<f64>, local_inv: &Matrix6<f64>) -> Matrix6<f64> {
     sym_fn(&(root * local_inv * root), f64::ln)
+}
+
+/// An accepted point of the iteration with what every step from it reuses.
+struct Point {
+    eval: Evaluation,
+    tensors: Vec<Matrix6<f64>>,
+    roots: Vec<Matrix6<f64>>,
+    /// Coordinates of log(S Ĉ_loc⁻¹ S) (element-major) and μ‖·‖²_w.
+    log_local: Vec<f64>,
+    regularization: f64,
+    objective: f64,
+    /// Jᵀ, J W⁻¹ Jᵀ and J l.
+    jt: DMatrix<f64>,
+    gram: DMatrix<f64>,
+    jl: DVector<f64>,
 }
 
 /// Corrects `tensors` (Mandel form, one per coarse element, SPD) in place.
@@ -411,97 +551,118 @@ pub fn correct(
         sampled_modes: &problem.sampled_modes[..n_use],
         ..*problem
     };
+    let system = CoarseSystem::new(problem.mesh, tensors, problem.densities, problem.fixed)?;
     let k = unknowns(options.basis);
     let w = weights(problem.shape);
-    let local: Vec<Matrix6<f64>> = tensors.to_vec();
-    let local_inv: Vec<Matrix6<f64>> = local.iter().map(|c| sym_fn(c, |x| 1.0 / x)).collect();
-    let mut roots: Vec<Matrix6<f64>> = tensors.iter().map(|c| sym_fn(c, f64::sqrt)).collect();
+    let local_inv: Vec<Matrix6<f64>> = tensors.par_iter().map(|c| sym_fn(c, |x| 1.0 / x)).collect();
     let mu = options.regularization;
 
-    let regularizer = |roots: &[Matrix6<f64>]| -> (f64, Vec<f64>) {
-        let mut l = vec![0.0; ne * k];
+    let point = |eval: Evaluation, tensors: Vec<Matrix6<f64>>, roots: Vec<Matrix6<f64>>| -> Point {
+        let logs: Vec<Matrix6<f64>> = roots
+            .par_iter()
+            .zip(&local_inv)
+            .map(|(r, li)| log_from_local(r, li))
+            .collect();
+        let mut log_local = vec![0.0; ne * k];
         let mut total = 0.0;
-        for p in 0..ne {
-            let lp = log_from_local(&roots[p], &local_inv[p]);
+        for (p, lp) in logs.iter().enumerate() {
             total += w[p] * lp.norm_squared();
-            for (a, v) in coords(options.basis, &lp).into_iter().enumerate() {
-                l[p * k + a] = v;
-            }
+            log_local[p * k..(p + 1) * k].copy_from_slice(&coords(options.basis, lp));
         }
-        (mu * total, l)
+        let regularization = mu * total;
+        let objective = eval.residuals.iter().map(|r| r * r).sum::<f64>() + regularization;
+        let jt = jacobian_transposed(problem, &eval, &roots, options.basis);
+        let mut scaled = jt.clone();
+        for (n, mut row) in scaled.row_iter_mut().enumerate() {
+            row.scale_mut(1.0 / w[n / k].sqrt());
+        }
+        let gram = scaled.transpose() * &scaled;
+        let jl = jt.transpose() * DVector::from_column_slice(&log_local);
+        Point {
+            eval,
+            tensors,
+            roots,
+            log_local,
+            regularization,
+            objective,
+            jt,
+            gram,
+            jl,
+        }
     };
-    let objective = |e: &Evaluation, reg: f64| e.residuals.iter().map(|r| r * r).sum::<f64>() + reg;
 
-    let (mut current, _) = evaluate(problem, tensors, &roots, options)?;
-    let (reg0, mut l) = regularizer(&roots);
-    let mut f = objective(&current, reg0);
+    let roots: Vec<Matrix6<f64>> = tensors.par_iter().map(|c| sym_fn(c, f64::sqrt)).collect();
+    let first = evaluate(problem, &system, tensors, options, false)?;
+    let mut current = point(first, tensors.to_vec(), roots);
     let mut report = CorrectionReport {
         basis: options.basis,
         trained_modes: problem.sampled_modes.len(),
-        objective_initial: f,
-        frequency_error_before: current.frequency_error.clone(),
-        shape_error_before: current.shape_error.clone(),
-        compliance_error_before: current.compliance_error.clone(),
+        objective_initial: current.objective,
+        frequency_error_before: current.eval.frequency_error.clone(),
+        shape_error_before: current.eval.shape_error.clone(),
+        compliance_error_before: current.eval.compliance_error.clone(),
         evaluations: 1,
         ..CorrectionReport::default()
     };
     let mut damping = mu.max(1e-6);
     let mut stop = "iteration cap".to_string();
-    let sqrt_w: Vec<f64> = w.iter().map(|x| x.sqrt()).collect();
     for it in 0..options.max_iterations {
         if cancelled() {
             return Err(CorrectionError::Cancelled);
         }
         progress(it as f64 / options.max_iterations as f64);
+        let f = current.objective;
         if f < 1e-14 {
             stop = "converged (objective at roundoff)".into();
             break;
         }
-        let mut accepted = false;
+        let mut accepted = None;
         while damping < 1e8 {
             // minimise ‖r + J x‖² + μ‖x + l‖²_w + λ‖x‖²_w in the dual:
-            // ν = μ+λ, l' = μ l / ν, z = √w (x + l'), J' = J / √w.
+            // with ν = μ+λ and l' = μ l / ν, x = −W⁻¹ Jᵀ y − l' where
+            // (J W⁻¹ Jᵀ + ν I) y = r − J l'.
             let nu = mu + damping;
-            let lp: Vec<f64> = l.iter().map(|v| mu * v / nu).collect();
-            let mut jp = current.jacobian.clone();
-            for p in 0..ne {
-                for a in 0..k {
-                    jp.column_mut(p * k + a).scale_mut(1.0 / sqrt_w[p]);
-                }
-            }
-            let r = DVector::from_vec(current.residuals.clone());
-            let rhs = &r - &current.jacobian * DVector::from_vec(lp.clone());
-            let gram = &jp * jp.transpose() + DMatrix::identity(r.len(), r.len()) * nu;
+            let r = DVector::from_column_slice(&current.eval.residuals);
+            let rhs = &r - &current.jl * (mu / nu);
+            let gram = &current.gram + DMatrix::identity(r.len(), r.len()) * nu;
             let Some(chol) = gram.cholesky() else {
                 damping *= 4.0;
                 continue;
             };
-            let z = -(jp.transpose() * chol.solve(&rhs));
-            let mut x: Vec<f64> = (0..ne * k).map(|n| z[n] / sqrt_w[n / k] - lp[n]).collect();
+            let jty = &current.jt * chol.solve(&rhs);
+            let mut x: Vec<f64> = (0..ne * k)
+                .map(|n| -jty[n] / w[n / k] - mu / nu * current.log_local[n])
+                .collect();
             // trust region on each element's log-change
-            let mut largest: f64 = 0.0;
-            for p in 0..ne {
-                let xp = tensor_of(options.basis, &x[p * k..(p + 1) * k]);
-                largest = largest.max(SymmetricEigen::new(xp).eigenvalues.abs().max());
-            }
+            let largest = x
+                .par_chunks(k)
+                .map(|xp| {
+                    SymmetricEigen::new(tensor_of(options.basis, xp))
+                        .eigenvalues
+                        .abs()
+                        .max()
+                })
+                .reduce(|| 0.0, f64::max);
             if largest > MAX_STEP_LOG {
                 let s = MAX_STEP_LOG / largest;
                 x.iter_mut().for_each(|v| *v *= s);
             }
             // the objective the linear model predicts at x
-            let jx = &current.jacobian * DVector::from_column_slice(&x);
-            let predicted =
-                (&r + jx).norm_squared() + mu * (0..ne * k).map(|n| w[n / k] * (x[n] + l[n]).powi(2)).sum::<f64>();
-            let trial: Vec<Matrix6<f64>> = (0..ne)
-                .map(|p| {
-                    let e = sym_fn(&tensor_of(options.basis, &x[p * k..(p + 1) * k]), f64::exp);
-                    let c = roots[p] * e * roots[p];
+            let jx = current.jt.transpose() * DVector::from_column_slice(&x);
+            let predicted = (&r + jx).norm_squared()
+                + mu * (0..ne * k)
+                    .map(|n| w[n / k] * (x[n] + current.log_local[n]).powi(2))
+                    .sum::<f64>();
+            let trial: Vec<Matrix6<f64>> = x
+                .par_chunks(k)
+                .zip(&current.roots)
+                .map(|(xp, root)| {
+                    let c = root * sym_fn(&tensor_of(options.basis, xp), f64::exp) * root;
                     (c + c.transpose()) * 0.5
                 })
                 .collect();
-            let trial_roots: Vec<Matrix6<f64>> = trial.iter().map(|c| sym_fn(c, f64::sqrt)).collect();
             report.evaluations += 1;
-            let (eval, _) = match evaluate(problem, &trial, &trial_roots, options) {
+            let eval = match evaluate(problem, &system, &trial, options, true) {
                 Ok(e) => e,
                 Err(CorrectionError::Modal(_)) => {
                     damping *= 4.0;
@@ -509,10 +670,17 @@ pub fn correct(
                 }
                 Err(e) => return Err(e),
             };
-            let (treg, tl) = regularizer(&trial_roots);
-            let tf = objective(&eval, treg);
+            // the regularizer first: a rejected trial needs no Jacobian
+            let trial_roots: Vec<Matrix6<f64>> = trial.par_iter().map(|c| sym_fn(c, f64::sqrt)).collect();
+            let trial_regularization = mu
+                * trial_roots
+                    .par_iter()
+                    .zip(&local_inv)
+                    .zip(&w)
+                    .map(|((r, li), wp)| wp * log_from_local(r, li).norm_squared())
+                    .sum::<f64>();
+            let tf = eval.residuals.iter().map(|r| r * r).sum::<f64>() + trial_regularization;
             if tf < f {
-                let decrease = (f - tf) / f;
                 // gain ratio: how well the linear model predicted the decrease
                 let gain = (f - tf) / (f - predicted).max(f64::MIN_POSITIVE);
                 if gain > 0.75 {
@@ -520,44 +688,48 @@ pub fn correct(
                 } else if gain < 0.25 {
                     damping *= 2.0;
                 }
-                tensors.copy_from_slice(&trial);
-                roots = trial_roots;
-                current = eval;
-                l = tl;
-                f = tf;
-                accepted = true;
-                report.iterations = it + 1;
-                if decrease < CONVERGED_DECREASE {
-                    stop = format!("converged (relative decrease < {CONVERGED_DECREASE:e})");
-                }
+                accepted = Some(point(eval, trial, trial_roots));
                 break;
             }
             damping *= 4.0;
         }
-        if !accepted {
+        let Some(next) = accepted else {
             stop = "no further decrease".into();
             break;
-        }
-        if stop.starts_with("converged") {
+        };
+        let decrease = (f - next.objective) / f;
+        current = next;
+        report.iterations = it + 1;
+        if decrease < CONVERGED_DECREASE {
+            stop = format!("converged (relative decrease < {CONVERGED_DECREASE:e})");
             break;
         }
     }
+    // The report's numbers at the report's tolerance and mode count.
+    let last = if report.iterations > 0 {
+        report.evaluations += 1;
+        evaluate(problem, &system, &current.tensors, options, false)?
+    } else {
+        current.eval
+    };
+    tensors.copy_from_slice(&current.tensors);
     let mut distances: Vec<f64> = (0..ne)
-        .map(|p| log_from_local(&roots[p], &local_inv[p]).norm())
+        .map(|p| log_from_local(&current.roots[p], &local_inv[p]).norm())
         .collect();
     report.log_change_max = distances.iter().copied().fold(0.0, f64::max);
     report.log_change_median = crate::mesh::median(&mut distances).unwrap_or(0.0);
-    report.objective_final = f;
-    report.frequency_error_after = current.frequency_error;
-    report.mac_after = current.mac;
-    report.shape_error_after = current.shape_error;
-    report.compliance_error_after = current.compliance_error;
+    report.objective_final = last.residuals.iter().map(|r| r * r).sum::<f64>() + current.regularization;
+    report.frequency_error_after = last.frequency_error;
+    report.mac_after = last.mac;
+    report.shape_error_after = last.shape_error;
+    report.compliance_error_after = last.compliance_error;
     report.stop = stop;
     Ok(report)
 }
 
 #[cfg(test)]
 mod tests {
+    use super::super::coarse_spectrum::coarse_spectrum;
     use super::*;
     use crate::mesh::{BoundingBox, grid, shape_gradients};
     use nalgebra::Vector3;
@@ -625,7 +797,9 @@ mod tests {
                 ..CorrectionOptions::default()
             };
             let roots: Vec<Matrix6<f64>> = tensors.iter().map(|c| sym_fn(c, f64::sqrt)).collect();
-            let (eval, _) = evaluate(&problem, &tensors, &roots, &options).unwrap();
+            let system = CoarseSystem::new(&mesh, &tensors, &densities, &fixed).unwrap();
+            let eval = evaluate(&problem, &system, &tensors, &options, false).unwrap();
+            let jacobian = jacobian_transposed(&problem, &eval, &roots, basis).transpose();
             let k = unknowns(basis);
             let x: Vec<f64> = (0..tensors.len() * k)
                 .map(|n| (n * 37 % 17) as f64 / 17.0 - 0.5)
@@ -637,12 +811,11 @@ mod tests {
                         roots[p] * sym_fn(&tensor_of(basis, &xs), f64::exp) * roots[p]
                     })
                     .collect();
-                let r: Vec<Matrix6<f64>> = t.iter().map(|c| sym_fn(c, f64::sqrt)).collect();
-                evaluate(&problem, &t, &r, &options).unwrap().0.residuals
+                evaluate(&problem, &system, &t, &options, false).unwrap().residuals
             };
             let h = 1e-6;
             let (plus, minus) = (at(h), at(-h));
-            let jx = &eval.jacobian * DVector::from_vec(x.clone());
+            let jx = &jacobian * DVector::from_vec(x.clone());
             assert_eq!(eval.residuals.len(), 3 * 2 + 12);
             for i in 0..eval.residuals.len() {
                 let fd = (plus[i] - minus[i]) / (2.0 * h);
@@ -654,6 +827,35 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn trial_evaluations_agree_with_the_report_evaluation() {
+        // fewer coarse modes and a looser eigen tolerance in the iteration:
+        // the residuals it compares must still be the report's
+        let (mesh, shape, fixed, tensors) = small_problem();
+        let densities = vec![1000.0; mesh.num_tets()];
+        let own = coarse_spectrum(&mesh, &tensors, &densities, &fixed, 8).unwrap();
+        let eigenvalues: Vec<f64> = own.eigenvalues[..3].iter().map(|l| l * 1.3).collect();
+        let sampled: Vec<Vec<f64>> = (0..3).map(|i| own.modes[i].clone()).collect();
+        let problem = CorrectionProblem {
+            mesh: &mesh,
+            shape: &shape,
+            densities: &densities,
+            fixed: &fixed,
+            fine_eigenvalues: &eigenvalues,
+            sampled_modes: &sampled,
+            gravity: None,
+        };
+        let system = CoarseSystem::new(&mesh, &tensors, &densities, &fixed).unwrap();
+        let options = CorrectionOptions::default();
+        let trial = evaluate(&problem, &system, &tensors, &options, true).unwrap();
+        let report = evaluate(&problem, &system, &tensors, &options, false).unwrap();
+        assert_eq!(trial.residuals.len(), report.residuals.len());
+        for (a, b) in trial.residuals.iter().zip(&report.residuals) {
+            assert!((a - b).abs() <= 1e-7 * (1.0 + b.abs()), "{a} vs {b}");
+        }
+        assert_eq!(trial.mac.len(), report.mac.len());
     }
 
     #[test]

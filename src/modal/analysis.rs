@@ -50,6 +50,7 @@ impl From<EigenError> for ModalError {
 }
 
 /// The fine model's linear system at rest on the free DOFs.
+#[derive(Clone)]
 pub struct FineSystem {
     pub model: FemModel,
     pub dofs: DofMap,
