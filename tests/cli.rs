@@ -154,3 +154,54 @@ fn run_writes_a_complete_result() {
     assert_eq!(again["diagnostics"]["cache_hit"], Value::Bool(true));
     assert_eq!(again["elements"], result["elements"]);
 }
+
+#[test]
+fn migrate_applies_the_migrations_of_a_database_named_in_a_file() {
+    let db = temp_path("migrated.db");
+    let _ = std::fs::remove_file(&db);
+    let url_file = temp_path("database_url");
+    // surrounding whitespace, as `echo url > file` leaves it
+    std::fs::write(&url_file, format!("  {}\n", db.display())).unwrap();
+    let out = bin()
+        .arg("migrate")
+        .arg("--database-file")
+        .arg(&url_file)
+        .env_remove("HOMOGENIZER_DATABASE")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).starts_with("migrated "));
+    let applied: i64 = tokio::runtime::Runtime::new().unwrap().block_on(async {
+        let url = format!("sqlite://{}", db.display());
+        let mut conn = <sqlx::SqliteConnection as sqlx::Connection>::connect(&url)
+            .await
+            .unwrap();
+        sqlx::query_scalar("SELECT count(*) FROM _sqlx_migrations WHERE success")
+            .fetch_one(&mut conn)
+            .await
+            .unwrap()
+    });
+    let files = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/migrations/sqlite"))
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "sql"))
+        .count();
+    assert_eq!(applied as usize, files, "every migration applied");
+
+    // an empty file, and a URL given twice, are input errors naming the problem
+    std::fs::write(&url_file, "\n").unwrap();
+    let out = bin()
+        .arg("migrate")
+        .arg("--database-file")
+        .arg(&url_file)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("the file is empty"));
+    let out = bin()
+        .args(["migrate", "--database", "x.db", "--database-file"])
+        .arg(&url_file)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot be used with"));
+}

@@ -63,6 +63,8 @@ pub enum Command {
     Serve(crate::service::ServeConfig),
     /// Run job workers only (no HTTP) on a shared database: `homogenizer worker --database postgres://...`.
     Worker(crate::service::ServeConfig),
+    /// Apply the database's migrations and exit (the service's nodes also apply them at start).
+    Migrate(crate::service::ServeConfig),
     /// Submit a job to a service; --wait follows it and downloads the result.
     Submit(submit::SubmitArgs),
     /// Print a service job's status JSON.
@@ -143,6 +145,7 @@ pub fn main() -> i32 {
         Command::Export(args) => export::run(&args),
         Command::Serve(config) => serve::run(&config),
         Command::Worker(config) => serve::run_worker(&config),
+        Command::Migrate(config) => serve::run_migrate(&config),
         Command::Submit(args) => submit::submit(&args),
         Command::Status(args) => submit::status(&args),
         Command::Fetch(args) => submit::fetch(&args),

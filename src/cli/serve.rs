@@ -1,5 +1,6 @@
-//! `homogenizer serve` (the HTTP job service, with or without workers) and
-//! `homogenizer worker` (workers only); see `crate::service`.
+//! `homogenizer serve` (the HTTP job service, with or without workers),
+//! `homogenizer worker` (workers only) and `homogenizer migrate` (the
+//! database's migrations only); see `crate::service`.
 
 use super::Failure;
 use crate::service::{self, Role, ServeConfig};
@@ -12,9 +13,34 @@ fn runtime() -> Result<tokio::runtime::Runtime, Failure> {
         .map_err(|e| Failure::Runtime(format!("cannot start the async runtime: {e}")))
 }
 
+/// The configuration with `--database-file` read.
+fn resolved(config: &ServeConfig) -> Result<ServeConfig, Failure> {
+    let mut config = config.clone();
+    config
+        .read_database_file()
+        .map_err(|e| Failure::Input(format!("{e:#}")))?;
+    Ok(config)
+}
+
+/// `homogenizer migrate`: applies the migrations and exits (a deployment's
+/// migration step, before the new nodes start; they would also apply them).
+pub fn run_migrate(config: &ServeConfig) -> Result<(), Failure> {
+    init_logging(config.log_json);
+    let config = resolved(config)?;
+    runtime()?.block_on(async {
+        let store = service::store::Store::open_with(&config.database, 1)
+            .await
+            .map_err(|e| Failure::Runtime(format!("{e:#}")))?;
+        store.close().await;
+        println!("migrated {}", service::store::redacted(&config.database));
+        Ok(())
+    })
+}
+
 /// `homogenizer worker`: what `serve --role worker` would be.
 pub fn run_worker(config: &ServeConfig) -> Result<(), Failure> {
     init_logging(config.log_json);
+    let config = &resolved(config)?;
     if config.role == Role::Api {
         return Err(Failure::Input(
             "homogenizer worker runs jobs: --role api contradicts it (use `homogenizer serve --role api`)".into(),
@@ -42,6 +68,7 @@ pub fn run_worker(config: &ServeConfig) -> Result<(), Failure> {
 
 pub fn run(config: &ServeConfig) -> Result<(), Failure> {
     init_logging(config.log_json);
+    let config = &resolved(config)?;
     if config.role == Role::Worker {
         return Err(Failure::Input(
             "--role worker serves no HTTP: run `homogenizer worker` instead".into(),

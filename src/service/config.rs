@@ -16,6 +16,10 @@ pub struct ServeConfig {
     /// nodes share. Migrations are applied at start.
     #[arg(long, env = "HOMOGENIZER_DATABASE", default_value = "homogenizer.db")]
     pub database: String,
+    /// File holding the `--database` value (surrounding whitespace ignored): a container secret,
+    /// so that a PostgreSQL password is in no command line and no environment.
+    #[arg(long, env = "HOMOGENIZER_DATABASE_FILE", conflicts_with = "database")]
+    pub database_file: Option<PathBuf>,
     /// Most database connections this process opens (on demand). On PostgreSQL the sum over all
     /// nodes, plus one LISTEN connection per worker node, must stay under the server's max_connections.
     #[arg(long, env = "HOMOGENIZER_DATABASE_CONNECTIONS", default_value_t = 8, value_parser = clap::value_parser!(u32).range(1..=1000))]
@@ -229,6 +233,18 @@ impl ServeConfig {
 
     pub fn grace(&self) -> Duration {
         Duration::from_secs_f64(self.grace_period.max(0.0))
+    }
+
+    /// Replaces `database` by the contents of `--database-file`, when given.
+    pub fn read_database_file(&mut self) -> anyhow::Result<()> {
+        if let Some(path) = &self.database_file {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| anyhow::anyhow!("--database-file {}: {e}", path.display()))?;
+            let url = text.trim();
+            anyhow::ensure!(!url.is_empty(), "--database-file {}: the file is empty", path.display());
+            self.database = url.to_string();
+        }
+        Ok(())
     }
 
     /// The configured token, read from the file when given that way.
