@@ -49,20 +49,31 @@ pub fn run(args: &SweepArgs) -> Result<(), Failure> {
     } else {
         "traj_err"
     };
+    // a point's label: what was swept (grid, modes, derivatives)
+    let label = |p: &crate::validate::sweep::SweepPoint| {
+        let [nx, ny, nz] = p.config.coarse_cells;
+        let derivatives = if p.config.derivatives {
+            "derivatives"
+        } else {
+            "no derivatives"
+        };
+        format!("{nx}x{ny}x{nz}, {} modes, {derivatives}", p.config.modes)
+    };
     let pts = |time: fn(&crate::validate::sweep::SweepPoint) -> Option<f64>,
                front: fn(&crate::validate::sweep::SweepPoint) -> bool| {
         s.points
             .iter()
-            .filter_map(|p| Some((time(p)?, p.error?, front(p))))
+            .filter_map(|p| Some((time(p)?, p.error?, front(p), label(p))))
             .collect::<Vec<_>>()
     };
+    let ylabel = format!("{metric} (relative displacement error, 1)");
     write(
         "pareto_t_h.svg",
         pareto_svg(
             &pts(|p| Some(p.t_h_s), |p| p.pareto_t_h),
             &format!("{}: {metric} vs t_h", s.scene),
-            "t_h (s)",
-            metric,
+            "homogenization time t_h (s)",
+            &ylabel,
         ),
     )?;
     write(
@@ -70,8 +81,8 @@ pub fn run(args: &SweepArgs) -> Result<(), Failure> {
         pareto_svg(
             &pts(|p| p.step_ms, |p| p.pareto_step),
             &format!("{}: {metric} vs coarse step", s.scene),
-            "coarse step (ms)",
-            metric,
+            "coarse time step, one thread (ms)",
+            &ylabel,
         ),
     )?;
     if !s.trajectories.is_empty() {
@@ -81,7 +92,7 @@ pub fn run(args: &SweepArgs) -> Result<(), Failure> {
                 &s.trajectories,
                 s.time_step_s,
                 &format!("{}: probe 0, x displacement", s.scene),
-                "u_x (m)",
+                "probe 0 displacement u_x (m)",
             ),
         )?;
     }

@@ -4,9 +4,10 @@
 
 use std::fmt::Write;
 
-const W: f64 = 720.0;
-const H: f64 = 440.0;
-const MARGIN: (f64, f64, f64, f64) = (70.0, 20.0, 30.0, 50.0); // left, right, top, bottom
+const W: f64 = 880.0;
+const H: f64 = 460.0;
+/// left, right, top, bottom; the legend is in the right margin, off the data.
+const MARGIN: (f64, f64, f64, f64) = (80.0, 190.0, 30.0, 50.0);
 const COLORS: [&str; 6] = ["#000000", "#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e"];
 
 struct Axis {
@@ -94,40 +95,80 @@ fn frame(svg: &mut String, x: &Axis, y: &Axis, title: &str, xlabel: &str, ylabel
     );
 }
 
+/// Legend entries (a swatch drawn by `swatch(x, y)`, a text) in the right margin.
+fn legend(svg: &mut String, entries: &[(String, String)]) {
+    let x = W - MARGIN.1 + 12.0;
+    for (k, (swatch, text)) in entries.iter().enumerate() {
+        let y = MARGIN.2 + 14.0 + 18.0 * k as f64;
+        let _ = write!(
+            svg,
+            r#"<g transform="translate({x},{y})">{swatch}</g><text x="{}" y="{}" font-size="11">{text}</text>"#,
+            x + 18.0,
+            y + 4.0
+        );
+    }
+}
+
 fn to_px(x: &Axis, y: &Axis, vx: f64, vy: f64) -> (f64, f64) {
     let (l, r, t, b) = MARGIN;
     (l + x.frac(vx) * (W - l - r), H - b - y.frac(vy) * (H - t - b))
 }
 
-/// Scatter of (time, error) with the Pareto points drawn red and joined.
-pub fn pareto_svg(points: &[(f64, f64, bool)], title: &str, xlabel: &str, ylabel: &str) -> String {
+/// One configuration of a Pareto plot: (time, error), whether it is on the
+/// front, and its label (written beside it when it is).
+pub type ParetoPoint = (f64, f64, bool, String);
+
+/// Scatter of (time, error) with the Pareto points drawn red, joined and
+/// labelled, and a legend beside the plot.
+pub fn pareto_svg(points: &[ParetoPoint], title: &str, xlabel: &str, ylabel: &str) -> String {
     let x = Axis::of(points.iter().map(|p| p.0), true);
     let y = Axis::of(points.iter().map(|p| p.1), true);
     let mut svg = String::new();
     frame(&mut svg, &x, &y, title, xlabel, ylabel);
-    for &(px, py, on_front) in points.iter().filter(|p| p.0 > 0.0 && p.1 > 0.0) {
-        let (cx, cy) = to_px(&x, &y, px, py);
-        let color = if on_front { "#d62728" } else { "#1f77b4" };
+    for (px, py, on_front, _) in points.iter().filter(|p| p.0 > 0.0 && p.1 > 0.0) {
+        let (cx, cy) = to_px(&x, &y, *px, *py);
+        let color = if *on_front { "#d62728" } else { "#1f77b4" };
         let _ = write!(
             svg,
             r#"<circle cx="{cx:.1}" cy="{cy:.1}" r="3.5" fill="{color}" fill-opacity="0.7"/>"#
         );
     }
-    let mut front: Vec<(f64, f64)> = points
-        .iter()
-        .filter(|p| p.2 && p.0 > 0.0 && p.1 > 0.0)
-        .map(|p| (p.0, p.1))
-        .collect();
+    let mut front: Vec<&ParetoPoint> = points.iter().filter(|p| p.2 && p.0 > 0.0 && p.1 > 0.0).collect();
     front.sort_by(|a, b| a.0.total_cmp(&b.0));
     let path: Vec<String> = front
         .iter()
-        .map(|&(a, b)| to_px(&x, &y, a, b))
+        .map(|p| to_px(&x, &y, p.0, p.1))
         .map(|(cx, cy)| format!("{cx:.1},{cy:.1}"))
         .collect();
     let _ = write!(
         svg,
         r##"<polyline points="{}" fill="none" stroke="#d62728"/>"##,
         path.join(" ")
+    );
+    // labels alternate above and below the front, so neighbours do not overlap
+    for (k, p) in front.iter().enumerate() {
+        let (cx, cy) = to_px(&x, &y, p.0, p.1);
+        let dy = if k % 2 == 0 { -7.0 } else { 14.0 };
+        let _ = write!(
+            svg,
+            r##"<text x="{:.1}" y="{:.1}" font-size="10" fill="#8c1c1c">{}</text>"##,
+            cx + 5.0,
+            cy + dy,
+            p.3
+        );
+    }
+    legend(
+        &mut svg,
+        &[
+            (
+                r##"<circle cx="6" cy="0" r="3.5" fill="#d62728"/>"##.into(),
+                "Pareto front (labelled)".into(),
+            ),
+            (
+                r##"<circle cx="6" cy="0" r="3.5" fill="#1f77b4"/>"##.into(),
+                "other configurations".into(),
+            ),
+        ],
     );
     svg.push_str("</svg>\n");
     svg
@@ -140,7 +181,7 @@ pub fn lines_svg(series: &[(String, Vec<f64>)], dt: f64, title: &str, ylabel: &s
     let y = Axis::of(series.iter().flat_map(|s| s.1.iter().copied()), false);
     let mut svg = String::new();
     frame(&mut svg, &x, &y, title, "time (s)", ylabel);
-    for (k, (name, values)) in series.iter().enumerate() {
+    for (k, (_, values)) in series.iter().enumerate() {
         let color = COLORS[k % COLORS.len()];
         let pts: Vec<String> = values
             .iter()
@@ -153,13 +194,19 @@ pub fn lines_svg(series: &[(String, Vec<f64>)], dt: f64, title: &str, ylabel: &s
             r#"<polyline points="{}" fill="none" stroke="{color}" stroke-width="1.5"/>"#,
             pts.join(" ")
         );
-        let _ = write!(
-            svg,
-            r#"<text x="{}" y="{}" fill="{color}">{name}</text>"#,
-            MARGIN.0 + 10.0,
-            MARGIN.2 + 16.0 * (k as f64 + 1.0)
-        );
     }
+    let entries: Vec<(String, String)> = series
+        .iter()
+        .enumerate()
+        .map(|(k, (name, _))| {
+            let color = COLORS[k % COLORS.len()];
+            (
+                format!(r#"<line x1="0" y1="0" x2="14" y2="0" stroke="{color}" stroke-width="2"/>"#),
+                name.clone(),
+            )
+        })
+        .collect();
+    legend(&mut svg, &entries);
     svg.push_str("</svg>\n");
     svg
 }
@@ -170,11 +217,32 @@ mod tests {
 
     #[test]
     fn plots_are_well_formed_svg() {
-        let svg = pareto_svg(&[(1.0, 0.1, true), (2.0, 0.05, true), (3.0, 0.2, false)], "t", "x", "y");
+        let p = |t: f64, e: f64, front: bool, label: &str| (t, e, front, label.to_string());
+        let svg = pareto_svg(
+            &[p(1.0, 0.1, true, "a"), p(2.0, 0.05, true, "b"), p(3.0, 0.2, false, "c")],
+            "t",
+            "x",
+            "y",
+        );
         assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
-        assert_eq!(svg.matches("<circle").count(), 3);
+        // three points and the legend's two swatches
+        assert_eq!(svg.matches("<circle").count(), 5);
+        // the front's points are labelled, the others not
+        assert!(svg.contains(">a</text>") && svg.contains(">b</text>") && !svg.contains(">c</text>"));
         let svg = lines_svg(&[("fine".into(), vec![0.0, 1.0, 0.5])], 0.1, "t", "y");
         assert_eq!(svg.matches("<polyline").count(), 1);
         assert!(!svg.contains("NaN"));
+        // the legend is right of the plot area, so it covers no data
+        let at = svg.find(">fine</text>").expect("a legend entry");
+        let x: f64 = svg[..at]
+            .rsplit("x=\"")
+            .next()
+            .unwrap()
+            .split('"')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap();
+        assert!(x > W - MARGIN.1, "legend at x = {x}");
     }
 }
