@@ -1,30 +1,44 @@
 # Several nodes of the job service on one PostgreSQL database
-# (README.md, "Scale-out"). Untested: the dev machine has no Docker engine; the
-# file is checked as YAML only.
+# (README.md, "Scale-out"): one API node on port 8080, two workers (one
+# service, two replicas), all from one image built from the Dockerfile.
 #
-#   docker compose up --build -d
+# Not run: no container engine on the dev machine or in CI. CI checks this
+# file against the Compose Specification's JSON schema and checks what the
+# services pass the binary (tests/deploy.rs); see README "Deployment".
+#
+#   mkdir -p secrets && umask 077
+#   openssl rand -hex 24 > secrets/postgres_password
+#   printf 'postgres://homogenizer:%s@postgres:5432/homogenizer' "$(cat secrets/postgres_password)" > secrets/database_url
+#   docker compose build && docker compose up -d
 #   homogenizer example bar-swing > job.json
 #   homogenizer submit job.json --server http://localhost:8080 --wait --out result.json
-#   docker compose logs -f worker1 worker2
+#   docker compose logs -f worker
 #   docker compose down            # add -v to delete the database volume
 #
-# More workers: copy a worker service under another name (or run
-# `homogenizer worker --database postgres://...` on any machine that reaches
-# the database). Every process applies the migrations at start, under
-# PostgreSQL's advisory lock, so the start order does not matter.
+# The password is in two secret files (mounted under /run/secrets/), never in
+# a command line or an environment variable (`ps`, `docker inspect` show
+# neither). More workers: `docker compose up -d --scale worker=4`, or
+# `homogenizer worker` on any machine that reaches the database. Every
+# process applies the migrations at start, under PostgreSQL's advisory lock,
+# so the start order does not matter.
+
+name: homogenizer
 
 x-homogenizer: &homogenizer
-  build: .
+  image: homogenizer:local
   restart: unless-stopped
   depends_on:
     postgres:
       condition: service_healthy
-  environment:
+  secrets: [database_url]
+  environment: &environment
+    HOMOGENIZER_DATABASE_FILE: /run/secrets/database_url
     # the fine-model cache in the database, shared by every node (the
     # image's default is a directory under /data)
     HOMOGENIZER_CACHE: database
     HOMOGENIZER_LOG_JSON: "true"
-  # longer than --grace-period (30 s): at `docker compose stop` running jobs
+    HOMOGENIZER_GRACE_PERIOD: "30"
+  # longer than the grace period (30 s): at `docker compose stop` running jobs
   # finish, or are re-queued, before the container is killed
   stop_grace_period: 40s
 
@@ -32,9 +46,10 @@ services:
   postgres:
     image: postgres:16
     restart: unless-stopped
+    secrets: [postgres_password]
     environment:
       POSTGRES_USER: homogenizer
-      POSTGRES_PASSWORD: ${POSTGRES_PASSWORD:-homogenizer}
+      POSTGRES_PASSWORD_FILE: /run/secrets/postgres_password
       POSTGRES_DB: homogenizer
     volumes:
       - pgdata:/var/lib/postgresql/data
@@ -46,46 +61,29 @@ services:
 
   api:
     <<: *homogenizer
-    command:
-      - serve
-      - --role
-      - api
-      - --bind
-      - 0.0.0.0:8080
-      - --database
-      - postgres://homogenizer:${POSTGRES_PASSWORD:-homogenizer}@postgres:5432/homogenizer
-      - --node-name
-      - api
+    # the one service that builds the image; `worker` runs the same tag
+    build: .
+    command: [serve, --role, api, --node-name, api]
     ports:
       - "8080:8080"
     # the image's HEALTHCHECK (curl /healthz on port 8080) applies
 
-  worker1:
+  worker:
     <<: *homogenizer
-    command:
-      - worker
-      - --database
-      - postgres://homogenizer:${POSTGRES_PASSWORD:-homogenizer}@postgres:5432/homogenizer
-      - --node-name
-      - worker1
-      - --workers
-      - "1"
-      # health and metrics (no job API): the image's /healthz check applies
-      - --metrics-bind
-      - 0.0.0.0:8080
+    pull_policy: never
+    command: [worker, --workers, "1"]
+    environment:
+      <<: *environment
+      # health and metrics (no job API), so the image's /healthz check applies
+      HOMOGENIZER_METRICS_BIND: 0.0.0.0:8080
+    deploy:
+      replicas: 2
 
-  worker2:
-    <<: *homogenizer
-    command:
-      - worker
-      - --database
-      - postgres://homogenizer:${POSTGRES_PASSWORD:-homogenizer}@postgres:5432/homogenizer
-      - --node-name
-      - worker2
-      - --workers
-      - "1"
-      - --metrics-bind
-      - 0.0.0.0:8080
+secrets:
+  postgres_password:
+    file: ./secrets/postgres_password
+  database_url:
+    file: ./secrets/database_url
 
 volumes:
   pgdata:
