@@ -243,15 +243,15 @@ fn example_prints_every_named_scene() {
 
 #[test]
 fn scene_rng_is_seeded_and_uniform() {
-    use homogenizer::scenes::rng::SceneRng;
-    let (mut a, mut b, mut c) = (SceneRng::new(3), SceneRng::new(3), SceneRng::new(4));
+    use homogenizer::rng::Rng;
+    let (mut a, mut b, mut c) = (Rng::new(3), Rng::new(3), Rng::new(4));
     let xs: Vec<f64> = (0..1000).map(|_| a.uniform()).collect();
     assert!(xs.iter().all(|x| (0.0..1.0).contains(x)));
     assert!((0..1000).all(|k| b.uniform() == xs[k]));
     assert!((0..10).any(|k| c.uniform() != xs[k]));
     let mean = xs.iter().sum::<f64>() / 1000.0;
     assert!((mean - 0.5).abs() < 0.05, "mean {mean}");
-    let r = SceneRng::new(9).range(2.0, 3.0);
+    let r = Rng::new(9).range(2.0, 3.0);
     assert!((2.0..3.0).contains(&r));
 }
 

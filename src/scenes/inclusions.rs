@@ -3,10 +3,10 @@
 
 use nalgebra::Vector3;
 
-use super::rng::SceneRng;
 use super::{BAR_COARSE_CELLS, BAR_FINE_CELLS, BAR_SIZE, SOFT, Scene, bar_job};
 use crate::job::Job;
 use crate::mesh::{TetMesh, grid};
+use crate::rng::Rng;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Inclusions {
@@ -49,7 +49,7 @@ impl Inclusions {
         let centroids: Vec<Vector3<f64>> = (0..mesh.num_tets()).map(|t| mesh.tet_centroid(t)).collect();
         let mut inside = vec![false; mesh.num_tets()];
         let mut stiff_volume = 0.0;
-        let mut rng = SceneRng::new(self.seed);
+        let mut rng = Rng::new(self.seed);
         let mut centres: Vec<Vector3<f64>> = Vec::new();
         let mut attempts = 0;
         while stiff_volume < self.volume_fraction * total && attempts < MAX_ATTEMPTS {

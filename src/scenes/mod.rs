@@ -9,7 +9,6 @@ pub mod catalog;
 pub mod inclusions;
 pub mod layered;
 pub mod probes;
-pub mod rng;
 pub mod vega;
 
 pub use bars::*;

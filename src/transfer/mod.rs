@@ -32,31 +32,10 @@ pub(crate) mod test_util {
 
     use crate::mesh::{BoundingBox, TetMesh};
 
-    /// SplitMix64: tiny, deterministic, good enough for test geometry.
-    pub struct Rng(u64);
+    pub use crate::rng::Rng;
 
+    /// Test geometry from the crate's one RNG.
     impl Rng {
-        pub fn new(seed: u64) -> Self {
-            Self(seed)
-        }
-
-        pub fn next_u64(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        }
-
-        /// Uniform in [0, 1).
-        pub fn uniform(&mut self) -> f64 {
-            (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-        }
-
-        pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
-            lo + (hi - lo) * self.uniform()
-        }
-
         pub fn vector(&mut self, lo: f64, hi: f64) -> Vector3<f64> {
             Vector3::new(self.range(lo, hi), self.range(lo, hi), self.range(lo, hi))
         }

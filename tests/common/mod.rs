@@ -6,25 +6,17 @@ use homogenizer::material::{ElasticityTensor, IsotropicMaterial, StvkLaw};
 use homogenizer::mesh::{BoundingBox, TetMesh, grid};
 use nalgebra::{Matrix6, Vector3};
 
-/// xorshift64*: deterministic, dependency-free.
-pub struct Rng(u64);
+/// The crate's one seeded RNG (SplitMix64).
+pub use homogenizer::rng::Rng;
 
-impl Rng {
-    pub fn new(seed: u64) -> Self {
-        Rng(seed.wrapping_mul(0x9E3779B97F4A7C15) | 1)
-    }
-    /// Uniform in [0, 1).
-    pub fn uniform(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545F4914F6CDD1D) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    /// Uniform in [-1, 1).
-    pub fn signed(&mut self) -> f64 {
-        2.0 * self.uniform() - 1.0
-    }
-    pub fn vector(&mut self, n: usize, scale: f64) -> Vec<f64> {
+/// Random vectors for the tests.
+pub trait RandomVector {
+    /// `n` entries uniform in [-scale, scale).
+    fn vector(&mut self, n: usize, scale: f64) -> Vec<f64>;
+}
+
+impl RandomVector for Rng {
+    fn vector(&mut self, n: usize, scale: f64) -> Vec<f64> {
         (0..n).map(|_| scale * self.signed()).collect()
     }
 }

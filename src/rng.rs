@@ -1,12 +1,13 @@
-//! The scenes' seeded random numbers: SplitMix64, so a scene is the same
-//! on every machine and in every version (no `rand` crate, whose streams
-//! may change between releases).
+//! The one seeded random-number generator of the crate and its tests (the
+//! scenes' inclusions, the tests' random meshes and problems): SplitMix64,
+//! so a scene is the same on every machine and in every version (no `rand`
+//! crate, whose streams may change between releases).
 
 /// SplitMix64 (Steele, Lea, Flood 2014).
 #[derive(Clone, Debug)]
-pub struct SceneRng(u64);
+pub struct Rng(u64);
 
-impl SceneRng {
+impl Rng {
     pub fn new(seed: u64) -> Self {
         Self(seed)
     }
@@ -27,5 +28,10 @@ impl SceneRng {
     /// Uniform in [lo, hi).
     pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
         lo + (hi - lo) * self.uniform()
+    }
+
+    /// Uniform in [-1, 1).
+    pub fn signed(&mut self) -> f64 {
+        2.0 * self.uniform() - 1.0
     }
 }
