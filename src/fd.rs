@@ -7,6 +7,8 @@
 //! these models the only error left is roundoff, and a tolerance of 1e-6
 //! tests the analytic formula rather than the step size.
 
+pub use crate::linalg::norm;
+
 /// Derivative of a vector-valued `f` at `x` along `dir`.
 pub fn directional_derivative<F>(f: F, x: &[f64], dir: &[f64], h: f64) -> Vec<f64>
 where
@@ -36,10 +38,6 @@ pub fn relative_error(a: &[f64], b: &[f64]) -> f64 {
     let diff = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt();
     let scale = norm(a).max(norm(b));
     if scale == 0.0 { 0.0 } else { diff / scale }
-}
-
-pub fn norm(a: &[f64]) -> f64 {
-    a.iter().map(|x| x * x).sum::<f64>().sqrt()
 }
 
 #[cfg(test)]

@@ -1,3 +1,5 @@
+use crate::mesh::TetMesh;
+
 /// The reduction map between full DOFs (3 per vertex) and the free ones
 /// that remain when some vertices are fixed. Fixed DOFs are removed from the
 /// linear systems rather than penalised.
@@ -13,6 +15,17 @@ impl DofMap {
     /// Every DOF free.
     pub fn all_free(num_vertices: usize) -> Self {
         Self::with_fixed_vertices(num_vertices, &[])
+    }
+
+    /// The unknowns of a solve on `mesh`: every vertex free except
+    /// `constrained` (fixed or held) and the vertices no tet references
+    /// (they carry no mass or stiffness, so they are held like fixed ones;
+    /// their modes and displacements are zero).
+    pub fn for_mesh(mesh: &TetMesh, constrained: &[usize]) -> Self {
+        let referenced = mesh.referenced_vertices();
+        let mut held = constrained.to_vec();
+        held.extend((0..referenced.len()).filter(|&v| !referenced[v]));
+        Self::with_fixed_vertices(mesh.num_vertices(), &held)
     }
 
     /// All three DOFs of each listed vertex fixed (duplicates allowed).

@@ -62,12 +62,7 @@ pub struct FineSystem {
 
 impl FineSystem {
     pub fn new(model: FemModel, fixed_vertices: &[usize]) -> Result<Self, ModalError> {
-        // Vertices no tet references carry no mass or stiffness: they are
-        // held like fixed ones (their modes are zero there).
-        let referenced = model.mesh.referenced_vertices();
-        let mut held = fixed_vertices.to_vec();
-        held.extend((0..referenced.len()).filter(|&v| !referenced[v]));
-        let dofs = DofMap::with_fixed_vertices(model.mesh.num_vertices(), &held);
+        let dofs = DofMap::for_mesh(&model.mesh, fixed_vertices);
         if dofs.num_free() == 0 {
             return Err(ModalError::Invalid {
                 stage: "modal analysis",
@@ -120,6 +115,9 @@ fn diagonal(a: &SymmetricSparse, i: usize) -> f64 {
     a.val()[start + pos]
 }
 
+/// Default number of elastic modes (also the job's `method.modes`).
+pub const DEFAULT_MODES: usize = 10;
+
 #[derive(Clone, Debug)]
 pub struct ModalOptions {
     /// Number of elastic (non-rigid) modes.
@@ -133,7 +131,7 @@ pub struct ModalOptions {
 impl Default for ModalOptions {
     fn default() -> Self {
         Self {
-            modes: crate::job::DEFAULT_MODES,
+            modes: DEFAULT_MODES,
             tol: 1e-8,
         }
     }
@@ -183,9 +181,10 @@ const RIGID_SHIFT: f64 = -1e-4;
 ///
 /// Shift: σ = 0 when the fixed set leaves no rigid motion (K0 is SPD and its
 /// factorisation is exactly what the modal derivatives need); otherwise
-/// σ = −1e-4 × the eigenvalue scale, so K0 − σM is SPD while the rigid
-/// motions (λ = 0) separate cleanly from the elastic ones. (At −1e-6 the
-/// shifted matrix's condition number, ~1e6, limited the residuals to ~1e-10.)
+/// σ = −1e-6 × the eigenvalue scale, so K0 − σM is SPD while the rigid
+/// motions (λ = 0) separate cleanly from the elastic ones. When K0 turns out
+/// singular although the topology left no rigid motion (a mechanism), the
+/// factorisation is retried at σ = `RIGID_SHIFT` × the scale (−1e-4).
 pub fn modal_basis(system: &FineSystem, options: &ModalOptions) -> Result<(ModalBasis, SparseCholesky), ModalError> {
     modal_basis_cancellable(system, options, &|| false)
 }

@@ -5,6 +5,7 @@ use rayon::prelude::*;
 
 use super::analysis::{FineSystem, ModalBasis, ModalError};
 use crate::fem::{SparseCholesky, sym_matvec};
+use crate::linalg::{dot, norm};
 
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct ModalDerivative {
@@ -83,14 +84,6 @@ pub fn modal_derivatives(
         });
     }
     Ok(out)
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
-
-fn norm(a: &[f64]) -> f64 {
-    dot(a, a).sqrt()
 }
 
 /// ‖K0 x − b‖ / ‖b‖.

@@ -16,6 +16,8 @@ use faer::sparse::{SparseColMat, SparseColMatRef, Triplet};
 use faer::{MatMut, Side};
 use nalgebra::{DMatrix, SymmetricEigen};
 
+use crate::linalg::{dot, norm};
+
 /// Options for [`lowest_eigenpairs`].
 #[derive(Debug, Clone)]
 pub struct EigenOptions {
@@ -285,14 +287,6 @@ fn matvec(a: SparseColMatRef<'_, usize, f64>, x: &[f64]) -> Vec<f64> {
         }
     }
     y
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
-
-fn norm(a: &[f64]) -> f64 {
-    dot(a, a).sqrt()
 }
 
 struct Operator<'a> {

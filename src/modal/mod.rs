@@ -14,7 +14,9 @@ pub mod eigensolver;
 mod rigid;
 mod static_responses;
 
-pub use analysis::{FineSystem, ModalBasis, ModalError, ModalOptions, modal_basis, modal_basis_cancellable};
+pub use analysis::{
+    DEFAULT_MODES, FineSystem, ModalBasis, ModalError, ModalOptions, modal_basis, modal_basis_cancellable,
+};
 pub use canonical::{DEGENERATE_RELATIVE, canonicalize_clusters, degenerate_clusters};
 pub use deformations::{
     DEFAULT_DERIVATIVE_CUTOFF, Deformation, DeformationOptions, Source, cluster_ranges, deformation_set,

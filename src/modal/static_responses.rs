@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use super::analysis::{FineSystem, ModalBasis};
 use crate::fem::{SparseCholesky, sym_matvec};
+use crate::linalg::dot;
 
 /// The responses u_a to f_a = M g_a for unit gravity g_a along axis a.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -46,8 +47,4 @@ pub fn gravity_responses(system: &FineSystem, basis: &ModalBasis, factor: &Spars
         displacements: u.iter().map(|x| system.dofs.extend(x)).collect(),
         compliance,
     })
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }

@@ -27,8 +27,9 @@ use std::time::Instant;
 
 use super::SimError;
 use super::newton::{Eval, Failure, Objective, Outcome, minimise};
-use super::system::{Simulator, dot, norm};
+use super::system::Simulator;
 use crate::fem::{SparseCholesky, SymmetricSparse, sym_matvec};
+use crate::linalg::{dot, norm};
 
 /// A state of the dynamics: full DOF vectors (fixed DOFs keep their
 /// displacement and have zero velocity).

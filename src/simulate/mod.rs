@@ -7,28 +7,27 @@
 //!   gravity load).
 //! - `newton`: the minimiser shared by statics and dynamics (Newton on an
 //!   energy, backtracking line search, PSD fallback for indefinite tangents).
+//! - `settings`: time step, gravity, damping, Newton tolerances.
 //! - `psd`: per-element projection of the 12x12 stiffness onto the PSD cone.
 //! - `statics`: load-stepped static equilibrium with held (prescribed) vertices.
 //! - `dynamics`: backward Euler steps with step halving and an observer.
-//! - `coarse`: the coarse FE model of a `HomogenizationResult`.
 //!
 //! Sign convention: f_int = +dW/du, M a + C v + f_int(u) = f_ext. Units SI.
 //! A failed solve is an error carrying the time (or load factor) and the
 //! residual, never NaN carried on.
 
-mod coarse;
 mod dynamics;
 mod newton;
 mod psd;
+mod settings;
 mod statics;
 mod system;
 
-pub use coarse::{coarse_fixed_vertices, coarse_model};
 pub use dynamics::{DynamicsStats, State, Workspace};
-pub use newton::NewtonOptions;
 pub use psd::{project_psd, stiffness_is_psd};
+pub use settings::{NewtonOptions, SimSettings};
 pub use statics::{Held, StaticOptions, StaticStats};
-pub use system::{SimSettings, Simulator};
+pub use system::Simulator;
 
 /// Why a simulation stopped.
 #[derive(Debug, PartialEq, thiserror::Error)]

@@ -10,49 +10,15 @@
 //! are at roundoff, a decrease of the residual norm) makes every accepted
 //! step decrease the energy.
 
-use super::system::{Level, dot, norm};
+use super::settings::NewtonOptions;
+use super::system::Level;
 use crate::fem::{CholeskyError, SparseCholesky, SymmetricSparse};
+use crate::linalg::{dot, norm};
 
 /// The roundoff floor's factor: bar-sag's residuals stall at 2-25 times
 /// ε ‖diag K‖₂ × extent at loads of 1e-5..1e-6 g (tests/newton_floor.rs);
 /// at 1 g the floor is a tenth of the relative tolerance.
 const ROUNDOFF: f64 = 256.0;
-
-/// When a Newton solve has converged, and how hard it may try.
-#[derive(Clone, Debug, PartialEq)]
-pub struct NewtonOptions {
-    /// Converged when ‖r‖ ≤ rtol · scale + atol: r is the residual (force
-    /// imbalance, N) on the free DOFs and scale the sum of the norms of its
-    /// terms (statics: ‖f_int‖ over all DOFs, reactions included, + ‖f_ext‖;
-    /// dynamics: those + ‖M(u − ũ)/Δt²‖ + ‖C(u − uₙ)/Δt‖ + ‖M vₙ‖/Δt).
-    pub rtol: f64,
-    /// Absolute floor of the tolerance (N), on top of the roundoff floor
-    /// that every solve adds: 256 ε ‖diag K‖₂ × the largest |rest coordinate|,
-    /// the rounding of forces computed from positions, which does not
-    /// shrink with the load (without it a solve at 1e-6 g stalled at
-    /// 1.6e-12 N above a tolerance of 1e-18 N).
-    pub atol: f64,
-    /// Newton iterations (factorisations + solves) allowed per solve.
-    pub max_iterations: usize,
-    /// Halvings of the step length allowed per iteration.
-    pub max_line_search: usize,
-    /// With factorisation reuse: an iteration that reduces the residual norm
-    /// by less than this factor (or needs a line search) makes the next
-    /// iteration refactor at its own iterate.
-    pub contraction: f64,
-}
-
-impl Default for NewtonOptions {
-    fn default() -> Self {
-        Self {
-            rtol: 1e-8,
-            atol: 0.0,
-            max_iterations: 30,
-            max_line_search: 20,
-            contraction: 0.2,
-        }
-    }
-}
 
 /// An energy, its gradient on the free DOFs and the magnitude of its terms.
 pub(crate) struct Eval {

@@ -7,9 +7,11 @@
 use std::time::Instant;
 
 use super::SimError;
-use super::newton::{Eval, Failure, NewtonOptions, Objective, minimise};
-use super::system::{Level, Simulator, norm};
+use super::newton::{Eval, Failure, Objective, minimise};
+use super::settings::NewtonOptions;
+use super::system::{Level, Simulator};
 use crate::fem::SymmetricSparse;
+use crate::linalg::norm;
 
 /// Vertices held at prescribed displacements: Dirichlet DOFs with given
 /// values, removed from the unknowns (a second DOF map), not penalties.

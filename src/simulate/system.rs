@@ -4,46 +4,10 @@
 use nalgebra::Vector3;
 
 use super::SimError;
-use super::newton::NewtonOptions;
 use super::psd::projected_stiffness;
+use super::settings::SimSettings;
 use crate::fem::{CholeskySymbolic, DofMap, FemModel, SparsePattern, SymmetricSparse, element, sym_matvec};
-
-/// Time integration and load settings (SI units).
-#[derive(Clone, Debug, PartialEq)]
-pub struct SimSettings {
-    /// Time step Δt (s).
-    pub dt: f64,
-    /// Gravity field (m/s²), applied as M g (see `Simulator::gravity_load`).
-    pub gravity: [f64; 3],
-    /// Rayleigh damping C = a M + b K: `damping_mass` = a (1/s).
-    pub damping_mass: f64,
-    /// `damping_stiffness` = b (s). K is the tangent at the state at the
-    /// start of each step (see `dynamics`).
-    pub damping_stiffness: f64,
-    /// Newton settings of every time step.
-    pub newton: NewtonOptions,
-    /// How often a failing time step may be split in two (recursively).
-    pub max_step_halvings: usize,
-    /// Keep a factorisation across Newton iterations and time steps while
-    /// it contracts the residual fast enough (`NewtonOptions::contraction`);
-    /// `false`: refactor every iteration (plain Newton).
-    pub reuse_factorization: bool,
-}
-
-impl Default for SimSettings {
-    /// The benchmark scenes: Δt = 1 ms, gravity (0, 0, −9.81), C = 0.0 M + 0.001 K.
-    fn default() -> Self {
-        Self {
-            dt: 1e-3,
-            gravity: [0.0, 0.0, -9.81],
-            damping_mass: 0.0,
-            damping_stiffness: 1e-3,
-            newton: NewtonOptions::default(),
-            max_step_halvings: 4,
-            reuse_factorization: true,
-        }
-    }
-}
+use crate::linalg::dot;
 
 /// The unknowns of a solve: every vertex not in `constrained` (fixed or
 /// held vertices, plus vertices no tet references), with its pattern and
@@ -59,10 +23,7 @@ pub(crate) struct Level {
 
 impl Level {
     pub fn new(model: &FemModel, constrained: &[usize]) -> Result<Self, SimError> {
-        let referenced = model.mesh.referenced_vertices();
-        let mut all = constrained.to_vec();
-        all.extend((0..referenced.len()).filter(|&v| !referenced[v]));
-        let dofs = DofMap::with_fixed_vertices(model.mesh.num_vertices(), &all);
+        let dofs = DofMap::for_mesh(&model.mesh, constrained);
         if dofs.num_free() == 0 {
             return Err(SimError::Invalid("every vertex is fixed".into()));
         }
@@ -222,12 +183,4 @@ impl Simulator {
             m.tangent_stiffness_into(&level.pattern, u, out);
         }
     }
-}
-
-pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
-
-pub(crate) fn norm(a: &[f64]) -> f64 {
-    dot(a, a).sqrt()
 }
