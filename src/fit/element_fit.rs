@@ -3,9 +3,9 @@
 use nalgebra::SymmetricEigen;
 use serde::{Deserialize, Serialize};
 
+use super::options::Constraint;
 use super::samples::NormalEquations;
 use super::solve::{self, QuadraticProblem, vector_from_tensor};
-use crate::job::Constraint;
 use crate::material::ElasticityTensor;
 
 /// Tikhonov weight relative to the mean diagonal of the normal matrix: small
@@ -38,7 +38,9 @@ pub struct FitReport {
     /// The eigenvalue floor of `spd` (0 otherwise).
     pub eigenvalue_floor: f64,
     pub samples: usize,
-    /// How C was obtained, e.g. "spd-barrier", "paper-slsqp", "average".
+    /// How C was obtained: by the solver ("unconstrained", "pseudo-inverse",
+    /// "log-barrier", "slsqp"; see `solve::solve`) or as a baseline
+    /// ("average", "kharevych", "void").
     pub method: String,
 }
 

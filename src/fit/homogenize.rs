@@ -2,20 +2,21 @@
 
 use std::time::Instant;
 
+use nalgebra::Matrix6;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::average::{ElementAverage, element_averages};
 use super::element_fit::{FitReport, fit_element, spectrum};
 use super::kharevych::{harmonic_displacements, harmonic_energies, kharevych_tensors, matched_tensors};
+use super::options::{Constraint, FitOptions, MethodName, Prior, Weighting};
 use super::samples::{TrainingField, add_harmonic_rows, normal_equations};
 use super::solve::FitError;
 use crate::fem::FemModel;
-use crate::job::{Constraint, Method, MethodName, Prior, Weighting};
 use crate::material::ElasticityTensor;
 use crate::mesh::{ShapeGradients, TetMesh, shape_gradients};
 use crate::modal::{DeformationOptions, ModalBasis, ModalDerivative, ModalError, Source, deformation_set};
-use crate::transfer::{TransferMap, overlap_volumes};
+use crate::transfer::{OverlapTable, TransferMap, overlap_volumes};
 
 /// Void elements get this fraction of the mean stiffness and density, so
 /// the coarse model stays well posed (no zero-mass node) but carries nothing.
@@ -59,7 +60,7 @@ pub struct Homogenized {
     pub deformations: usize,
     /// Fine/coarse overlap volumes and the coarse volumes (for the bounds
     /// report after any correction).
-    pub overlaps: crate::transfer::OverlapTable,
+    pub overlaps: OverlapTable,
     pub coarse_volumes: Vec<f64>,
 }
 
@@ -67,7 +68,7 @@ pub struct Homogenized {
 pub fn homogenize(
     fine: &FemModel,
     coarse: &TetMesh,
-    method: &Method,
+    method: &FitOptions,
     modal: Option<(&ModalBasis, &[ModalDerivative])>,
     progress: &(dyn Fn(&str, f64) + Sync),
     cancelled: &(dyn Fn() -> bool + Sync),
@@ -106,132 +107,19 @@ pub fn homogenize(
     let t = Instant::now();
     check("transfer")?;
     progress("fit", 0.0);
+    let stage = FitStage {
+        fine,
+        coarse,
+        coarse_shape: &coarse_shape,
+        overlaps: &overlaps,
+        transfer: &transfer,
+        averages: &averages,
+    };
     let (tensors, reports, deformations) = match method.name {
-        MethodName::Average => {
-            let reports = averages.iter().map(|a| average_report(a, "average")).collect();
-            (averages.iter().map(|a| a.tensor).collect(), reports, 0)
-        }
-        MethodName::Kharevych => {
-            let harmonic = harmonic_displacements(fine)?;
-            let matched = kharevych_tensors(fine, &coarse_shape, &coarse.tets, &overlaps, &transfer, &harmonic);
-            let mut tensors = Vec::with_capacity(matched.len());
-            let mut reports = Vec::with_capacity(matched.len());
-            for (p, (m, avg)) in matched.into_iter().zip(&averages).enumerate() {
-                match m {
-                    Ok(c) if !avg.is_void() => {
-                        reports.push(average_report_of(&c, "kharevych"));
-                        tensors.push(c);
-                    }
-                    Ok(_) => {
-                        reports.push(average_report(avg, "average"));
-                        tensors.push(avg.tensor);
-                    }
-                    Err(reason) => {
-                        warnings.push(format!(
-                            "coarse element {p}: kharevych fell back to the average: {reason}"
-                        ));
-                        reports.push(average_report(avg, "average"));
-                        tensors.push(avg.tensor);
-                    }
-                }
-            }
-            (tensors, reports, 0)
-        }
+        MethodName::Average => average_fits(&averages)?,
+        MethodName::Kharevych => kharevych_fits(&stage, &mut warnings)?,
         MethodName::NonlinearModal | MethodName::LinearModal => {
-            let (basis, derivatives) = modal.ok_or(HomogenizeError::MissingBasis("a modal method"))?;
-            let derivatives: &[ModalDerivative] = if method.name == MethodName::LinearModal {
-                &[]
-            } else {
-                derivatives
-            };
-            let harmonic = if method.prior == Prior::Harmonic || method.harmonic_weight > 0.0 {
-                match harmonic_displacements(fine) {
-                    Ok(u) => Some(harmonic_energies(
-                        fine,
-                        &coarse_shape,
-                        &coarse.tets,
-                        &overlaps,
-                        &transfer,
-                        &u,
-                    )),
-                    Err(e) => {
-                        warnings.push(format!(
-                            "harmonic fields unavailable ({e}): the fits use the modal fields and the average prior only"
-                        ));
-                        None
-                    }
-                }
-            } else {
-                None
-            };
-            let priors: Vec<ElasticityTensor> = match (&harmonic, method.prior) {
-                (Some(energies), Prior::Harmonic) => {
-                    let (priors, refused) = bounded_priors(matched_tensors(energies), &averages);
-                    if refused > 0 {
-                        warnings.push(format!(
-                            "{refused} coarse elements: the harmonic tensor is not bounded by the volume average (partly empty or ill-conditioned); their fits are pulled toward the average"
-                        ));
-                    }
-                    priors
-                }
-                _ => averages.iter().map(|a| a.tensor).collect(),
-            };
-            let fields = training_fields(fine, basis, derivatives, method);
-            let count = fields.iter().map(|f| f.samples.len()).sum();
-            let mut ne = normal_equations(fine, &coarse_shape, &coarse.tets, &overlaps, &transfer, &fields);
-            if let (Some(energies), true) = (&harmonic, method.harmonic_weight > 0.0) {
-                for (n, (ec, b)) in ne.iter_mut().zip(energies) {
-                    add_harmonic_rows(n, ec, b, method.harmonic_weight);
-                }
-            }
-            let done = std::sync::atomic::AtomicUsize::new(0);
-            let paper_fallbacks = std::sync::Mutex::new(Vec::new());
-            let n = ne.len();
-            let fitted: Vec<Result<(ElasticityTensor, FitReport), HomogenizeError>> = ne
-                .par_iter()
-                .zip(averages.par_iter().zip(&priors))
-                .enumerate()
-                .map(|(p, (ne, (avg, prior)))| {
-                    check("fit")?;
-                    let out = if avg.is_void() {
-                        Ok((avg.tensor, average_report(avg, "void")))
-                    } else {
-                        match fit_element(ne, prior, avg.spd_floor(), method.constraint, method.tikhonov) {
-                            // SLSQP on the paper's constraints does not always
-                            // converge (one strain level, eq. 3 weights): such
-                            // an element is fitted under `spd` and counted
-                            Err(_) if method.constraint == Constraint::Paper => {
-                                paper_fallbacks.lock().expect("no panics while held").push(p);
-                                fit_element(ne, prior, avg.spd_floor(), Constraint::Spd, method.tikhonov)
-                            }
-                            r => r,
-                        }
-                        .map_err(|source| HomogenizeError::Fit { element: p, source })
-                    };
-                    let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-                    if k.is_multiple_of(64) {
-                        progress("fit", k as f64 / n as f64);
-                    }
-                    out
-                })
-                .collect();
-            let mut fallbacks = paper_fallbacks.into_inner().expect("no panics while held");
-            if !fallbacks.is_empty() {
-                fallbacks.sort_unstable();
-                warnings.push(format!(
-                    "{} coarse elements: SLSQP on the paper's constraints did not converge; fitted under spd instead (first: {:?})",
-                    fallbacks.len(),
-                    &fallbacks[..fallbacks.len().min(10)]
-                ));
-            }
-            let mut tensors = Vec::with_capacity(n);
-            let mut reports = Vec::with_capacity(n);
-            for r in fitted {
-                let (c, rep) = r?;
-                tensors.push(c);
-                reports.push(rep);
-            }
-            (tensors, reports, count)
+            modal_fits(&stage, method, modal, &mut warnings, progress, &check)?
         }
     };
     progress("fit", 1.0);
@@ -246,6 +134,188 @@ pub fn homogenize(
         overlaps,
         coarse_volumes: volumes,
     })
+}
+
+/// What every method's fits read: the models, the coarse geometry, the
+/// overlaps, the transfer and the volume averages.
+struct FitStage<'a> {
+    fine: &'a FemModel,
+    coarse: &'a TetMesh,
+    coarse_shape: &'a [ShapeGradients],
+    overlaps: &'a OverlapTable,
+    transfer: &'a TransferMap,
+    averages: &'a [ElementAverage],
+}
+
+/// Every element's tensor and report, and the training deformations used.
+type Fits = (Vec<ElasticityTensor>, Vec<FitReport>, usize);
+
+/// `average`: the volume-weighted fine tensors.
+fn average_fits(averages: &[ElementAverage]) -> Result<Fits, HomogenizeError> {
+    let reports = averages.iter().map(|a| average_report(a, "average")).collect();
+    Ok((averages.iter().map(|a| a.tensor).collect(), reports, 0))
+}
+
+/// `kharevych`: KMOD09's exactly matched tensors, the average where they
+/// fail or the element is void.
+fn kharevych_fits(s: &FitStage, warnings: &mut Vec<String>) -> Result<Fits, HomogenizeError> {
+    let harmonic = harmonic_displacements(s.fine)?;
+    let matched = kharevych_tensors(
+        s.fine,
+        s.coarse_shape,
+        &s.coarse.tets,
+        s.overlaps,
+        s.transfer,
+        &harmonic,
+    );
+    let mut tensors = Vec::with_capacity(matched.len());
+    let mut reports = Vec::with_capacity(matched.len());
+    for (p, (m, avg)) in matched.into_iter().zip(s.averages).enumerate() {
+        match m {
+            Ok(c) if !avg.is_void() => {
+                reports.push(average_report_of(&c, "kharevych"));
+                tensors.push(c);
+            }
+            Ok(_) => {
+                reports.push(average_report(avg, "average"));
+                tensors.push(avg.tensor);
+            }
+            Err(reason) => {
+                warnings.push(format!(
+                    "coarse element {p}: kharevych fell back to the average: {reason}"
+                ));
+                reports.push(average_report(avg, "average"));
+                tensors.push(avg.tensor);
+            }
+        }
+    }
+    Ok((tensors, reports, 0))
+}
+
+/// The modal methods: every element's constrained fit to the training
+/// deformations (and the harmonic equations), in parallel.
+fn modal_fits(
+    s: &FitStage,
+    method: &FitOptions,
+    modal: Option<(&ModalBasis, &[ModalDerivative])>,
+    warnings: &mut Vec<String>,
+    progress: &(dyn Fn(&str, f64) + Sync),
+    check: &(dyn Fn(&'static str) -> Result<(), HomogenizeError> + Sync),
+) -> Result<Fits, HomogenizeError> {
+    let (basis, derivatives) = modal.ok_or(HomogenizeError::MissingBasis("a modal method"))?;
+    let derivatives: &[ModalDerivative] = if method.name == MethodName::LinearModal {
+        &[]
+    } else {
+        derivatives
+    };
+    let harmonic = harmonic_equations(s, method, warnings);
+    let priors = priors(s, harmonic.as_deref(), method.prior, warnings);
+    let fields = training_fields(s.fine, basis, derivatives, method);
+    let count = fields.iter().map(|f| f.samples.len()).sum();
+    let mut ne = normal_equations(s.fine, s.coarse_shape, &s.coarse.tets, s.overlaps, s.transfer, &fields);
+    if let (Some(energies), true) = (&harmonic, method.harmonic_weight > 0.0) {
+        for (n, (ec, b)) in ne.iter_mut().zip(energies) {
+            add_harmonic_rows(n, ec, b, method.harmonic_weight);
+        }
+    }
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let paper_fallbacks = std::sync::Mutex::new(Vec::new());
+    let n = ne.len();
+    let fitted: Vec<Result<(ElasticityTensor, FitReport), HomogenizeError>> = ne
+        .par_iter()
+        .zip(s.averages.par_iter().zip(&priors))
+        .enumerate()
+        .map(|(p, (ne, (avg, prior)))| {
+            check("fit")?;
+            let out = if avg.is_void() {
+                Ok((avg.tensor, average_report(avg, "void")))
+            } else {
+                match fit_element(ne, prior, avg.spd_floor(), method.constraint, method.tikhonov) {
+                    // SLSQP on the paper's constraints does not always
+                    // converge (one strain level, eq. 3 weights): such
+                    // an element is fitted under `spd` and counted
+                    Err(_) if method.constraint == Constraint::Paper => {
+                        paper_fallbacks.lock().expect("no panics while held").push(p);
+                        fit_element(ne, prior, avg.spd_floor(), Constraint::Spd, method.tikhonov)
+                    }
+                    r => r,
+                }
+                .map_err(|source| HomogenizeError::Fit { element: p, source })
+            };
+            let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            if k.is_multiple_of(64) {
+                progress("fit", k as f64 / n as f64);
+            }
+            out
+        })
+        .collect();
+    let mut fallbacks = paper_fallbacks.into_inner().expect("no panics while held");
+    if !fallbacks.is_empty() {
+        fallbacks.sort_unstable();
+        warnings.push(format!(
+            "{} coarse elements: SLSQP on the paper's constraints did not converge; fitted under spd instead (first: {:?})",
+            fallbacks.len(),
+            &fallbacks[..fallbacks.len().min(10)]
+        ));
+    }
+    let mut tensors = Vec::with_capacity(n);
+    let mut reports = Vec::with_capacity(n);
+    for r in fitted {
+        let (c, rep) = r?;
+        tensors.push(c);
+        reports.push(rep);
+    }
+    Ok((tensors, reports, count))
+}
+
+/// Each element's 21 bilinear energy equations of KMOD09's six harmonic
+/// fields (as (A, B) blocks), when the prior or the fit uses them.
+fn harmonic_equations(
+    s: &FitStage,
+    method: &FitOptions,
+    warnings: &mut Vec<String>,
+) -> Option<Vec<(Matrix6<f64>, Matrix6<f64>)>> {
+    if method.prior == Prior::Harmonic || method.harmonic_weight > 0.0 {
+        match harmonic_displacements(s.fine) {
+            Ok(u) => Some(harmonic_energies(
+                s.fine,
+                s.coarse_shape,
+                &s.coarse.tets,
+                s.overlaps,
+                s.transfer,
+                &u,
+            )),
+            Err(e) => {
+                warnings.push(format!(
+                    "harmonic fields unavailable ({e}): the fits use the modal fields and the average prior only"
+                ));
+                None
+            }
+        }
+    } else {
+        None
+    }
+}
+
+/// The tensor each element's fit is pulled toward.
+fn priors(
+    s: &FitStage,
+    harmonic: Option<&[(Matrix6<f64>, Matrix6<f64>)]>,
+    prior: Prior,
+    warnings: &mut Vec<String>,
+) -> Vec<ElasticityTensor> {
+    match (harmonic, prior) {
+        (Some(energies), Prior::Harmonic) => {
+            let (priors, refused) = bounded_priors(matched_tensors(energies), s.averages);
+            if refused > 0 {
+                warnings.push(format!(
+                    "{refused} coarse elements: the harmonic tensor is not bounded by the volume average (partly empty or ill-conditioned); their fits are pulled toward the average"
+                ));
+            }
+            priors
+        }
+        _ => s.averages.iter().map(|a| a.tensor).collect(),
+    }
 }
 
 /// Harmonic tensors may exceed the Voigt average by at most this factor
@@ -374,7 +444,7 @@ fn training_fields<'a>(
     fine: &FemModel,
     basis: &'a ModalBasis,
     derivatives: &'a [ModalDerivative],
-    method: &Method,
+    method: &FitOptions,
 ) -> Vec<TrainingField<'a>> {
     let derivative_fields: Vec<((usize, usize), &[f64])> =
         derivatives.iter().map(|d| (d.pair, d.vector.as_slice())).collect();

@@ -10,11 +10,11 @@ mod average;
 mod bounds;
 mod coarse_spectrum;
 mod correction;
-mod correction_stage;
 mod design;
 mod element_fit;
 mod homogenize;
 mod kharevych;
+mod options;
 mod samples;
 pub mod solve;
 
@@ -23,11 +23,11 @@ pub use bounds::{STIFFNESS_WARNING_FACTOR, TensorBounds, tensor_bounds};
 pub use coarse_spectrum::pair_by_mac;
 pub use correction::{
     CorrectionBasis, CorrectionError, CorrectionOptions, CorrectionProblem, CorrectionReport, DEFAULT_REGULARIZATION,
-    correct,
+    SampledGravity, correct,
 };
-pub use correction_stage::{FineReference, run_correction};
 pub use design::energy_row;
 pub use element_fit::{FitReport, TIKHONOV_RELATIVE, fit_element, spectrum};
 pub use homogenize::{CoarseElement, HomogenizeError, HomogenizeTimings, Homogenized, VOID_SCALE, homogenize};
 pub use kharevych::{harmonic_displacements, kharevych_tensors};
+pub use options::{Constraint, FitOptions, MethodName, Prior, Weighting};
 pub use samples::{NormalEquations, TrainingField, normal_equations};
