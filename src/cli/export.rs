@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use super::Failure;
 use crate::formats::vtu;
-use crate::pipeline::HomogenizationResult;
+use crate::result::HomogenizationResult;
 
 #[derive(clap::Args, Debug)]
 pub struct ExportArgs {
@@ -29,5 +29,8 @@ pub fn run(args: &ExportArgs) -> Result<(), Failure> {
         std::fs::read_to_string(&args.result).map_err(|e| Failure::Input(format!("{}: {e}", args.result.display())))?;
     let result: HomogenizationResult = serde_json::from_str(&text)
         .map_err(|e| Failure::Input(format!("{}: not a result JSON: {e}", args.result.display())))?;
-    write_text(&args.vtk, &vtu::write_result(&result))
+    write_text(
+        &args.vtk,
+        &vtu::write_coarse(&result.coarse_mesh.vertices, &result.coarse_mesh.tets, &result.elements),
+    )
 }

@@ -86,157 +86,32 @@ fn is_section(l: &Line) -> bool {
     l.text.starts_with('*')
 }
 
-fn parse(mut cur: Cursor) -> Result<ImportedMesh, FormatError> {
-    let mut vertices: Option<Vec<[f64; 3]>> = None;
-    let mut zero_based_vertices = false;
-    let mut raw_tets: Vec<(Line, [usize; 4])> = Vec::new();
-    let mut have_elements = false;
-    let mut zero_based_elements = false;
-    let mut materials: Vec<IsotropicMaterial> = Vec::new();
-    let mut names: Vec<String> = Vec::new();
-    let mut sets: Vec<(String, RawSet)> = Vec::new();
-    let mut regions: Vec<RawRegion> = Vec::new();
+/// What the sections say, before vertex and element numbers and the
+/// regions are resolved.
+#[derive(Default)]
+struct Sections {
+    vertices: Option<Vec<[f64; 3]>>,
+    zero_based_vertices: bool,
+    raw_tets: Vec<(Line, [usize; 4])>,
+    have_elements: bool,
+    zero_based_elements: bool,
+    materials: Vec<IsotropicMaterial>,
+    names: Vec<String>,
+    sets: Vec<(String, RawSet)>,
+    regions: Vec<RawRegion>,
+}
 
+fn parse(mut cur: Cursor) -> Result<ImportedMesh, FormatError> {
+    let mut s = Sections::default();
     while let Some(head) = cur.next_line() {
         let keyword = head.text.split([' ', '\t', ',']).next().unwrap_or("");
         let rest = head.text[keyword.len()..].trim().trim_start_matches(',').trim();
         match keyword {
-            "*VERTICES" => {
-                if vertices.is_some() {
-                    return Err(head.error("a second *VERTICES section"));
-                }
-                let count_line = cur.expect("the vertex count line `N 3 0 0` after *VERTICES")?;
-                let n: usize = count_line.num(&count_line.fields(), 0, "vertex count")?;
-                let mut vs = Vec::with_capacity(n);
-                while cur.peek().is_some_and(|l| !is_section(l)) {
-                    let l = cur.next_line().expect("peeked");
-                    if vs.len() == n {
-                        return Err(l.error(format!(
-                            "more vertices than the {n} declared on line {}",
-                            count_line.number
-                        )));
-                    }
-                    let f = l.fields();
-                    let index: i64 = l.num(&f, 0, "vertex number")?;
-                    if index == 0 {
-                        zero_based_vertices = true;
-                    }
-                    let p = [l.coord(&f, 1, "x")?, l.coord(&f, 2, "y")?, l.coord(&f, 3, "z")?];
-                    vs.push(p);
-                }
-                if vs.len() != n {
-                    return Err(count_mismatch(&cur, "vertices", n, vs.len(), &count_line));
-                }
-                vertices = Some(vs);
-            }
-            "*ELEMENTS" => {
-                if have_elements {
-                    return Err(head.error("a second *ELEMENTS section"));
-                }
-                if vertices.is_none() {
-                    return Err(head.error("*ELEMENTS before *VERTICES"));
-                }
-                have_elements = true;
-                let kind = cur.expect("the element type (TET) after *ELEMENTS")?;
-                if kind.text != "TET" {
-                    return Err(kind.error(format!("element type {:?}: only TET is supported", kind.text)));
-                }
-                let count_line = cur.expect("the element count line `M 4 0`")?;
-                let f = count_line.fields();
-                let m: usize = count_line.num(&f, 0, "element count")?;
-                if let Some(per) = f.get(1)
-                    && *per != "4"
-                {
-                    return Err(count_line.error(format!("{per} vertices per element: a TET has 4")));
-                }
-                while cur.peek().is_some_and(|l| !is_section(l)) {
-                    let l = cur.next_line().expect("peeked");
-                    if raw_tets.len() == m {
-                        return Err(l.error(format!(
-                            "more elements than the {m} declared on line {}",
-                            count_line.number
-                        )));
-                    }
-                    let f = l.fields();
-                    let index: i64 = l.num(&f, 0, "element number")?;
-                    if index == 0 {
-                        zero_based_elements = true;
-                    }
-                    if f.len() > 5 {
-                        return Err(l.error(format!("{} vertex numbers: a TET has 4", f.len() - 1)));
-                    }
-                    let mut t = [0usize; 4];
-                    for k in 0..4 {
-                        t[k] = l.num(&f, k + 1, "vertex number")?;
-                    }
-                    raw_tets.push((l, t));
-                }
-                if raw_tets.len() != m {
-                    return Err(count_mismatch(&cur, "elements", m, raw_tets.len(), &count_line));
-                }
-            }
-            "*MATERIAL" => {
-                if rest.is_empty() {
-                    return Err(head.error("*MATERIAL without a name"));
-                }
-                let spec = cur.expect("`ENU, density, E, nu` after *MATERIAL")?;
-                let f = spec.fields();
-                if f.first() != Some(&"ENU") {
-                    return Err(spec.error(format!(
-                        "material type {:?}: only ENU (isotropic E, nu) is supported",
-                        f.first().unwrap_or(&"")
-                    )));
-                }
-                if f.len() != 4 {
-                    return Err(spec.error(format!("ENU takes 3 numbers (density, E, nu), got {}", f.len() - 1)));
-                }
-                let m = IsotropicMaterial {
-                    density: spec.coord(&f, 1, "density")?,
-                    youngs_modulus: spec.coord(&f, 2, "Young's modulus E")?,
-                    poisson_ratio: spec.coord(&f, 3, "Poisson ratio nu")?,
-                };
-                if !(m.youngs_modulus > 0.0 && m.poisson_ratio > -1.0 && m.poisson_ratio < 0.5 && m.density > 0.0) {
-                    return Err(spec.error(format!(
-                        "material {rest}: need E > 0, -1 < nu < 0.5, density > 0 (got E {}, nu {}, density {})",
-                        m.youngs_modulus, m.poisson_ratio, m.density
-                    )));
-                }
-                if names.iter().any(|n| n == rest) {
-                    return Err(head.error(format!("material {rest} defined twice")));
-                }
-                materials.push(m);
-                names.push(rest.to_string());
-            }
-            "*SET" => {
-                if rest.is_empty() {
-                    return Err(head.error("*SET without a name"));
-                }
-                if rest == "allElements" || sets.iter().any(|(n, _)| n == rest) {
-                    return Err(head.error(format!("set {rest} defined twice (allElements is built in)")));
-                }
-                let mut members = Vec::new();
-                while cur.peek().is_some_and(|l| !is_section(l)) {
-                    let l = cur.next_line().expect("peeked");
-                    let f = l.fields();
-                    for k in 0..f.len() {
-                        let e: usize = l.num(&f, k, "element number")?;
-                        members.push((l.clone(), e));
-                    }
-                }
-                sets.push((rest.to_string(), RawSet { line: head, members }));
-            }
-            "*REGION" => {
-                let spec = cur.expect("`set, material` after *REGION")?;
-                let f = spec.fields();
-                if f.len() != 2 {
-                    return Err(spec.error(format!("expected `set, material`, got {:?}", spec.text)));
-                }
-                regions.push(RawRegion {
-                    line: spec.clone(),
-                    set: f[0].to_string(),
-                    material: f[1].to_string(),
-                });
-            }
+            "*VERTICES" => s.vertices(&mut cur, &head)?,
+            "*ELEMENTS" => s.elements(&mut cur, &head)?,
+            "*MATERIAL" => s.material(&mut cur, &head, rest)?,
+            "*SET" => s.set(&mut cur, &head, rest)?,
+            "*REGION" => s.region(&mut cur)?,
             _ if is_section(&head) => {
                 return Err(head.error(format!(
                     "unknown section {keyword} (known: *VERTICES, *ELEMENTS, *MATERIAL, *SET, *REGION, *INCLUDE)"
@@ -245,80 +120,255 @@ fn parse(mut cur: Cursor) -> Result<ImportedMesh, FormatError> {
             _ => return Err(head.error(format!("unexpected line {:?} outside any section", head.text))),
         }
     }
+    s.into_mesh(&cur)
+}
 
-    let Some(vertices) = vertices else {
-        return Err(cur.eof("no *VERTICES section"));
-    };
-    if !have_elements {
-        return Err(cur.eof("no *ELEMENTS section"));
-    }
-    let nv = vertices.len();
-    let vshift = usize::from(!zero_based_vertices);
-    let mut tets = Vec::with_capacity(raw_tets.len());
-    for (l, t) in &raw_tets {
-        let mut out = [0usize; 4];
-        for k in 0..4 {
-            if t[k] < vshift || t[k] - vshift >= nv {
+impl Sections {
+    /// `*VERTICES`: the count line `N 3 0 0`, then `index x y z` lines.
+    fn vertices(&mut self, cur: &mut Cursor, head: &Line) -> Result<(), FormatError> {
+        if self.vertices.is_some() {
+            return Err(head.error("a second *VERTICES section"));
+        }
+        let count_line = cur.expect("the vertex count line `N 3 0 0` after *VERTICES")?;
+        let n: usize = count_line.num(&count_line.fields(), 0, "vertex count")?;
+        let mut vs = Vec::with_capacity(n);
+        while cur.peek().is_some_and(|l| !is_section(l)) {
+            let l = cur.next_line().expect("peeked");
+            if vs.len() == n {
                 return Err(l.error(format!(
-                    "vertex {} does not exist (the file has {nv} vertices, numbered from {vshift})",
-                    t[k]
+                    "more vertices than the {n} declared on line {}",
+                    count_line.number
                 )));
             }
-            out[k] = t[k] - vshift;
+            let f = l.fields();
+            let index: i64 = l.num(&f, 0, "vertex number")?;
+            if index == 0 {
+                self.zero_based_vertices = true;
+            }
+            let p = [l.coord(&f, 1, "x")?, l.coord(&f, 2, "y")?, l.coord(&f, 3, "z")?];
+            vs.push(p);
         }
-        tets.push(out);
+        if vs.len() != n {
+            return Err(count_mismatch(cur, "vertices", n, vs.len(), &count_line));
+        }
+        self.vertices = Some(vs);
+        Ok(())
     }
-    let ne = tets.len();
-    let eshift = usize::from(!zero_based_elements);
-    let mut set_members: HashMap<&str, Vec<usize>> = HashMap::new();
-    set_members.insert("allElements", (0..ne).collect());
-    for (name, set) in &sets {
-        let mut ids = Vec::with_capacity(set.members.len());
-        for (l, e) in &set.members {
-            if *e < eshift || e - eshift >= ne {
+
+    /// `*ELEMENTS`: `TET`, the count line `M 4 0`, then `index v0 v1 v2 v3`.
+    fn elements(&mut self, cur: &mut Cursor, head: &Line) -> Result<(), FormatError> {
+        if self.have_elements {
+            return Err(head.error("a second *ELEMENTS section"));
+        }
+        if self.vertices.is_none() {
+            return Err(head.error("*ELEMENTS before *VERTICES"));
+        }
+        self.have_elements = true;
+        let kind = cur.expect("the element type (TET) after *ELEMENTS")?;
+        if kind.text != "TET" {
+            return Err(kind.error(format!("element type {:?}: only TET is supported", kind.text)));
+        }
+        let count_line = cur.expect("the element count line `M 4 0`")?;
+        let f = count_line.fields();
+        let m: usize = count_line.num(&f, 0, "element count")?;
+        if let Some(per) = f.get(1)
+            && *per != "4"
+        {
+            return Err(count_line.error(format!("{per} vertices per element: a TET has 4")));
+        }
+        while cur.peek().is_some_and(|l| !is_section(l)) {
+            let l = cur.next_line().expect("peeked");
+            if self.raw_tets.len() == m {
                 return Err(l.error(format!(
-                    "set {name} (line {} of {}): element {e} does not exist (the file has {ne} elements, numbered from {eshift})",
-                    set.line.number, set.line.file
+                    "more elements than the {m} declared on line {}",
+                    count_line.number
                 )));
             }
-            ids.push(e - eshift);
+            let f = l.fields();
+            let index: i64 = l.num(&f, 0, "element number")?;
+            if index == 0 {
+                self.zero_based_elements = true;
+            }
+            if f.len() > 5 {
+                return Err(l.error(format!("{} vertex numbers: a TET has 4", f.len() - 1)));
+            }
+            let mut t = [0usize; 4];
+            for k in 0..4 {
+                t[k] = l.num(&f, k + 1, "vertex number")?;
+            }
+            self.raw_tets.push((l, t));
         }
-        set_members.insert(name, ids);
+        if self.raw_tets.len() != m {
+            return Err(count_mismatch(cur, "elements", m, self.raw_tets.len(), &count_line));
+        }
+        Ok(())
     }
-    const UNASSIGNED: i64 = -1;
-    let mut groups = vec![UNASSIGNED; ne];
-    for r in &regions {
-        let Some(members) = set_members.get(r.set.as_str()) else {
-            return Err(r.line.error(format!("region uses set {}, which is not defined", r.set)));
+
+    /// `*MATERIAL name`: `ENU, density, E, nu`.
+    fn material(&mut self, cur: &mut Cursor, head: &Line, rest: &str) -> Result<(), FormatError> {
+        if rest.is_empty() {
+            return Err(head.error("*MATERIAL without a name"));
+        }
+        let spec = cur.expect("`ENU, density, E, nu` after *MATERIAL")?;
+        let f = spec.fields();
+        if f.first() != Some(&"ENU") {
+            return Err(spec.error(format!(
+                "material type {:?}: only ENU (isotropic E, nu) is supported",
+                f.first().unwrap_or(&"")
+            )));
+        }
+        if f.len() != 4 {
+            return Err(spec.error(format!("ENU takes 3 numbers (density, E, nu), got {}", f.len() - 1)));
+        }
+        let m = IsotropicMaterial {
+            density: spec.coord(&f, 1, "density")?,
+            youngs_modulus: spec.coord(&f, 2, "Young's modulus E")?,
+            poisson_ratio: spec.coord(&f, 3, "Poisson ratio nu")?,
         };
-        let Some(m) = names.iter().position(|n| *n == r.material) else {
-            return Err(r
-                .line
-                .error(format!("region uses material {}, which is not defined", r.material)));
+        if !(m.youngs_modulus > 0.0 && m.poisson_ratio > -1.0 && m.poisson_ratio < 0.5 && m.density > 0.0) {
+            return Err(spec.error(format!(
+                "material {rest}: need E > 0, -1 < nu < 0.5, density > 0 (got E {}, nu {}, density {})",
+                m.youngs_modulus, m.poisson_ratio, m.density
+            )));
+        }
+        if self.names.iter().any(|n| n == rest) {
+            return Err(head.error(format!("material {rest} defined twice")));
+        }
+        self.materials.push(m);
+        self.names.push(rest.to_string());
+        Ok(())
+    }
+
+    /// `*SET name`: comma-separated element numbers up to the next section.
+    fn set(&mut self, cur: &mut Cursor, head: &Line, rest: &str) -> Result<(), FormatError> {
+        if rest.is_empty() {
+            return Err(head.error("*SET without a name"));
+        }
+        if rest == "allElements" || self.sets.iter().any(|(n, _)| n == rest) {
+            return Err(head.error(format!("set {rest} defined twice (allElements is built in)")));
+        }
+        let mut members = Vec::new();
+        while cur.peek().is_some_and(|l| !is_section(l)) {
+            let l = cur.next_line().expect("peeked");
+            let f = l.fields();
+            for k in 0..f.len() {
+                let e: usize = l.num(&f, k, "element number")?;
+                members.push((l.clone(), e));
+            }
+        }
+        self.sets.push((
+            rest.to_string(),
+            RawSet {
+                line: head.clone(),
+                members,
+            },
+        ));
+        Ok(())
+    }
+
+    /// `*REGION`: `set, material`.
+    fn region(&mut self, cur: &mut Cursor) -> Result<(), FormatError> {
+        let spec = cur.expect("`set, material` after *REGION")?;
+        let f = spec.fields();
+        if f.len() != 2 {
+            return Err(spec.error(format!("expected `set, material`, got {:?}", spec.text)));
+        }
+        self.regions.push(RawRegion {
+            line: spec.clone(),
+            set: f[0].to_string(),
+            material: f[1].to_string(),
+        });
+        Ok(())
+    }
+
+    /// Resolves the numbering (1-based unless an index 0 appears) and the
+    /// regions into the mesh.
+    fn into_mesh(self, cur: &Cursor) -> Result<ImportedMesh, FormatError> {
+        let Sections {
+            vertices,
+            zero_based_vertices,
+            raw_tets,
+            have_elements,
+            zero_based_elements,
+            mut materials,
+            mut names,
+            sets,
+            regions,
+        } = self;
+        let Some(vertices) = vertices else {
+            return Err(cur.eof("no *VERTICES section"));
         };
-        for &e in members {
-            groups[e] = m as i64;
+        if !have_elements {
+            return Err(cur.eof("no *ELEMENTS section"));
         }
+        let nv = vertices.len();
+        let vshift = usize::from(!zero_based_vertices);
+        let mut tets = Vec::with_capacity(raw_tets.len());
+        for (l, t) in &raw_tets {
+            let mut out = [0usize; 4];
+            for k in 0..4 {
+                if t[k] < vshift || t[k] - vshift >= nv {
+                    return Err(l.error(format!(
+                        "vertex {} does not exist (the file has {nv} vertices, numbered from {vshift})",
+                        t[k]
+                    )));
+                }
+                out[k] = t[k] - vshift;
+            }
+            tets.push(out);
+        }
+        let ne = tets.len();
+        let eshift = usize::from(!zero_based_elements);
+        let mut set_members: HashMap<&str, Vec<usize>> = HashMap::new();
+        set_members.insert("allElements", (0..ne).collect());
+        for (name, set) in &sets {
+            let mut ids = Vec::with_capacity(set.members.len());
+            for (l, e) in &set.members {
+                if *e < eshift || e - eshift >= ne {
+                    return Err(l.error(format!(
+                        "set {name} (line {} of {}): element {e} does not exist (the file has {ne} elements, numbered from {eshift})",
+                        set.line.number, set.line.file
+                    )));
+                }
+                ids.push(e - eshift);
+            }
+            set_members.insert(name, ids);
+        }
+        const UNASSIGNED: i64 = -1;
+        let mut groups = vec![UNASSIGNED; ne];
+        for r in &regions {
+            let Some(members) = set_members.get(r.set.as_str()) else {
+                return Err(r.line.error(format!("region uses set {}, which is not defined", r.set)));
+            };
+            let Some(m) = names.iter().position(|n| *n == r.material) else {
+                return Err(r
+                    .line
+                    .error(format!("region uses material {}, which is not defined", r.material)));
+            };
+            for &e in members {
+                groups[e] = m as i64;
+            }
+        }
+        if groups.contains(&UNASSIGNED) {
+            if materials.is_empty() {
+                materials.push(VEGA_DEFAULT_MATERIAL);
+                names.push("defaultMaterial".into());
+            }
+            let last = materials.len() as i64 - 1;
+            for g in groups.iter_mut().filter(|g| **g == UNASSIGNED) {
+                *g = last;
+            }
+        }
+        let reoriented = orient_positive(&vertices, &mut tets);
+        Ok(ImportedMesh {
+            vertices,
+            tets,
+            groups,
+            materials,
+            material_names: names,
+            reoriented,
+        })
     }
-    if groups.contains(&UNASSIGNED) {
-        if materials.is_empty() {
-            materials.push(VEGA_DEFAULT_MATERIAL);
-            names.push("defaultMaterial".into());
-        }
-        let last = materials.len() as i64 - 1;
-        for g in groups.iter_mut().filter(|g| **g == UNASSIGNED) {
-            *g = last;
-        }
-    }
-    let reoriented = orient_positive(&vertices, &mut tets);
-    Ok(ImportedMesh {
-        vertices,
-        tets,
-        groups,
-        materials,
-        material_names: names,
-        reoriented,
-    })
 }
 
 fn count_mismatch(cur: &Cursor, what: &str, declared: usize, found: usize, count_line: &Line) -> FormatError {

@@ -8,8 +8,8 @@
 
 use std::fmt::Write;
 
+use crate::fit::CoarseElement;
 use crate::material::ElasticityTensor;
-use crate::pipeline::HomogenizationResult;
 
 /// VTK_TETRA.
 const VTK_TETRA: u8 = 10;
@@ -113,12 +113,12 @@ pub fn tensor_entry_names() -> Vec<(String, usize, usize)> {
     out
 }
 
-/// The coarse mesh of a result with, per element: C11..C66, `density`,
+/// A coarse mesh with, per element (`elements`, one per tet): C11..C66, `density`,
 /// `min_eigenvalue`, `max_eigenvalue` (of C in Mandel form, the scalar
 /// stiffness to colour by), `condition_number` and `fit_residual` (the
 /// relative residual; -1 when absent, see [`MISSING`]).
-pub fn write_result(result: &HomogenizationResult) -> String {
-    let el = &result.elements;
+pub fn write_coarse(vertices: &[[f64; 3]], tets: &[[usize; 4]], elements: &[CoarseElement]) -> String {
+    let el = elements;
     let mut cells: Vec<CellScalars> = tensor_entry_names()
         .into_iter()
         .map(|(name, i, j)| CellScalars {
@@ -126,7 +126,7 @@ pub fn write_result(result: &HomogenizationResult) -> String {
             values: el.iter().map(|e| e.elasticity[i][j]).collect(),
         })
         .collect();
-    let scalar = |name: &str, f: &dyn Fn(&crate::fit::CoarseElement) -> f64| CellScalars {
+    let scalar = |name: &str, f: &dyn Fn(&CoarseElement) -> f64| CellScalars {
         name: name.into(),
         values: el.iter().map(f).collect(),
     };
@@ -139,5 +139,5 @@ pub fn write_result(result: &HomogenizationResult) -> String {
         e.fit.condition_number.unwrap_or(MISSING)
     }));
     cells.push(scalar("fit_residual", &|e| e.fit.relative_residual.unwrap_or(MISSING)));
-    write(&result.coarse_mesh.vertices, &result.coarse_mesh.tets, &[], &cells)
+    write(vertices, tets, &[], &cells)
 }
