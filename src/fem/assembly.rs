@@ -26,7 +26,18 @@ pub struct SparsePattern {
     /// Free DOF of node a's axis 0 for every element node, or `NONE`.
     node_free: Vec<[u32; 4]>,
     colors: Vec<Vec<u32>>,
+    /// The element vertex lists and vertex count of the mesh the pattern
+    /// was built from: the colouring is only disjoint for these, so vector
+    /// assembly writes through them and nothing else (`TetMesh`'s fields
+    /// are public; a caller's mesh may have changed since).
+    tets: Vec<[usize; 4]>,
+    num_vertices: usize,
 }
+
+/// `assemble_vector` was handed a mesh other than the pattern's.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("the sparse pattern was built from another mesh: {0}")]
+pub struct PatternMismatch(pub String);
 
 const NONE: u32 = u32::MAX;
 
@@ -102,6 +113,8 @@ impl SparsePattern {
             slots,
             node_free,
             colors: color_elements(mesh),
+            tets: mesh.tets.clone(),
+            num_vertices: nv,
         }
     }
 
@@ -153,25 +166,45 @@ impl SparsePattern {
     }
 
     /// Σ_e kernel(e) into a full DOF vector (3 per vertex, fixed included).
-    pub fn assemble_vector<K>(&self, mesh: &TetMesh, kernel: K) -> Vec<f64>
+    /// `mesh` must be the mesh the pattern was built from (same vertex
+    /// count and tets), else nothing is assembled.
+    pub fn assemble_vector<K>(&self, mesh: &TetMesh, kernel: K) -> Result<Vec<f64>, PatternMismatch>
     where
         K: Fn(usize) -> [nalgebra::Vector3<f64>; 4] + Sync,
     {
-        let mut out = vec![0.0; mesh.num_dofs()];
+        if mesh.num_vertices() != self.num_vertices {
+            return Err(PatternMismatch(format!(
+                "{} vertices, the pattern's mesh has {}",
+                mesh.num_vertices(),
+                self.num_vertices
+            )));
+        }
+        if mesh.tets != self.tets {
+            let first = mesh.tets.iter().zip(&self.tets).position(|(a, b)| a != b);
+            return Err(PatternMismatch(match first {
+                Some(e) => format!("tet {e} is {:?}, the pattern's is {:?}", mesh.tets[e], self.tets[e]),
+                None => format!("{} tets, the pattern's mesh has {}", mesh.tets.len(), self.tets.len()),
+            }));
+        }
+        let mut out = vec![0.0; 3 * self.num_vertices];
         let shared = SharedSlice(out.as_mut_ptr());
         for color in &self.colors {
             color.par_iter().for_each(|&e| {
                 let e = e as usize;
                 let fe = kernel(e);
-                for (a, &v) in mesh.tets[e].iter().enumerate() {
+                for (a, &v) in self.tets[e].iter().enumerate() {
                     for i in 0..3 {
-                        // SAFETY: as in `assemble_into`; indices < 3 nv.
+                        // SAFETY: elements of one colour share no vertex of
+                        // `self.tets` (the lists the colouring was built
+                        // from), so no two tasks touch one entry; every v
+                        // indexed the adjacency in `new`, so v < nv and
+                        // 3 v + i < 3 nv = out.len().
                         unsafe { shared.add(3 * v + i, fe[a][i]) };
                     }
                 }
             });
         }
-        out
+        Ok(out)
     }
 
     /// Whether element node `a` of element `e` is free.

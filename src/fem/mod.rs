@@ -14,7 +14,7 @@ mod dofs;
 pub mod element;
 mod model;
 
-pub use assembly::{SparsePattern, SymmetricSparse, sym_matvec};
+pub use assembly::{PatternMismatch, SparsePattern, SymmetricSparse, sym_matvec};
 pub use cholesky::{CholeskyError, CholeskySymbolic, SparseCholesky};
 pub use dofs::DofMap;
 pub use model::{FemError, FemModel, deformed_positions};

@@ -17,6 +17,11 @@ pub enum FemError {
     },
 }
 
+/// The patterns handed to a model's assembly come from `FemModel::pattern`
+/// (or `SparsePattern::new`) of the same mesh: a programming error otherwise,
+/// refused before anything is written.
+const PATTERN_OF_THIS_MODEL: &str = "the sparse pattern was built from this model's mesh";
+
 /// A mesh with its rest geometry and one StVK law and density per tet.
 #[derive(Clone, Debug)]
 pub struct FemModel {
@@ -94,9 +99,11 @@ impl FemModel {
 
     /// Internal forces f(u) = dW/du, full DOF vector.
     pub fn internal_forces(&self, pattern: &SparsePattern, u: &[f64]) -> Vec<f64> {
-        pattern.assemble_vector(&self.mesh, |e| {
-            element::forces(&self.shape[e], &self.laws[e], &element::gather(u, &self.mesh.tets[e]))
-        })
+        pattern
+            .assemble_vector(&self.mesh, |e| {
+                element::forces(&self.shape[e], &self.laws[e], &element::gather(u, &self.mesh.tets[e]))
+            })
+            .expect(PATTERN_OF_THIS_MODEL)
     }
 
     /// Tangent stiffness K(u) = ∂f/∂u on the pattern's free DOFs.
@@ -132,16 +139,18 @@ impl FemModel {
 
     /// d²f[a, b] at u, full DOF vector (see `element::second_derivative_forces`).
     pub fn second_derivative_forces(&self, pattern: &SparsePattern, u: &[f64], a: &[f64], b: &[f64]) -> Vec<f64> {
-        pattern.assemble_vector(&self.mesh, |e| {
-            let tet = &self.mesh.tets[e];
-            element::second_derivative_forces(
-                &self.shape[e],
-                &self.laws[e],
-                &element::gather(u, tet),
-                &element::gather(a, tet),
-                &element::gather(b, tet),
-            )
-        })
+        pattern
+            .assemble_vector(&self.mesh, |e| {
+                let tet = &self.mesh.tets[e];
+                element::second_derivative_forces(
+                    &self.shape[e],
+                    &self.laws[e],
+                    &element::gather(u, tet),
+                    &element::gather(a, tet),
+                    &element::gather(b, tet),
+                )
+            })
+            .expect(PATTERN_OF_THIS_MODEL)
     }
 
     /// A pattern over the free DOFs of `dofs`.
