@@ -5,11 +5,13 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+use super::region::FixedBox;
+use crate::fit::FitOptions;
+pub use crate::fit::{Constraint, MethodName, Prior, Weighting};
 use crate::formats::MeshFormat;
 use crate::material::IsotropicMaterial;
+use crate::modal::DEFAULT_MODES;
 
-/// Default number of modes (`method.modes`).
-pub const DEFAULT_MODES: usize = 10;
 /// Default strain levels (`method.strain_levels`): each deformation is scaled
 /// so that its largest fine-element strain equals each level (DESIGN.md).
 pub const DEFAULT_STRAIN_LEVELS: [f64; 3] = [0.01, 0.1, 0.3];
@@ -105,60 +107,6 @@ pub struct FixedSpec {
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct FixedBox {
-    pub min: [f64; 3],
-    pub max: [f64; 3],
-}
-
-impl FixedBox {
-    pub fn contains(&self, p: &[f64; 3]) -> bool {
-        (0..3).all(|i| p[i] >= self.min[i] && p[i] <= self.max[i])
-    }
-}
-
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum MethodName {
-    /// Modes and modal derivatives (the paper, with DESIGN.md's extensions).
-    #[default]
-    NonlinearModal,
-    /// Modes only.
-    LinearModal,
-    /// KMOD09 harmonic displacements, exact matching.
-    Kharevych,
-    /// Volume-weighted average of the fine tensors.
-    Average,
-}
-
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Constraint {
-    /// C ⪰ ε I with ε relative to the tensor's scale.
-    #[default]
-    Spd,
-    /// The paper's: symmetric, entries >= 0, invertible.
-    Paper,
-    /// Unconstrained least squares.
-    None,
-}
-
-/// How the training deformations are weighted in each element's fit.
-/// Default `uniform`, by measurement: on bar-swing (sweep of 108 points,
-/// README) uniform beat eq. 3 at every grid, mode count and strain-level
-/// set, e.g. traj_err 0.51 vs 0.74 and freq_err 6.9 % vs 9.9 % at 3x3x13,
-/// 10 modes; eq. 3 puts almost all weight on the first mode.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Weighting {
-    /// Paper eq. 3: λ1/λj for modes, λ1²/(λj λk) for derivatives.
-    Paper,
-    /// Every deformation alike.
-    #[default]
-    Uniform,
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct Method {
     /// Default `nonlinear-modal`.
     #[serde(default)]
@@ -211,17 +159,6 @@ fn default_harmonic_weight() -> f64 {
 
 fn default_tikhonov() -> f64 {
     crate::fit::TIKHONOV_RELATIVE
-}
-
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Prior {
-    /// The volume-averaged fine tensor (Voigt bound).
-    Average,
-    /// The element's KMOD09 harmonic tensor where it is bounded by the
-    /// Voigt average, else the average.
-    #[default]
-    Harmonic,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -313,6 +250,23 @@ impl Method {
             (None, _) if self.constraint == Constraint::Paper => CorrectionSpec::none(),
             (None, MethodName::NonlinearModal | MethodName::LinearModal) => CorrectionSpec::default(),
             (None, _) => CorrectionSpec::none(),
+        }
+    }
+
+    /// What the per-element fit is asked to do: the method with its preset
+    /// applied, in the fit's own terms (the one place the job's method
+    /// becomes fit options).
+    pub fn fit_options(&self) -> FitOptions {
+        let m = self.effective();
+        FitOptions {
+            name: m.name,
+            constraint: m.constraint,
+            prior: m.prior,
+            weighting: m.weighting,
+            strain_levels: m.strain_levels,
+            derivative_cutoff: m.derivative_cutoff,
+            harmonic_weight: m.harmonic_weight,
+            tikhonov: m.tikhonov,
         }
     }
 

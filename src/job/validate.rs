@@ -96,7 +96,7 @@ pub fn validate(job: &Job) -> Report {
             } else {
                 "coarse_mesh.format"
             },
-            "mesh file not imported yet: job::load_job (or job::resolve_imports) converts it to vertices/tets",
+            "mesh file not imported: a job is validated after its mesh files are imported into vertices/tets",
         );
     }
     let fine_ok = check_mesh(&mut c, "fine_mesh", &fine.vertices, &fine.tets);
