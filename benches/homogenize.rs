@@ -5,7 +5,9 @@
 //! cargo bench --bench homogenize            bar-swing (5 runs) + 16x16x68
 //! cargo bench --bench homogenize -- all     also 24x24x102 (352 512 tets)
 
-use homogenizer::pipeline::{Timings, run};
+use homogenizer::job::ValidJob;
+use homogenizer::pipeline::{RunOptions, run};
+use homogenizer::result::Timings;
 use homogenizer::scenes::Scene;
 
 fn peak_rss_mib() -> f64 {
@@ -35,9 +37,9 @@ fn main() {
     );
     println!("|---|---|---|---|---|---|---|---|---|---|");
     for (cells, runs) in scenes {
-        let job = Scene::BarSwing.job_with_fine_cells(cells);
+        let job = ValidJob::new(Scene::BarSwing.job_with_fine_cells(cells)).expect("a valid scene");
         let results: Vec<Timings> = (0..runs)
-            .map(|_| run(&job, None, &|_, _| {}).expect("pipeline").timings_s)
+            .map(|_| run(&job, &RunOptions::default()).expect("pipeline").timings_s)
             .collect();
         let m = |f: fn(&Timings) -> f64| median(results.iter().map(f).collect());
         println!(

@@ -8,11 +8,10 @@
 
 use std::time::Instant;
 
-use homogenizer::job::{fine_model, fixed_vertices};
+use homogenizer::job::{coarse_fixed_vertices, fine_model, fixed_vertices};
+use homogenizer::result::coarse_model;
 use homogenizer::scenes::Scene;
-use homogenizer::simulate::{
-    DynamicsStats, Held, SimSettings, Simulator, StaticOptions, coarse_fixed_vertices, coarse_model,
-};
+use homogenizer::simulate::{DynamicsStats, Held, SimSettings, Simulator, StaticOptions};
 
 const WARMUP: usize = 20;
 const MEASURED: usize = 41;
@@ -70,7 +69,13 @@ fn main() {
     let coarse = (!skip_coarse).then(|| {
         let cache = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("homogenizer-cache");
         let t = Instant::now();
-        let result = homogenizer::pipeline::run(&job, Some(&cache), &|_, _| {}).expect("pipeline");
+        let dir = homogenizer::pipeline::DirCache::new(&cache);
+        let valid = homogenizer::job::ValidJob::new(job.clone()).expect("a valid scene");
+        let options = homogenizer::pipeline::RunOptions {
+            cache: Some(&dir),
+            ..Default::default()
+        };
+        let result = homogenizer::pipeline::run(&valid, &options).expect("pipeline");
         println!(
             "pipeline::run (all threads, cache {}) {:.1} s",
             cache.display(),

@@ -2,11 +2,11 @@
 //! a 4x4x17 fine grid): every method reported, metrics that apply present,
 //! the others null; the Pareto front marked.
 
+use homogenizer::accuracy::bench::bench;
+use homogenizer::accuracy::sweep::{SweepSpace, sweep, to_csv};
+use homogenizer::accuracy::variants::of_names;
 use homogenizer::job::{Constraint, MethodName, Weighting};
 use homogenizer::scenes::Scene;
-use homogenizer::validate::bench::bench;
-use homogenizer::validate::sweep::{SweepSpace, sweep, to_csv};
-use homogenizer::validate::variants::of_names;
 
 #[test]
 fn bench_reports_every_method_with_the_static_metric() {

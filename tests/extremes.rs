@@ -7,7 +7,8 @@ use common::*;
 use homogenizer::job::{CoarseGrid, FineMesh, FixedSpec, Job, MeshSpec, Method, load_job};
 use homogenizer::material::IsotropicMaterial;
 use homogenizer::mesh::{TetMesh, grid};
-use homogenizer::pipeline::{HomogenizationResult, run};
+use homogenizer::pipeline::{RunOptions, run};
+use homogenizer::result::HomogenizationResult;
 use nalgebra::{Matrix6, SymmetricEigen, Vector3};
 
 const SIZE: [f64; 3] = [0.1, 0.1, 0.3];
@@ -58,8 +59,8 @@ fn job_from(mesh: &TetMesh, materials: Vec<IsotropicMaterial>, pick: Option<fn(&
 
 /// Validates through the JSON text (as a client would send it) and runs.
 fn run_job(job: &Job) -> HomogenizationResult {
-    let (job, _warnings) = load_job(&serde_json::to_string(job).unwrap()).expect("valid job");
-    run(&job, None, &|_, _| {}).expect("pipeline runs")
+    let job = load_job(&serde_json::to_string(job).unwrap()).expect("valid job");
+    run(&job, &RunOptions::default()).expect("pipeline runs")
 }
 
 fn assert_finite_spd(result: &HomogenizationResult, what: &str) {
@@ -196,7 +197,8 @@ fn disconnected_components_duplicate_and_unreferenced_vertices() {
     let mesh = TetMesh::new(vertices, tets);
     let mut job = job_from(&mesh, vec![mat(1e6, 0.4)], None);
     job.coarse_grid = Some(CoarseGrid { cells: [2, 1, 2] });
-    let (checked, warnings) = load_job(&serde_json::to_string(&job).unwrap()).unwrap();
+    let checked = load_job(&serde_json::to_string(&job).unwrap()).unwrap();
+    let warnings = checked.warnings();
     assert!(
         warnings.iter().any(|w| w.message.contains("unreferenced")),
         "{warnings:?}"
@@ -205,6 +207,6 @@ fn disconnected_components_duplicate_and_unreferenced_vertices() {
         warnings.iter().any(|w| w.message.contains("disconnected")),
         "{warnings:?}"
     );
-    let result = run(&checked, None, &|_, _| {}).unwrap();
+    let result = run(&checked, &RunOptions::default()).unwrap();
     assert_finite_spd(&result, "two components");
 }

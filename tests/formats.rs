@@ -7,8 +7,9 @@ use std::time::Instant;
 
 use homogenizer::formats::msh::MshVersion;
 use homogenizer::formats::{FormatError, ImportedMesh, bou, msh, tetgen, veg};
-use homogenizer::job::{Job, JobError, load_job};
-use homogenizer::pipeline::{HomogenizationResult, run};
+use homogenizer::job::{Job, JobError, ValidJob, load_job};
+use homogenizer::pipeline::{RunOptions, run};
+use homogenizer::result::HomogenizationResult;
 use serde_json::json;
 
 fn vega(rel: &str) -> PathBuf {
@@ -163,10 +164,10 @@ fn turtle_jobs() -> Vec<(&'static str, serde_json::Value)> {
 fn the_same_mesh_from_every_format_gives_identical_results() {
     let mut results: Vec<(&str, Job, HomogenizationResult)> = Vec::new();
     for (name, v) in turtle_jobs() {
-        let (job, _) = load_job(&v.to_string()).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let job = load_job(&v.to_string()).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(job.fine_mesh.format.is_none() && job.fine_mesh.data.is_none());
-        let r = run(&job, None, &|_, _| {}).unwrap();
-        results.push((name, job, r));
+        let r = run(&job, &RunOptions::default()).unwrap();
+        results.push((name, job.into_job(), r));
     }
     let (_, job0, r0) = &results[0];
     for (name, job, r) in &results[1..] {
@@ -367,12 +368,13 @@ fn job_import_fields_are_checked() {
     );
     assert!(err.contains(".ele"), "{err}");
     // A one-material job overrides the file's materials; the coarse mesh imports too.
-    let (job, _) = load_job(
+    let job = load_job(
         &json!({"fine_mesh": {"format": "veg", "data": SMALL_VEG, "materials": mat},
             "coarse_mesh": {"format": "veg", "data": SMALL_VEG}, "method": {"modes": 2}})
         .to_string(),
     )
-    .unwrap();
+    .unwrap()
+    .into_job();
     assert_eq!(job.fine_mesh.materials.len(), 1);
     assert_eq!(job.coarse_mesh.unwrap().tets.len(), 2);
     // An unresolved job handed straight to validation is refused.
@@ -423,7 +425,7 @@ fn real_mesh(veg_rel: &str, bou_rel: &str, cells: [usize; 3]) -> (Job, Homogeniz
     let report = homogenizer::job::validate(&job);
     assert!(report.errors.is_empty(), "{:?}", report.errors);
     let t = Instant::now();
-    let r = run(&job, None, &|_, _| {}).expect("pipeline runs");
+    let r = run(&ValidJob::new(job.clone()).unwrap(), &RunOptions::default()).expect("pipeline runs");
     eprintln!(
         "{veg_rel}: {} vertices, {} tets -> grid {cells:?} ({} coarse tets): t_h {:.3} s",
         job.fine_mesh.vertices.len(),
@@ -442,7 +444,7 @@ fn real_mesh(veg_rel: &str, bou_rel: &str, cells: [usize; 3]) -> (Job, Homogeniz
 
 /// Eigenfrequency errors of a real mesh's coarse model (6 modes, MAC-paired).
 fn frequency_errors(name: &str, job: &Job, r: &HomogenizationResult) -> (f64, f64) {
-    use homogenizer::validate::{coarse_model, fine_reference, frequency_report};
+    use homogenizer::accuracy::{coarse_model, fine_reference, frequency_report};
     let (fine, basis) = fine_reference(job, 6).unwrap();
     let report = frequency_report(job, &fine, &basis, &coarse_model(r).unwrap()).unwrap();
     eprintln!(

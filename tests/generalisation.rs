@@ -3,13 +3,13 @@
 //! equal to the fine one and a positive one otherwise, and the off-axis
 //! metric on cases with a known answer.
 
+use homogenizer::accuracy::fidelity::fidelity;
+use homogenizer::accuracy::generalisation::{TWIST_DEG, frame, generalisation_loads};
+use homogenizer::accuracy::metrics::{main_deflection, off_axis_response};
+use homogenizer::accuracy::variants::{DEFAULT_VARIANTS, variant, variants};
 use homogenizer::job::{CoarseGrid, MeshSpec};
 use homogenizer::scenes::vega::{VegaMesh, VegaScene};
 use homogenizer::scenes::{Scene, scene_job};
-use homogenizer::validate::fidelity::fidelity;
-use homogenizer::validate::generalisation::{TWIST_DEG, frame, generalisation_loads};
-use homogenizer::validate::metrics::{main_deflection, off_axis_response};
-use homogenizer::validate::variants::{DEFAULT_VARIANTS, variant, variants};
 use nalgebra::Vector3;
 
 #[test]

@@ -4,10 +4,11 @@
 mod common;
 
 use common::*;
-use homogenizer::job::{Constraint, FineMesh, FixedSpec, Job, MeshSpec, Method, MethodName};
+use homogenizer::job::{Constraint, FineMesh, FixedSpec, Job, MeshSpec, Method, MethodName, ValidJob};
 use homogenizer::material::{IsotropicMaterial, bond_matrix};
 use homogenizer::mesh::{TetMesh, grid};
-use homogenizer::pipeline::{HomogenizationResult, run};
+use homogenizer::pipeline::{DirCache, RunOptions, fine_stage, run};
+use homogenizer::result::HomogenizationResult;
 use nalgebra::{Matrix6, Rotation3, SymmetricEigen, Vector3};
 
 fn spec(mesh: &TetMesh) -> MeshSpec {
@@ -56,7 +57,7 @@ fn tensor(rows: &[[f64; 6]; 6]) -> Matrix6<f64> {
 fn run_ok(job: &Job) -> HomogenizationResult {
     let report = homogenizer::job::validate(job);
     assert!(report.errors.is_empty(), "{:?}", report.errors);
-    run(job, None, &|_, _| {}).expect("pipeline runs")
+    run(&ValidJob::new(job.clone()).unwrap(), &RunOptions::default()).expect("pipeline runs")
 }
 
 fn assert_sane(result: &HomogenizationResult, what: &str) {
@@ -299,14 +300,25 @@ fn the_cache_skips_the_fine_stages_and_changes_nothing() {
     let coarse = grid(&unit_box([0.3, 0.3, 0.6]), [1, 1, 2]);
     let job = random_job([2, 2, 4], [0.3, 0.3, 0.6], 6, coarse, 5);
     let dir = std::env::temp_dir().join(format!("homogenizer-cache-{}", std::process::id()));
-    let first = run(&job, Some(&dir), &|_, _| {}).unwrap();
-    let second = run(&job, Some(&dir), &|_, _| {}).unwrap();
+    let cache = DirCache::new(&dir);
+    let options = RunOptions {
+        cache: Some(&cache),
+        ..RunOptions::default()
+    };
+    let valid = ValidJob::new(job.clone()).unwrap();
+    let first = run(&valid, &options).unwrap();
+    let second = run(&valid, &options).unwrap();
     assert!(!first.diagnostics.cache_hit && second.diagnostics.cache_hit);
     assert_eq!(first.elements, second.elements);
     // another coarse mesh reuses the same fine stages
     let mut other = job.clone();
     other.coarse_mesh = Some(spec(&grid(&unit_box([0.3, 0.3, 0.6]), [2, 1, 2])));
-    assert!(run(&other, Some(&dir), &|_, _| {}).unwrap().diagnostics.cache_hit);
+    assert!(
+        run(&ValidJob::new(other).unwrap(), &options)
+            .unwrap()
+            .diagnostics
+            .cache_hit
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -314,12 +326,12 @@ fn the_cache_skips_the_fine_stages_and_changes_nothing() {
 fn flipping_the_sign_of_a_mode_changes_nothing() {
     let coarse = grid(&unit_box([0.3, 0.3, 0.6]), [1, 1, 2]);
     let job = random_job([2, 2, 4], [0.3, 0.3, 0.6], 8, coarse.clone(), 5);
-    let fine = homogenizer::pipeline::fine_stage(&job, None, &|_, _| {}).unwrap();
+    let fine = fine_stage(&ValidJob::new(job.clone()).unwrap(), &RunOptions::default()).unwrap();
     let (basis, derivs) = (&fine.data.basis, &fine.data.derivatives);
     let base = homogenizer::fit::homogenize(
         &fine.model,
         &coarse,
-        &job.method,
+        &job.method.fit_options(),
         Some((basis, derivs)),
         &|_, _| {},
         &|| false,
@@ -335,9 +347,15 @@ fn flipping_the_sign_of_a_mode_changes_nothing() {
                 x.vector.iter_mut().for_each(|v| *v = -*v);
             }
         }
-        let flipped =
-            homogenizer::fit::homogenize(&fine.model, &coarse, &job.method, Some((&b, &d)), &|_, _| {}, &|| false)
-                .unwrap();
+        let flipped = homogenizer::fit::homogenize(
+            &fine.model,
+            &coarse,
+            &job.method.fit_options(),
+            Some((&b, &d)),
+            &|_, _| {},
+            &|| false,
+        )
+        .unwrap();
         for (p, (a, f)) in base.elements.iter().zip(&flipped.elements).enumerate() {
             let err = (tensor(&a.elasticity) - tensor(&f.elasticity)).norm() / tensor(&a.elasticity).norm();
             assert!(err <= 1e-9, "mode {flip} flipped: element {p} changed by {err:e}");
@@ -352,7 +370,11 @@ fn a_cancelled_job_stops_with_a_cancelled_error() {
     let calls = std::sync::atomic::AtomicUsize::new(0);
     // cancel at the third poll: after the fine stages started
     let cancelled = || calls.fetch_add(1, std::sync::atomic::Ordering::SeqCst) >= 2;
-    match homogenizer::pipeline::run_cancellable(&job, None, &|_, _| {}, &cancelled) {
+    let options = RunOptions {
+        cancel: Some(&cancelled),
+        ..RunOptions::default()
+    };
+    match run(&ValidJob::new(job).unwrap(), &options) {
         Err(e) => assert!(e.to_string().contains("cancelled during"), "{e}"),
         Ok(_) => panic!("a cancelled job must not produce a result"),
     }
@@ -369,7 +391,12 @@ fn a_cancel_during_the_fit_is_a_cancel_not_a_homogenization_failure() {
         }
     };
     let cancelled = || in_fit.load(std::sync::atomic::Ordering::SeqCst);
-    match homogenizer::pipeline::run_cancellable(&job, None, &progress, &cancelled) {
+    let options = RunOptions {
+        progress: Some(&progress),
+        cancel: Some(&cancelled),
+        ..RunOptions::default()
+    };
+    match run(&ValidJob::new(job).unwrap(), &options) {
         Err(homogenizer::pipeline::PipelineError::Cancelled { stage }) => {
             assert!(["overlaps", "transfer", "fit"].contains(&stage), "{stage}")
         }

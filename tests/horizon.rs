@@ -4,8 +4,8 @@
 
 use std::f64::consts::PI;
 
-use homogenizer::validate::horizon::{HORIZONS_S, envelope, envelope_err, traj_err_until, trajectory_metrics};
-use homogenizer::validate::metrics::displacement_error;
+use homogenizer::accuracy::horizon::{HORIZONS_S, envelope, envelope_err, traj_err_until, trajectory_metrics};
+use homogenizer::accuracy::metrics::displacement_error;
 
 const DT: f64 = 1e-3;
 const STEPS: usize = 1000;

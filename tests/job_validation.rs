@@ -399,9 +399,9 @@ fn examples_are_valid_and_round_trip() {
     for scene in [Scene::BarSwing, Scene::BarTwist, Scene::BarSag] {
         let job = scene.job();
         let text = serde_json::to_string(&job).unwrap();
-        let (back, warnings) = load_job(&text).unwrap();
-        assert_eq!(back, job, "{}", scene.name());
-        assert!(warnings.is_empty());
+        let back = load_job(&text).unwrap();
+        assert_eq!(*back, job, "{}", scene.name());
+        assert!(back.warnings().is_empty());
     }
 }
 

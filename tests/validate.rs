@@ -1,13 +1,13 @@
 //! The frequency validation: exact on an identity coarse mesh, and the
 //! ordering of methods on a small layered bar.
 
-use homogenizer::job::{CoarseGrid, MeshSpec, MethodName};
+use homogenizer::accuracy::{COARSE_MODES_PER_FINE, RELIABLE_MAC, coarse_model, fine_reference, frequency_report};
+use homogenizer::job::{CoarseGrid, MeshSpec, MethodName, ValidJob};
 use homogenizer::material::{IsotropicMaterial, StvkLaw};
-use homogenizer::pipeline::run;
+use homogenizer::pipeline::{RunOptions, run};
+use homogenizer::rng::Rng;
 use homogenizer::scenes::SOFT;
 use homogenizer::scenes::Scene;
-use homogenizer::scenes::rng::SceneRng;
-use homogenizer::validate::{COARSE_MODES_PER_FINE, RELIABLE_MAC, coarse_model, fine_reference, frequency_report};
 
 #[test]
 fn identity_coarse_mesh_has_the_fine_frequencies() {
@@ -19,7 +19,7 @@ fn identity_coarse_mesh_has_the_fine_frequencies() {
         tets: job.fine_mesh.tets.clone(),
         ..MeshSpec::default()
     });
-    let result = run(&job, None, &|_, _| {}).unwrap();
+    let result = run(&ValidJob::new(job.clone()).unwrap(), &RunOptions::default()).unwrap();
     let (fine, basis) = fine_reference(&job, 6).unwrap();
     let report = frequency_report(&job, &fine, &basis, &coarse_model(&result).unwrap()).unwrap();
     assert!(report.max <= 1e-6, "{report:?}");
@@ -36,13 +36,13 @@ fn pairs_under_mac_half_are_flagged_unreliable() {
     let mut job = Scene::BarSwing.job_with_fine_cells([2, 2, 8]);
     job.coarse_grid = Some(CoarseGrid { cells: [2, 2, 8] });
     job.method.name = MethodName::Average;
-    let result = run(&job, None, &|_, _| {}).unwrap();
+    let result = run(&ValidJob::new(job.clone()).unwrap(), &RunOptions::default()).unwrap();
     let (fine, basis) = fine_reference(&job, 10).unwrap();
     let mut coarse = coarse_model(&result).unwrap();
     let good = frequency_report(&job, &fine, &basis, &coarse).unwrap();
     // stiffness scattered over six decades, element by element: the coarse
     // modes localise in the soft elements and match no fine mode's shape
-    let mut rng = SceneRng::new(5);
+    let mut rng = Rng::new(5);
     for law in &mut coarse.laws {
         *law = StvkLaw::Isotropic(
             IsotropicMaterial {
@@ -76,7 +76,7 @@ fn fitted_methods_beat_plain_averaging_on_a_layered_bar() {
     for method in [MethodName::NonlinearModal, MethodName::Average] {
         let mut job = Scene::BarSwing.job_with_fine_cells([4, 4, 17]);
         job.method.name = method;
-        let result = run(&job, None, &|_, _| {}).unwrap();
+        let result = run(&ValidJob::new(job.clone()).unwrap(), &RunOptions::default()).unwrap();
         let (fine, basis) = fine_reference(&job, 10).unwrap();
         let report = frequency_report(&job, &fine, &basis, &coarse_model(&result).unwrap()).unwrap();
         assert!(report.mean.is_finite() && report.pairs.len() == 10);

@@ -158,7 +158,8 @@ pub struct Measured {
 /// least disturbed one counts. `small` is the job whose real result is stored.
 pub fn measure(rt: &tokio::runtime::Runtime, server: &str, args: &Args, small: &Job) -> Measured {
     // the result a small job really writes (the 702 coarse elements' fits: most of it)
-    let result = homogenizer::pipeline::run(small, None, &|_, _| {}).expect("the small job runs");
+    let small = homogenizer::job::ValidJob::new(small.clone()).expect("a valid job");
+    let result = homogenizer::pipeline::run(&small, &Default::default()).expect("the small job runs");
     let result = Arc::new(serde_json::to_string(&result).unwrap());
     let tiny = Arc::new("{}".to_string());
     println!(

@@ -9,10 +9,11 @@ use super::metrics::displacement_error;
 use super::simulation::{Recorded, simulate_case};
 use super::variants::Variant;
 use crate::fem::FemModel;
-use crate::job::{self, Job, LoadCase, MethodName};
+use crate::job::{self, Job, JobError, LoadCase, MethodName, ValidJob};
 use crate::modal::ModalBasis;
-use crate::pipeline::{self, HomogenizationResult, PipelineError};
-use crate::simulate::coarse_model;
+use crate::pipeline::{self, PipelineError, RunOptions};
+use crate::result::HomogenizationResult;
+use crate::result::coarse_model;
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct FineRow {
@@ -53,6 +54,8 @@ pub struct BenchReport {
 
 #[derive(Debug, thiserror::Error)]
 pub enum BenchError {
+    #[error(transparent)]
+    Job(#[from] JobError),
     #[error(transparent)]
     Pipeline(#[from] PipelineError),
     #[error("fine simulation: {0}")]
@@ -141,11 +144,23 @@ impl Evaluation {
 /// fine side: frequencies, and the load case on one thread. A failing coarse
 /// simulation is reported in the evaluation, not returned as an error.
 pub fn evaluate(job: &Job, fine: &FineSide) -> Result<Evaluation, BenchError> {
-    let result = pipeline::run(job, None, &|_, _| {})?;
+    let result = pipeline::run(&ValidJob::new(job.clone())?, &RunOptions::default())?;
     let coarse = coarse_model(&result).map_err(PipelineError::from)?;
-    let frequencies = frequency_report(job, &fine.model, &fine.basis, &coarse)?;
+    compare(job, result, &coarse, fine)
+}
+
+/// A result (with its coarse model) against the fine side: frequencies,
+/// and the load case on one thread (`homogenizer validate`, and every
+/// evaluation).
+pub fn compare(
+    job: &Job,
+    result: HomogenizationResult,
+    coarse: &FemModel,
+    fine: &FineSide,
+) -> Result<Evaluation, BenchError> {
+    let frequencies = frequency_report(job, &fine.model, &fine.basis, coarse)?;
     let coarse_fixed = job::coarse_fixed_vertices(job, &coarse.mesh);
-    let coarse_run = on_one_thread(|| simulate_case(&coarse, &coarse_fixed, &fine.case)).map_err(|e| e.to_string());
+    let coarse_run = on_one_thread(|| simulate_case(coarse, &coarse_fixed, &fine.case)).map_err(|e| e.to_string());
     let (static_err, traj_err) = match &coarse_run {
         Ok(run) => load_case_errors(&fine.run, run, fine.case.is_dynamic()),
         Err(_) => (None, None),

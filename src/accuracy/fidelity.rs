@@ -8,9 +8,9 @@ use super::bench::BenchError;
 use super::frequencies::{FREQUENCY_MODES, fine_reference, frequency_report};
 use super::generalisation::{FineStatics, LoadResult, compare, frame};
 use super::variants::Variant;
-use crate::job::Job;
-use crate::pipeline;
-use crate::simulate::coarse_model;
+use crate::job::{Job, ValidJob};
+use crate::pipeline::{self, RunOptions};
+use crate::result::coarse_model;
 
 /// One variant on one scene.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -84,7 +84,11 @@ pub fn fidelity(
             loads: Vec::new(),
             error: Some(why),
         };
-        let result = match pipeline::run(&vjob, None, &|_, _| {}) {
+        let result = match ValidJob::new(vjob.clone()) {
+            Ok(valid) => pipeline::run(&valid, &RunOptions::default()).map_err(|e| e.to_string()),
+            Err(e) => Err(e.to_string()),
+        };
+        let result = match result {
             Ok(r) => r,
             Err(e) => {
                 rows.push(empty(format!("homogenization: {e}")));

@@ -14,7 +14,7 @@ pub mod variants;
 
 pub use simulation::{Recorded, simulate_case};
 
-pub use crate::simulate::coarse_model;
+pub use crate::result::coarse_model;
 pub use frequencies::{
     COARSE_MODES_PER_FINE, FREQUENCY_MODES, FrequencyPair, FrequencyReport, RELIABLE_MAC, fine_reference,
     frequency_report,

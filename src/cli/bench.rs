@@ -3,9 +3,9 @@
 //! built-in scene (`scenes::SCENE_NAMES`).
 
 use super::{Failure, StageBar};
+use crate::accuracy::bench;
+use crate::accuracy::variants::variants;
 use crate::scenes::scene_job;
-use crate::validate::bench;
-use crate::validate::variants::variants;
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {

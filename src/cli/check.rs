@@ -4,8 +4,8 @@ use super::{Failure, read_job};
 use crate::job::summarize;
 
 pub fn run(path: &Path, json: bool) -> Result<(), Failure> {
-    let (job, warnings) = read_job(path)?;
-    let s = summarize(&job, warnings);
+    let job = read_job(path)?;
+    let s = summarize(&job, job.warnings().to_vec());
     if json {
         let text = serde_json::to_string_pretty(&s).map_err(|e| Failure::Runtime(e.to_string()))?;
         println!("{text}");

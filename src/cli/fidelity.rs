@@ -3,9 +3,9 @@
 //! (gravity +/− transverse, +/− axis, twist), one table, no dynamics.
 
 use super::{Failure, StageBar};
+use crate::accuracy::fidelity::{SceneFidelity, fidelity};
+use crate::accuracy::variants::variants;
 use crate::scenes::{SCENE_NAMES, scene_job};
-use crate::validate::fidelity::{SceneFidelity, fidelity};
-use crate::validate::variants::variants;
 
 #[derive(clap::Args, Debug)]
 pub struct FidelityArgs {

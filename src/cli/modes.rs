@@ -6,7 +6,7 @@ use serde::Serialize;
 
 use super::{Failure, ModesArgs, StageBar, read_job, write_json};
 use crate::formats::vtu;
-use crate::pipeline::{FineTimings, fine_stage};
+use crate::pipeline::{DirCache, FineCache, FineTimings, RunOptions, fine_stage};
 
 #[derive(Serialize)]
 struct Derivative<'a> {
@@ -43,9 +43,15 @@ pub fn run(modes_args: &ModesArgs) -> Result<(), Failure> {
         args.cache.as_deref(),
         args.quiet,
     );
-    let (job, _warnings) = read_job(job_path)?;
+    let job = read_job(job_path)?;
     let bar = StageBar::new(quiet);
-    let stage = fine_stage(&job, cache, &|s, f| bar.update(s, f)).map_err(|e| Failure::Runtime(e.to_string()));
+    let dir = cache.map(DirCache::new);
+    let options = RunOptions {
+        cache: dir.as_ref().map(|d| d as &dyn FineCache),
+        progress: Some(&|s, f| bar.update(s, f)),
+        cancel: None,
+    };
+    let stage = fine_stage(&job, &options).map_err(|e| Failure::Runtime(e.to_string()));
     bar.finish();
     let stage = stage?;
     let (basis, derivatives) = (&stage.data.basis, &stage.data.derivatives);

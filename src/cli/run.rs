@@ -1,7 +1,7 @@
 //! `homogenizer run JOB.json [--out RESULT.json]`: the whole pipeline.
 
 use super::{Failure, PipelineArgs, StageBar, read_job, write_json};
-use crate::pipeline;
+use crate::pipeline::{self, DirCache, FineCache, RunOptions};
 
 pub fn run(args: &PipelineArgs) -> Result<(), Failure> {
     let (job_path, out, cache, quiet) = (
@@ -10,14 +10,22 @@ pub fn run(args: &PipelineArgs) -> Result<(), Failure> {
         args.cache.as_deref(),
         args.quiet,
     );
-    let (job, warnings) = read_job(job_path)?;
+    let job = read_job(job_path)?;
     if !quiet {
-        for w in &warnings {
+        for w in job.warnings() {
             eprintln!("warning: {w}");
         }
     }
     let bar = StageBar::new(quiet);
-    let result = pipeline::run(&job, cache, &|s, f| bar.update(s, f));
+    let dir = cache.map(DirCache::new);
+    let result = pipeline::run(
+        &job,
+        &RunOptions {
+            cache: dir.as_ref().map(|d| d as &dyn FineCache),
+            progress: Some(&|s, f| bar.update(s, f)),
+            cancel: None,
+        },
+    );
     bar.finish();
     let result = result.map_err(|e| Failure::Runtime(e.to_string()))?;
     write_json(&result, out)?;

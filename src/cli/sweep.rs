@@ -5,9 +5,9 @@
 use std::path::PathBuf;
 
 use super::{Failure, StageBar};
+use crate::accuracy::plot::{lines_svg, pareto_svg};
+use crate::accuracy::sweep::{SweepSpace, sweep, to_csv};
 use crate::scenes::Scene;
-use crate::validate::plot::{lines_svg, pareto_svg};
-use crate::validate::sweep::{SweepSpace, sweep, to_csv};
 
 #[derive(clap::Args, Debug)]
 pub struct SweepArgs {
@@ -49,8 +49,8 @@ pub fn run(args: &SweepArgs) -> Result<(), Failure> {
     } else {
         "traj_err"
     };
-    let pts = |time: fn(&crate::validate::sweep::SweepPoint) -> Option<f64>,
-               front: fn(&crate::validate::sweep::SweepPoint) -> bool| {
+    let pts = |time: fn(&crate::accuracy::sweep::SweepPoint) -> Option<f64>,
+               front: fn(&crate::accuracy::sweep::SweepPoint) -> bool| {
         s.points
             .iter()
             .filter_map(|p| Some((time(p)?, p.error?, front(p))))

@@ -6,12 +6,10 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use super::{Failure, read_job};
-use crate::pipeline::HomogenizationResult;
-use crate::validate::bench::{load_case_errors, on_one_thread};
-use crate::validate::horizon::{TrajectoryMetrics, trajectory_metrics};
-use crate::validate::{
-    FREQUENCY_MODES, FrequencyReport, coarse_model, fine_reference, frequency_report, simulate_case,
-};
+use crate::accuracy::bench::{Evaluation, FineSide, compare};
+use crate::accuracy::horizon::TrajectoryMetrics;
+use crate::accuracy::{FREQUENCY_MODES, FrequencyReport, Recorded, coarse_model, fine_reference, frequency_report};
+use crate::result::HomogenizationResult;
 
 #[derive(clap::Args, Debug)]
 pub struct ValidateArgs {
@@ -42,7 +40,7 @@ struct LoadCaseReport {
 }
 
 pub fn run(args: &ValidateArgs) -> Result<(), Failure> {
-    let (job, _) = read_job(&args.job)?;
+    let job = read_job(&args.job)?;
     let result = read_result(&args.result)?;
     if result.elements.len() != result.coarse_mesh.tets.len() {
         return Err(Failure::Input(format!(
@@ -53,46 +51,51 @@ pub fn run(args: &ValidateArgs) -> Result<(), Failure> {
         )));
     }
     let runtime = |e: &dyn std::fmt::Display| Failure::Runtime(e.to_string());
-    let (fine, basis) = fine_reference(&job, FREQUENCY_MODES).map_err(|e| runtime(&e))?;
     let coarse = coarse_model(&result).map_err(|e| Failure::Input(format!("{}: {e}", args.result.display())))?;
-    let frequencies = frequency_report(&job, &fine, &basis, &coarse).map_err(|e| runtime(&e))?;
-    let load_case = match &job.validation {
-        None => None,
+    let (frequencies, load_case) = match &job.validation {
+        None => {
+            let (fine, basis) = fine_reference(&job, FREQUENCY_MODES).map_err(|e| runtime(&e))?;
+            (
+                frequency_report(&job, &fine, &basis, &coarse).map_err(|e| runtime(&e))?,
+                None,
+            )
+        }
+        // the bench's comparison: the fine side once, then this result
         Some(case) => {
-            let fine_fixed = crate::job::fixed_vertices(&job);
-            let coarse_fixed = crate::job::coarse_fixed_vertices(&job, &coarse.mesh);
-            let f = on_one_thread(|| simulate_case(&fine, &fine_fixed, case))
-                .map_err(|e| runtime(&format!("fine model: {e}")))?;
-            let c = on_one_thread(|| simulate_case(&coarse, &coarse_fixed, case))
-                .map_err(|e| runtime(&format!("coarse model: {e}")))?;
-            let (static_err, traj_err) = load_case_errors(&f, &c, case.is_dynamic());
-            let step = |r: &crate::validate::Recorded| case.is_dynamic().then_some(r.step_ms);
-            let first_period_s = basis.frequencies_hz().first().map_or(f64::NAN, |f| 1.0 / f);
-            let trajectory = case.is_dynamic().then(|| {
-                trajectory_metrics(
-                    &f.probes,
-                    &c.probes,
-                    case.probes.len(),
-                    case.time_step_s,
-                    first_period_s,
-                )
-            });
-            Some(LoadCaseReport {
+            let fine = FineSide::new(&job).map_err(|e| runtime(&e))?;
+            let Evaluation {
+                frequencies,
+                coarse_run,
                 static_err,
                 traj_err,
                 trajectory,
-                fine_step_ms: step(&f),
+                ..
+            } = compare(&job, result, &coarse, &fine).map_err(|e| runtime(&e))?;
+            let c = coarse_run.map_err(|e| runtime(&format!("coarse model: {e}")))?;
+            let step = |r: &Recorded| case.is_dynamic().then_some(r.step_ms);
+            let report = LoadCaseReport {
+                static_err,
+                traj_err,
+                trajectory,
+                fine_step_ms: step(&fine.run),
                 coarse_step_ms: step(&c),
-                fine_static_s: f.static_s,
+                fine_static_s: fine.run.static_s,
                 coarse_static_s: c.static_s,
-            })
+            };
+            (frequencies, Some(report))
         }
     };
     let report = Report { frequencies, load_case };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report).map_err(|e| runtime(&e))?);
-        return Ok(());
+    } else {
+        print(&report);
     }
+    Ok(())
+}
+
+/// The report as text.
+fn print(report: &Report) {
     println!("mode  fine Hz     coarse Hz   error    MAC");
     for p in &report.frequencies.pairs {
         println!(
@@ -145,7 +148,6 @@ pub fn run(args: &ValidateArgs) -> Result<(), Failure> {
             ms(l.coarse_step_ms)
         );
     }
-    Ok(())
 }
 
 fn read_result(path: &Path) -> Result<HomogenizationResult, Failure> {

@@ -3,12 +3,11 @@
 
 use nalgebra::Matrix6;
 
-use super::correction::{
-    CorrectionError, CorrectionOptions, CorrectionProblem, CorrectionReport, SampledGravity, correct,
-};
-use super::element_fit::spectrum;
-use super::homogenize::Homogenized;
 use crate::fem::FemModel;
+use crate::fit::{
+    CorrectionError, CorrectionOptions, CorrectionProblem, CorrectionReport, Homogenized, SampledGravity, correct,
+    spectrum,
+};
 use crate::job::{self, CorrectionKind, Job};
 use crate::material::ElasticityTensor;
 use crate::mesh::{ShapeGradients, TetMesh, shape_gradients};

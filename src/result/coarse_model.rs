@@ -3,11 +3,10 @@
 
 use nalgebra::Vector3;
 
+use super::HomogenizationResult;
 use crate::fem::{FemError, FemModel};
-use crate::job::{self, Job};
 use crate::material::{ElasticityTensor, StvkLaw};
 use crate::mesh::TetMesh;
-use crate::pipeline::HomogenizationResult;
 
 pub fn coarse_model(result: &HomogenizationResult) -> Result<FemModel, FemError> {
     let spec = &result.coarse_mesh;
@@ -29,11 +28,4 @@ pub fn coarse_model(result: &HomogenizationResult) -> Result<FemModel, FemError>
         .collect();
     let densities = result.elements.iter().map(|e| e.density).collect();
     FemModel::new(mesh, laws, densities)
-}
-
-/// The job's fixed region on the coarse mesh (`job::coarse_fixed_vertices`:
-/// a box applies to every mesh; a fine vertex list holds the nearest coarse
-/// vertex of each listed fine vertex).
-pub fn coarse_fixed_vertices(job: &Job, coarse: &TetMesh) -> Vec<usize> {
-    job::coarse_fixed_vertices(job, coarse)
 }

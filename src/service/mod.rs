@@ -1,7 +1,7 @@
 //! The HTTP job service (`homogenizer serve`, `homogenizer worker`): jobs
 //! are submitted as the CLI's job JSON, committed to the database (SQLite,
 //! or PostgreSQL shared by several nodes), run by workers through the same
-//! [`crate::pipeline::run_cancellable`] the CLI calls, and their results
+//! [`crate::pipeline::run`] the CLI calls, and their results
 //! stored in the database.
 //!
 //! A process has a role: `all` (API and workers), `api` or `worker`. Any
@@ -11,7 +11,8 @@
 //! in the database too.
 //!
 //! - [`config`]: the documented clap configuration (flags and env vars).
-//! - [`routes`]: the API of openapi.yaml, auth and request-id middleware; [`sse`]: the event streams.
+//! - [`routes`]: the API of openapi.yaml, auth and request-id middleware; [`sse`]: the event streams;
+//!   [`views`]: what both show of a job.
 //! - [`store`]: the job store (sqlx `Any`: SQLite or PostgreSQL, migrations/).
 //! - [`worker`]: the workers (blocking threads, one bounded rayon pool each).
 //! - [`events`], [`metrics`], [`error`]: SSE fan-out, Prometheus text, the problem+json error.
@@ -27,6 +28,7 @@ pub mod metrics;
 pub mod routes;
 pub mod sse;
 pub mod store;
+pub mod views;
 pub mod wake;
 pub mod worker;
 

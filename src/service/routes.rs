@@ -8,8 +8,7 @@ use std::time::Instant;
 use axum::Router;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
-use axum::extract::{DefaultBodyLimit, FromRequest, FromRequestParts, MatchedPath, Path, Query, Request, State};
-use axum::http::request::Parts;
+use axum::extract::{DefaultBodyLimit, FromRequest, MatchedPath, Query, Request, State};
 use axum::http::{HeaderValue, Method, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
@@ -23,6 +22,7 @@ use super::AppState;
 use super::error::ApiError;
 use super::events::JobEvent;
 use super::store::{Insert, JobRow, Status};
+use super::views::{JobId, JobView, find, truncate};
 use crate::job::{JobError as LoadError, Limits, Problem, load_job_within};
 
 /// Every (method, path) the router serves; tests check it against openapi.yaml.
@@ -164,96 +164,6 @@ async fn method_not_allowed(method: Method, uri: axum::http::Uri) -> ApiError {
     )
 }
 
-/// An RFC 3339 UTC timestamp (millisecond precision) of unix milliseconds.
-pub fn rfc3339(ms: i64) -> String {
-    let (secs, millis) = (ms.div_euclid(1000), ms.rem_euclid(1000));
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    // civil from days (H. Hinnant)
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = doy - (153 * mp + 2) / 5 + 1;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
-    format!(
-        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}.{millis:03}Z",
-        rem / 3600,
-        rem / 60 % 60,
-        rem % 60
-    )
-}
-
-#[derive(Serialize)]
-pub struct JobError {
-    pub code: String,
-    pub message: String,
-}
-
-#[derive(Serialize)]
-pub struct JobTimings {
-    /// Seconds from submission to the start of the (last) run.
-    pub queued_s: Option<f64>,
-    /// Seconds of the (last) run, once finished.
-    pub run_s: Option<f64>,
-    /// The pipeline's `timings_s` of a succeeded job.
-    pub stages: Option<serde_json::Value>,
-}
-
-/// A job's status as the API shows it.
-#[derive(Serialize)]
-pub struct JobView {
-    pub id: String,
-    pub status: Status,
-    pub stage: Option<String>,
-    pub progress: f64,
-    pub attempts: i64,
-    pub cancel_requested: bool,
-    pub worker: Option<String>,
-    pub created_at: String,
-    pub started_at: Option<String>,
-    pub finished_at: Option<String>,
-    pub updated_at: String,
-    pub error: Option<JobError>,
-    pub timings: JobTimings,
-    pub warnings: Vec<Problem>,
-}
-
-impl From<JobRow> for JobView {
-    fn from(r: JobRow) -> Self {
-        let secs = |a: Option<i64>, b: Option<i64>| a.zip(b).map(|(a, b)| (b - a) as f64 / 1e3);
-        JobView {
-            timings: JobTimings {
-                queued_s: secs(Some(r.created_at), r.started_at),
-                run_s: if r.status.is_terminal() {
-                    secs(r.started_at, r.finished_at)
-                } else {
-                    None
-                },
-                stages: r.timings,
-            },
-            error: r.error_code.map(|code| JobError {
-                code,
-                message: r.error_message.unwrap_or_default(),
-            }),
-            id: r.id,
-            status: r.status,
-            stage: r.stage,
-            progress: r.progress,
-            attempts: r.attempts,
-            cancel_requested: r.cancel_requested,
-            worker: r.worker,
-            created_at: rfc3339(r.created_at),
-            started_at: r.started_at.map(rfc3339),
-            finished_at: r.finished_at.map(rfc3339),
-            updated_at: rfc3339(r.updated_at),
-            warnings: r.warnings,
-        }
-    }
-}
-
 fn json<T: Serialize>(status: StatusCode, value: &T) -> Response {
     let body = serde_json::to_string(value).expect("views serialise");
     (status, [(header::CONTENT_TYPE, "application/json")], body).into_response()
@@ -268,45 +178,6 @@ fn job_response(status: StatusCode, row: JobRow) -> Response {
     response
 }
 
-/// The `{id}` of a job route, a UUID: anything else, a path segment that is
-/// not UTF-8 (`%ff`) included, is a problem+json 400 before the database
-/// sees it.
-pub struct JobId(pub String);
-
-impl<S: Send + Sync> FromRequestParts<S> for JobId {
-    type Rejection = ApiError;
-
-    async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, ApiError> {
-        let Path(id) = Path::<String>::from_request_parts(parts, state)
-            .await
-            .map_err(|e| ApiError::bad_request(format!("job id: {}", e.body_text())))?;
-        parse_id(&id).map(JobId)
-    }
-}
-
-/// Job ids are UUIDs; anything else is refused before the database sees it.
-pub(super) fn parse_id(id: &str) -> Result<String, ApiError> {
-    uuid::Uuid::try_parse(id)
-        .map(|u| u.hyphenated().to_string())
-        .map_err(|_| ApiError::bad_request(format!("job id '{}' is not a UUID", truncate(id, 80))))
-}
-
-fn truncate(s: &str, n: usize) -> String {
-    if s.chars().count() <= n {
-        s.to_string()
-    } else {
-        format!("{}…", s.chars().take(n).collect::<String>())
-    }
-}
-
-pub(super) async fn find(state: &AppState, id: &str) -> Result<JobRow, ApiError> {
-    state
-        .store
-        .get(id)
-        .await?
-        .ok_or_else(|| ApiError::not_found(format!("no job with id {id}")))
-}
-
 /// Parses, imports, bounds and validates a job body through the CLI's
 /// intake (CPU work: called on a blocking thread).
 fn check_job(body: &[u8], limits: &Limits) -> Result<Vec<Problem>, ApiError> {
@@ -317,7 +188,7 @@ fn check_job(body: &[u8], limits: &Limits) -> Result<Vec<Problem>, ApiError> {
         })
     })?;
     match load_job_within(text, limits) {
-        Ok((_, warnings)) => Ok(warnings),
+        Ok(job) => Ok(job.warnings().to_vec()),
         Err(LoadError::Parse(e)) => Err(ApiError::malformed_job(Problem {
             field: if e.path.is_empty() || e.path == "." {
                 "job".into()

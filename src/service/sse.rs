@@ -14,8 +14,8 @@ use tracing::Instrument;
 use super::AppState;
 use super::error::ApiError;
 use super::events::JobEvent;
-use super::routes::{JobId, JobView, find};
 use super::store::JobRow;
+use super::views::{JobId, JobView, find};
 
 /// How often an event stream re-reads its job's row (for jobs run on
 /// other nodes).

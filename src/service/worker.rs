@@ -15,7 +15,7 @@ use super::events::JobEvent;
 use super::store::{Claimed, Status};
 use super::{AppState, CacheConfig, fine_cache};
 use crate::job::load_job;
-use crate::pipeline::{self, DirCache, FineCache, PipelineError};
+use crate::pipeline::{self, DirCache, FineCache, PipelineError, RunOptions};
 
 /// What stops a running job: a user's DELETE, shutdown after the grace
 /// period, or the loss of its lease (another worker owns the job now).
@@ -197,8 +197,7 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, claimed: 
         tokio::task::spawn_blocking(move || -> RunOutcome {
             let _entered = span.enter();
             // the intake of the submission and the CLI: imports mesh files given as text
-            let (job, _) =
-                load_job(&text).map_err(|e| ("invalid_job", format!("the stored job does not load: {e}")))?;
+            let job = load_job(&text).map_err(|e| ("invalid_job", format!("the stored job does not load: {e}")))?;
             let progress = |stage: &str, fraction: f64| {
                 let mut l = live.lock().unwrap_or_else(|p| p.into_inner());
                 let changed = l.stage != stage;
@@ -226,7 +225,12 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, claimed: 
                     || flags.timed_out.load(Ordering::SeqCst)
             };
             let cache = cache.as_deref().map(|c| c as &dyn FineCache);
-            let result = pool.install(|| pipeline::run_cancellable(&job, cache, &progress, &cancelled));
+            let options = RunOptions {
+                cache,
+                progress: Some(&progress),
+                cancel: Some(&cancelled),
+            };
+            let result = pool.install(|| pipeline::run(&job, &options));
             let l = live.lock().unwrap_or_else(|p| p.into_inner());
             if !l.stage.is_empty() {
                 state.metrics.stage(&l.stage, l.stage_started.elapsed().as_secs_f64());

@@ -1,0 +1,109 @@
+//! The fine stages' data (modes, derivatives, gravity responses) and
+//! where they are kept between runs, by a content hash of what they depend
+//! on.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use crate::job::{self, Job, MethodName};
+use crate::modal::{self, ModalBasis, ModalDerivative};
+
+/// Bump when the cached data or how it is computed changes.
+const CACHE_FORMAT: u32 = 3;
+
+/// Wall times of the fine-model stages, seconds.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct FineTimings {
+    pub fem: f64,
+    pub modes: f64,
+    pub derivatives: f64,
+}
+
+/// What the fine-model stages produce: depends only on the fine mesh,
+/// materials, boundary, mode count and derivative selection.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct FineData {
+    pub basis: ModalBasis,
+    pub derivatives: Vec<ModalDerivative>,
+    /// Unit-gravity responses (none for free-floating bodies).
+    #[serde(default)]
+    pub gravity: Option<modal::GravityResponses>,
+    pub timings: FineTimings,
+}
+
+/// The content hash the fine stages are cached under.
+pub fn fine_cache_key(job: &Job) -> String {
+    #[derive(Serialize)]
+    struct Key<'a> {
+        format: u32,
+        version: &'a str,
+        fine_mesh: &'a job::FineMesh,
+        fixed: Vec<usize>,
+        modes: usize,
+        derivative_cutoff: Option<f64>,
+    }
+    let key = Key {
+        format: CACHE_FORMAT,
+        version: env!("CARGO_PKG_VERSION"),
+        fine_mesh: &job.fine_mesh,
+        fixed: job::fixed_vertices(job),
+        modes: job.method.modes,
+        derivative_cutoff: (job.method.name == MethodName::NonlinearModal).then_some(job.method.derivative_cutoff),
+    };
+    let bytes = serde_json::to_vec(&key).expect("key serialises");
+    Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Where the fine stages' data are kept between runs, by content hash
+/// ([`fine_cache_key`]): a local directory ([`DirCache`]) for the CLI, the
+/// database for the service (so every node reuses any node's work).
+pub trait FineCache: Sync {
+    /// `None` when absent or unreadable: the stages are recomputed.
+    fn load(&self, key: &str) -> Option<FineData>;
+    /// A failed store only costs the reuse.
+    fn store(&self, key: &str, data: &FineData);
+}
+
+/// The cache as files `fine-<key>.json` in a directory (created on first
+/// store; several processes may share it).
+pub struct DirCache {
+    pub dir: std::path::PathBuf,
+}
+
+impl DirCache {
+    pub fn new(dir: &Path) -> Self {
+        Self { dir: dir.to_path_buf() }
+    }
+
+    fn file(&self, key: &str) -> std::path::PathBuf {
+        self.dir.join(format!("fine-{key}.json"))
+    }
+}
+
+impl FineCache for DirCache {
+    fn load(&self, key: &str) -> Option<FineData> {
+        let text = std::fs::read(self.file(key)).ok()?;
+        serde_json::from_slice(&text).ok()
+    }
+
+    fn store(&self, key: &str, data: &FineData) {
+        write_cache(&self.file(key), data);
+    }
+}
+
+/// Atomic (temp file + rename); a failed write only costs the reuse.
+fn write_cache(file: &Path, data: &FineData) {
+    let Ok(bytes) = serde_json::to_vec(data) else { return };
+    if let Some(dir) = file.parent() {
+        let _ = std::fs::create_dir_all(dir);
+    }
+    // unique per writer: the service's workers share one cache directory
+    static WRITER: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = WRITER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let tmp = file.with_extension(format!("tmp{}-{n}", std::process::id()));
+    if std::fs::write(&tmp, bytes).is_ok() {
+        let _ = std::fs::rename(&tmp, file);
+    }
+}

@@ -1,0 +1,102 @@
+//! The fine-model stages: FEM, modal analysis and (for `nonlinear-modal`)
+//! modal derivatives, or their data from the cache.
+
+use std::time::Instant;
+
+use super::cache::{FineData, FineTimings, fine_cache_key};
+use super::{PipelineError, RunOptions};
+use crate::fem::FemModel;
+use crate::job::{self, MethodName, ValidJob};
+use crate::modal::{self, FineSystem, ModalOptions};
+
+/// The fine model and its modal data.
+pub struct FineStage {
+    pub model: FemModel,
+    pub data: FineData,
+    /// Whether `data` came from the cache.
+    pub cache_hit: bool,
+    pub cache_key: String,
+}
+
+/// FEM, modal analysis and (for `nonlinear-modal`) modal derivatives, read
+/// from / written to `options.cache` when given, checking `options.cancel`
+/// between the stages.
+pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, PipelineError> {
+    let (progress, cancelled, cache) = (options.progress(), options.cancel(), options.cache);
+    let check = |stage: &'static str| {
+        if cancelled() {
+            Err(PipelineError::Cancelled { stage })
+        } else {
+            Ok(())
+        }
+    };
+    let t = Instant::now();
+    progress("fem", 0.0);
+    let model = job::fine_model(job)?;
+    let cache_key = fine_cache_key(job);
+    if let Some(data) = cache.and_then(|c| c.load(&cache_key)) {
+        progress("fem", 1.0);
+        return Ok(FineStage {
+            model,
+            data,
+            cache_hit: true,
+            cache_key,
+        });
+    }
+    let fixed = job::fixed_vertices(job);
+    let system = FineSystem::new(model, &fixed)?;
+    progress("fem", 1.0);
+    let fem = t.elapsed().as_secs_f64();
+
+    check("fem")?;
+    let t = Instant::now();
+    progress("modes", 0.0);
+    let (mut basis, factor) = modal::modal_basis_cancellable(
+        &system,
+        &ModalOptions {
+            modes: job.method.modes,
+            ..ModalOptions::default()
+        },
+        cancelled,
+    )
+    .map_err(|e| match e {
+        modal::ModalError::Cancelled { .. } => PipelineError::Cancelled { stage: "modes" },
+        e => e.into(),
+    })?;
+    // before the derivatives: everything downstream then depends on the
+    // degenerate eigenspaces, not on the basis the solver returned in them
+    modal::canonicalize_clusters(&system, &mut basis);
+    progress("modes", 1.0);
+    let modes = t.elapsed().as_secs_f64();
+
+    check("modes")?;
+    let t = Instant::now();
+    let pairs = match job.method.name {
+        MethodName::NonlinearModal => modal::derivative_pairs(&basis.eigenvalues, job.method.derivative_cutoff),
+        _ => Vec::new(),
+    };
+    progress("derivatives", 0.0);
+    let derivatives = modal::modal_derivatives(&system, &basis, &factor, &pairs)?;
+    let gravity = modal::gravity_responses(&system, &basis, &factor);
+    progress("derivatives", 1.0);
+    let timings = FineTimings {
+        fem,
+        modes,
+        derivatives: t.elapsed().as_secs_f64(),
+    };
+    let data = FineData {
+        basis,
+        derivatives,
+        gravity,
+        timings,
+    };
+    if let Some(cache) = cache {
+        cache.store(&cache_key, &data);
+    }
+    Ok(FineStage {
+        model: system.model,
+        data,
+        cache_hit: false,
+        cache_key,
+    })
+}
