@@ -10,7 +10,9 @@ mod job;
 mod modes;
 mod progress;
 mod run;
+#[cfg(feature = "service")]
 mod serve;
+#[cfg(feature = "service")]
 mod submit;
 mod sweep;
 mod validate;
@@ -21,7 +23,7 @@ use std::path::{Path, PathBuf};
 
 use clap::{Parser, Subcommand};
 
-use crate::job::{Job, JobError, Problem, load_job};
+use crate::job::{JobError, ValidJob, load_job};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -59,14 +61,19 @@ pub enum Command {
     Sweep(sweep::SweepArgs),
     /// Frequencies and untrained static loads of every scene and method variant, one table.
     Fidelity(fidelity::FidelityArgs),
+    #[cfg(feature = "service")]
     /// Run the HTTP job service (see README.md, openapi.yaml); `--role api` serves HTTP only.
     Serve(crate::service::ServeConfig),
+    #[cfg(feature = "service")]
     /// Run job workers only (no HTTP) on a shared database: `homogenizer worker --database postgres://...`.
     Worker(crate::service::ServeConfig),
+    #[cfg(feature = "service")]
     /// Submit a job to a service; --wait follows it and downloads the result.
     Submit(submit::SubmitArgs),
+    #[cfg(feature = "service")]
     /// Print a service job's status JSON.
     Status(submit::JobIdArgs),
+    #[cfg(feature = "service")]
     /// Download a service job's result JSON.
     Fetch(submit::JobIdArgs),
     /// Print a built-in scene as a complete job (`bar-swing`, `oblique-layers`, `turtle-3x3x3`, ...).
@@ -141,10 +148,15 @@ pub fn main() -> i32 {
         Command::Fidelity(args) => fidelity::run(&args),
         Command::Job(args) => job::run(&args),
         Command::Export(args) => export::run(&args),
+        #[cfg(feature = "service")]
         Command::Serve(config) => serve::run(&config),
+        #[cfg(feature = "service")]
         Command::Worker(config) => serve::run_worker(&config),
+        #[cfg(feature = "service")]
         Command::Submit(args) => submit::submit(&args),
+        #[cfg(feature = "service")]
         Command::Status(args) => submit::status(&args),
+        #[cfg(feature = "service")]
         Command::Fetch(args) => submit::fetch(&args),
         Command::Example { scene, fine_cells } => match crate::scenes::scene_job(&scene, fine_cells) {
             Ok(job) => write_json(&job, None),
@@ -164,8 +176,8 @@ pub fn main() -> i32 {
     }
 }
 
-/// Reads, parses and validates a job file; warnings go to stderr.
-pub fn read_job(path: &Path) -> Result<(Job, Vec<Problem>), Failure> {
+/// Reads a job file through the intake (parse, import, validate).
+pub fn read_job(path: &Path) -> Result<ValidJob, Failure> {
     let text = std::fs::read_to_string(path).map_err(|e| Failure::Input(format!("{}: {e}", path.display())))?;
     load_job(&text).map_err(|e| match e {
         JobError::Parse(p) => Failure::Input(format!("{}: {p}", path.display())),
