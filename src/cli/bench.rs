@@ -6,9 +6,9 @@
 use std::path::PathBuf;
 
 use super::{Failure, StageBar, write_text};
+use crate::accuracy::bench::{self, BenchReport};
+use crate::accuracy::variants::variants;
 use crate::scenes::scene_job;
-use crate::validate::bench::{self, BenchReport};
-use crate::validate::variants::variants;
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
@@ -147,7 +147,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::validate::bench::{FineRow, MethodRow};
+    use crate::accuracy::bench::{FineRow, MethodRow};
 
     fn report() -> BenchReport {
         let row = |label: &str, step_ms: Option<f64>, error: Option<&str>| MethodRow {

@@ -1,0 +1,176 @@
+//! The one pipeline every front end calls (the CLI, the service's worker,
+//! the accuracy measurements): job -> fine FE model -> modes -> modal
+//! derivatives -> transfer, overlaps, per-element fits -> global
+//! correction -> result.
+//!
+//! - `fine_stage`: FEM, modes, derivatives (or their cached data).
+//! - `cache`: what the fine stages produce and where it is kept, by a
+//!   content hash of what it depends on.
+//! - `correction_stage`: the global correction from the job and the fits.
+//!
+//! Stages report progress through a callback (stage name, fraction 0..1).
+
+mod cache;
+mod correction_stage;
+mod fine_stage;
+
+use std::time::Instant;
+
+use crate::fit::{CorrectionError, HomogenizeError, homogenize};
+use crate::job::{self, MeshSpec, ValidJob};
+use crate::modal::ModalError;
+use crate::result::{Diagnostics, HomogenizationResult, ModesSummary, Timings};
+
+pub use cache::{DirCache, FineCache, FineData, FineTimings, fine_cache_key};
+pub use correction_stage::{FineReference, run_correction};
+pub use fine_stage::{FineStage, fine_stage};
+
+/// Receives (stage, fraction of the stage done).
+pub type ProgressFn<'a> = &'a (dyn Fn(&str, f64) + Sync);
+
+/// Polled between and inside the long stages; `true` stops the job with
+/// `PipelineError::Cancelled`.
+pub type CancelFn<'a> = &'a (dyn Fn() -> bool + Sync);
+
+/// How a job runs: where the fine stages' data are kept, who hears of the
+/// progress, who may stop it. The default: no cache, silent, never stopped.
+#[derive(Clone, Copy, Default)]
+pub struct RunOptions<'a> {
+    pub cache: Option<&'a dyn FineCache>,
+    pub progress: Option<ProgressFn<'a>>,
+    pub cancel: Option<CancelFn<'a>>,
+}
+
+fn silent(_: &str, _: f64) {}
+
+fn never() -> bool {
+    false
+}
+
+impl<'a> RunOptions<'a> {
+    fn progress(&self) -> ProgressFn<'a> {
+        self.progress.unwrap_or(&silent)
+    }
+
+    fn cancel(&self) -> CancelFn<'a> {
+        self.cancel.unwrap_or(&never)
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error("fine model: {0}")]
+    Fem(#[from] crate::fem::FemError),
+    #[error(transparent)]
+    Modal(#[from] ModalError),
+    #[error("homogenization: {0}")]
+    Homogenize(HomogenizeError),
+    #[error("cancelled during {stage}")]
+    Cancelled { stage: &'static str },
+    #[error("{0}")]
+    Correction(CorrectionError),
+}
+
+impl From<CorrectionError> for PipelineError {
+    fn from(e: CorrectionError) -> Self {
+        match e {
+            CorrectionError::Cancelled => PipelineError::Cancelled { stage: "correction" },
+            e => PipelineError::Correction(e),
+        }
+    }
+}
+
+/// A cancel inside homogenization is a cancel of the pipeline, not a
+/// homogenization failure.
+impl From<HomogenizeError> for PipelineError {
+    fn from(e: HomogenizeError) -> Self {
+        match e {
+            HomogenizeError::Cancelled { stage } => PipelineError::Cancelled { stage },
+            e => PipelineError::Homogenize(e),
+        }
+    }
+}
+
+/// Runs a validated job end to end: the one compute entry of every front
+/// end ([`fine_stage`] is its first half, for `homogenizer modes`).
+pub fn run(job: &ValidJob, options: &RunOptions) -> Result<HomogenizationResult, PipelineError> {
+    let (progress, cancelled) = (options.progress(), options.cancel());
+    let t = Instant::now();
+    let fine = fine_stage(job, options)?;
+    let coarse = job::coarse_mesh(job, &fine.model.mesh.bounding_box());
+    let data = &fine.data;
+    let method = job.method.fit_options();
+    let mut h = homogenize(
+        &fine.model,
+        &coarse,
+        &method,
+        Some((&data.basis, &data.derivatives)),
+        progress,
+        cancelled,
+    )?;
+    let tc = Instant::now();
+    let correction = run_correction(
+        job,
+        &FineReference {
+            model: &fine.model,
+            basis: &data.basis,
+            gravity: data.gravity.as_ref(),
+        },
+        &coarse,
+        &mut h,
+        progress,
+        cancelled,
+    )?;
+    let correction_s = tc.elapsed().as_secs_f64();
+    let (tensor_bounds, overly_stiff) =
+        crate::fit::tensor_bounds(&fine.model, &h.coarse_volumes, &h.overlaps, &h.elements);
+    if !overly_stiff.is_empty() {
+        h.warnings.push(format!(
+            "{} coarse elements are stiffer than {}x the stiffest fine material they overlap (first: {:?})",
+            overly_stiff.len(),
+            crate::fit::STIFFNESS_WARNING_FACTOR,
+            &overly_stiff[..overly_stiff.len().min(10)]
+        ));
+    }
+    let (ft, ht) = (
+        if fine.cache_hit {
+            FineTimings::default()
+        } else {
+            data.timings.clone()
+        },
+        &h.timings,
+    );
+    let timings_s = Timings {
+        fem: ft.fem,
+        modes: ft.modes,
+        derivatives: ft.derivatives,
+        transfer: ht.transfer,
+        overlaps: ht.overlaps,
+        fit: ht.fit,
+        correction: correction_s,
+        total: t.elapsed().as_secs_f64(),
+    };
+    Ok(HomogenizationResult {
+        coarse_mesh: MeshSpec {
+            vertices: coarse.vertices.iter().map(|v| [v.x, v.y, v.z]).collect(),
+            tets: coarse.tets.clone(),
+            ..MeshSpec::default()
+        },
+        elements: h.elements,
+        modes: ModesSummary::of(&data.basis),
+        timings_s,
+        warnings: h.warnings,
+        diagnostics: Diagnostics {
+            method: job.method.name,
+            eigen_residuals: data.basis.residuals.clone(),
+            derivative_residuals: data.derivatives.iter().map(|d| d.residual).collect(),
+            modal_derivatives: data.derivatives.len(),
+            rigid_modes_skipped: data.basis.rigid.len(),
+            training_deformations: h.deformations,
+            cache_hit: fine.cache_hit,
+            cache_key: fine.cache_key.clone(),
+            correction,
+            tensor_bounds: Some(tensor_bounds),
+        },
+    })
+}
