@@ -92,7 +92,7 @@ const TRIAL_TOL: f64 = 1e-4;
 /// An accepted step that lowers the objective by less than this fraction
 /// ends the loop. Not looser: the iteration has plateaus (bar-swing: 0.4 %
 /// at iteration 7, then 31 % at the next), and 1e-2 stopped there with the
-/// frequency errors twice as large (0.7 % mean instead of 0.3 %).
+/// frequency errors twice as large (0.64 % mean instead of 0.29 %).
 const CONVERGED_DECREASE: f64 = 1e-3;
 
 /// What the correction did (result diagnostics).
