@@ -82,7 +82,7 @@ fn laws(tensors: &[Matrix6<f64>]) -> Vec<StvkLaw> {
 }
 
 /// Builds the coarse model with Mandel tensors `tensors` and computes its
-/// lowest `count` elastic modes (a cold solve).
+/// lowest `count` elastic modes.
 #[cfg(test)]
 pub fn coarse_spectrum(
     mesh: &TetMesh,

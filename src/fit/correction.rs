@@ -304,7 +304,11 @@ fn evaluate(
         paired_spectrum(problem, system, tensors, report_count(n_train), REPORT_TOL)?
     };
     let computed = paired.spectrum.modes.len();
-    if trial && paired.pairs.iter().any(|&(j, m)| j + 2 >= computed || m < 0.5) {
+    let unreliable = paired
+        .pairs
+        .iter()
+        .any(|&(j, m)| j.saturating_add(2) >= computed || m < 0.5);
+    if trial && unreliable {
         paired = paired_spectrum(problem, system, tensors, report_count(n_train), TRIAL_TOL)?;
     }
     let Paired {
