@@ -328,11 +328,15 @@ fn flipping_the_sign_of_a_mode_changes_nothing() {
     let job = random_job([2, 2, 4], [0.3, 0.3, 0.6], 8, coarse.clone(), 5);
     let fine = fine_stage(&ValidJob::new(job.clone()).unwrap(), &RunOptions::default()).unwrap();
     let (basis, derivs) = (&fine.data.basis, &fine.data.derivatives);
+    // the fine stage's harmonic fields here, the fit's own solve below: the
+    // comparison also checks that the two give the same tensors
+    assert!(fine.data.harmonic.is_some(), "the defaults read the harmonic fields");
     let base = homogenizer::fit::homogenize(
         &fine.model,
         &coarse,
         &job.method.fit_options(),
         Some((basis, derivs)),
+        fine.data.harmonic.as_deref(),
         &|_, _| {},
         &|| false,
     )
@@ -352,6 +356,7 @@ fn flipping_the_sign_of_a_mode_changes_nothing() {
             &coarse,
             &job.method.fit_options(),
             Some((&b, &d)),
+            None,
             &|_, _| {},
             &|| false,
         )

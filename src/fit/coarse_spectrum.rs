@@ -5,7 +5,7 @@
 
 use nalgebra::{DMatrix, Matrix6, Vector6};
 
-use crate::fem::{FemModel, element, sym_matvec};
+use crate::fem::{FemModel, SparseCholesky, element, sym_matvec};
 use crate::material::{ElasticityTensor, StvkLaw, strain_to_voigt, strain_voigt_to_mandel};
 use crate::mesh::{ShapeGradients, TetMesh};
 use crate::modal::{FineSystem, ModalError, ModalOptions, modal_basis};
@@ -18,6 +18,9 @@ pub struct CoarseSpectrum {
     pub modes: Vec<Vec<f64>>,
     /// Free-DOF rigid motions (M-orthonormal), empty when clamped.
     pub rigid: Vec<Vec<f64>>,
+    /// The Cholesky factor of K itself when the modal analysis used no
+    /// shift (a clamped model): the static responses reuse it.
+    pub stiffness_factor: Option<SparseCholesky>,
 }
 
 /// The coarse mesh's DOFs, sparsity pattern, mass matrix and symbolic
@@ -64,12 +67,13 @@ impl CoarseSystem {
             modes: count.min(available),
             tol,
         };
-        let (basis, _) = modal_basis(&system, &options)?;
+        let (basis, factor) = modal_basis(&system, &options)?;
         Ok(CoarseSpectrum {
             system,
             eigenvalues: basis.eigenvalues,
             modes: basis.modes,
             rigid: basis.rigid,
+            stiffness_factor: (basis.shift == 0.0).then_some(factor),
         })
     }
 }
@@ -117,9 +121,7 @@ pub fn stiffness_form(shape: &[ShapeGradients], tensors: &[Matrix6<f64>], strain
         .sum()
 }
 
-pub fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
+pub use crate::linalg::dot;
 
 impl CoarseSpectrum {
     /// M x on the free DOFs of a full-DOF vector (result on free DOFs).

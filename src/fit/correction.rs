@@ -372,10 +372,17 @@ fn evaluate(
     // the axes.
     let mut compliance_error = Vec::new();
     if let Some(gravity) = gravity {
-        let factor = spectrum
-            .system
-            .factor_shifted(0.0)
-            .map_err(|e| CorrectionError::Invalid(format!("coarse stiffness is not positive definite: {e}")))?;
+        let solved;
+        let factor = match &spectrum.stiffness_factor {
+            Some(f) => f,
+            None => {
+                solved = spectrum
+                    .system
+                    .factor_shifted(0.0)
+                    .map_err(|e| CorrectionError::Invalid(format!("coarse stiffness is not positive definite: {e}")))?;
+                &solved
+            }
+        };
         let w_root = options.static_weight.sqrt();
         let gf = (gravity.compliance + gravity.compliance.transpose()) * 0.5;
         let eig = nalgebra::SymmetricEigen::new(gf);

@@ -64,12 +64,17 @@ pub struct Homogenized {
     pub coarse_volumes: Vec<f64>,
 }
 
-/// Homogenizes `fine` onto `coarse`. `modal` is needed by the modal methods.
+/// Homogenizes `fine` onto `coarse`. `modal` is needed by the modal methods;
+/// `harmonic` is KMOD09's six harmonic displacements of `fine` when the
+/// caller already has them ([`harmonic_displacements`]; the pipeline
+/// computes them beside the modal analysis), else they are computed here
+/// when `method` needs them.
 pub fn homogenize(
     fine: &FemModel,
     coarse: &TetMesh,
     method: &FitOptions,
     modal: Option<(&ModalBasis, &[ModalDerivative])>,
+    harmonic: Option<&[Vec<f64>]>,
     progress: &(dyn Fn(&str, f64) + Sync),
     cancelled: &(dyn Fn() -> bool + Sync),
 ) -> Result<Homogenized, HomogenizeError> {
@@ -114,6 +119,7 @@ pub fn homogenize(
         overlaps: &overlaps,
         transfer: &transfer,
         averages: &averages,
+        harmonic,
     };
     let (tensors, reports, deformations) = match method.name {
         MethodName::Average => average_fits(&averages)?,
@@ -145,6 +151,18 @@ struct FitStage<'a> {
     overlaps: &'a OverlapTable,
     transfer: &'a TransferMap,
     averages: &'a [ElementAverage],
+    /// Precomputed harmonic displacements, if any.
+    harmonic: Option<&'a [Vec<f64>]>,
+}
+
+impl FitStage<'_> {
+    /// The six harmonic displacements: the precomputed ones, else solved.
+    fn harmonic_displacements(&self) -> Result<std::borrow::Cow<'_, [Vec<f64>]>, ModalError> {
+        match self.harmonic {
+            Some(u) => Ok(std::borrow::Cow::Borrowed(u)),
+            None => harmonic_displacements(self.fine).map(std::borrow::Cow::Owned),
+        }
+    }
 }
 
 /// Every element's tensor and report, and the training deformations used.
@@ -159,7 +177,7 @@ fn average_fits(averages: &[ElementAverage]) -> Result<Fits, HomogenizeError> {
 /// `kharevych`: KMOD09's exactly matched tensors, the average where they
 /// fail or the element is void.
 fn kharevych_fits(s: &FitStage, warnings: &mut Vec<String>) -> Result<Fits, HomogenizeError> {
-    let harmonic = harmonic_displacements(s.fine)?;
+    let harmonic = s.harmonic_displacements()?;
     let matched = kharevych_tensors(
         s.fine,
         s.coarse_shape,
@@ -276,7 +294,7 @@ fn harmonic_equations(
     warnings: &mut Vec<String>,
 ) -> Option<Vec<(Matrix6<f64>, Matrix6<f64>)>> {
     if method.prior == Prior::Harmonic || method.harmonic_weight > 0.0 {
-        match harmonic_displacements(s.fine) {
+        match s.harmonic_displacements() {
             Ok(u) => Some(harmonic_energies(
                 s.fine,
                 s.coarse_shape,

@@ -75,3 +75,18 @@ pub struct FitOptions {
     /// of the element's normal matrix.
     pub tikhonov: f64,
 }
+
+impl FitOptions {
+    /// Whether the fit reads KMOD09's six harmonic displacements: the
+    /// `kharevych` baseline always, the modal methods for their harmonic
+    /// prior or equations.
+    pub fn needs_harmonic_fields(&self) -> bool {
+        match self.name {
+            MethodName::Kharevych => true,
+            MethodName::Average => false,
+            MethodName::NonlinearModal | MethodName::LinearModal => {
+                self.prior == Prior::Harmonic || self.harmonic_weight > 0.0
+            }
+        }
+    }
+}

@@ -8,7 +8,7 @@ use rayon::prelude::*;
 
 use super::design::energy_row;
 use crate::fem::{FemModel, element};
-use crate::material::{strain_to_voigt, strain_voigt_to_mandel};
+use crate::material::{StvkLaw, strain_to_voigt, strain_voigt_to_mandel};
 use crate::mesh::ShapeGradients;
 use crate::transfer::{OverlapTable, TransferMap};
 
@@ -86,8 +86,9 @@ pub fn normal_equations(
                 let h =
                     element::displacement_gradient(&fine.shape[q], &element::gather(field.fine, &fine.mesh.tets[q]));
                 let (lin, quad) = ((h + h.transpose()) * 0.5, h.transpose() * h * 0.5);
+                let [c2, c3, c4] = energy_quartic(&fine.laws[q], &lin, &quad);
                 for (e, &(alpha, _)) in energies.iter_mut().zip(&field.samples) {
-                    *e = fine.laws[q].energy_density(&(lin * alpha + quad * (alpha * alpha)));
+                    *e = alpha * alpha * (c2 + alpha * (c3 + alpha * c4));
                 }
             }
             let targets = (0..coarse_shape.len())
@@ -126,6 +127,18 @@ pub fn normal_equations(
             ne
         })
         .collect()
+}
+
+/// Ψ(α lin + α² quad) = α² c₂ + α³ c₃ + α⁴ c₄ (S = C:E is linear and C
+/// symmetric, so S(lin):quad = S(quad):lin): two stresses per fine tet and
+/// field instead of one per sample.
+fn energy_quartic(law: &StvkLaw, lin: &Matrix3<f64>, quad: &Matrix3<f64>) -> [f64; 3] {
+    let (s_lin, s_quad) = (law.stress(lin), law.stress(quad));
+    [
+        0.5 * s_lin.component_mul(lin).sum(),
+        s_lin.component_mul(quad).sum(),
+        0.5 * s_quad.component_mul(quad).sum(),
+    ]
 }
 
 /// Adds KMOD09's 21 bilinear energy equations ½ ê_kᵀ Ĉ ê_l = ½ B_kl (the
@@ -168,5 +181,36 @@ pub fn add_harmonic_rows(
         ne.g += a * (w * b);
         ne.target_norm2 += w * b * b;
         ne.samples += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::material::{ElasticityTensor, IsotropicMaterial};
+    use nalgebra::Matrix6;
+
+    #[test]
+    fn the_energy_quartic_equals_the_energy_density_at_every_amplitude() {
+        let h = Matrix3::new(0.3, -0.2, 0.05, 0.1, -0.4, 0.25, -0.15, 0.2, 0.35);
+        let (lin, quad) = ((h + h.transpose()) * 0.5, h.transpose() * h * 0.5);
+        let iso = IsotropicMaterial {
+            youngs_modulus: 2e6,
+            poisson_ratio: 0.45,
+            density: 1000.0,
+        };
+        let a = Matrix6::from_fn(|i, j| ((i * 7 + j * 3) % 5) as f64 + if i == j { 20.0 } else { 0.0 });
+        let aniso = ElasticityTensor::from_mandel(&(a * a.transpose() * 1e4));
+        for law in [StvkLaw::Isotropic(iso.lame()), StvkLaw::Anisotropic(aniso)] {
+            let [c2, c3, c4] = energy_quartic(&law, &lin, &quad);
+            for alpha in [-1.0, -0.3, 0.01, 0.1, 0.3, 1.0] {
+                let direct = law.energy_density(&(lin * alpha + quad * (alpha * alpha)));
+                let quartic = alpha * alpha * (c2 + alpha * (c3 + alpha * c4));
+                assert!(
+                    (quartic - direct).abs() <= 1e-12 * direct.abs().max(1.0),
+                    "α = {alpha}: quartic {quartic} vs energy density {direct}"
+                );
+            }
+        }
     }
 }

@@ -11,7 +11,7 @@ use crate::job::{self, Job, MethodName};
 use crate::modal::{self, ModalBasis, ModalDerivative};
 
 /// Bump when the cached data or how it is computed changes.
-const CACHE_FORMAT: u32 = 3;
+const CACHE_FORMAT: u32 = 4;
 
 /// Wall times of the fine-model stages, seconds.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
@@ -30,6 +30,11 @@ pub struct FineData {
     /// Unit-gravity responses (none for free-floating bodies).
     #[serde(default)]
     pub gravity: Option<modal::GravityResponses>,
+    /// KMOD09's six harmonic displacements of the free body, where the
+    /// method reads them (`None`: not needed, or their solve failed and
+    /// the fit stage reports why).
+    #[serde(default)]
+    pub harmonic: Option<Vec<Vec<f64>>>,
     pub timings: FineTimings,
 }
 

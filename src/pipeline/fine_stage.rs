@@ -9,6 +9,10 @@ use crate::fem::FemModel;
 use crate::job::{self, MethodName, ValidJob};
 use crate::modal::{self, FineSystem, ModalOptions};
 
+/// Up to this many free DOFs (~100k fine tets) the harmonic fields are
+/// solved concurrently with the modal analysis (two sparse factors alive).
+const CONCURRENT_HARMONIC_MAX_DOFS: usize = 60_000;
+
 /// The fine model and its modal data.
 pub struct FineStage {
     pub model: FemModel,
@@ -51,15 +55,35 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
     check("fem")?;
     let t = Instant::now();
     progress("modes", 0.0);
-    let (mut basis, factor) = modal::modal_basis_cancellable(
-        &system,
-        &ModalOptions {
-            modes: job.method.modes,
-            ..ModalOptions::default()
-        },
-        cancelled,
-    )
-    .map_err(|e| match e {
+    let modal_basis = || {
+        modal::modal_basis_cancellable(
+            &system,
+            &ModalOptions {
+                modes: job.method.modes,
+                ..ModalOptions::default()
+            },
+            cancelled,
+        )
+    };
+    // The harmonic fields (a factorisation of the free body's K and six
+    // solves, ~0.35 s of bar-swing's 2.3 s) do not depend on the modes: on
+    // a small model they run beside the modal analysis, whose Lanczos
+    // iterations leave a core idle; on a big one after it, so the two
+    // factors are never held at once (peak memory).
+    let harmonic_fields = || {
+        job.method
+            .fit_options()
+            .needs_harmonic_fields()
+            .then(|| crate::fit::harmonic_displacements(&system.model).ok())
+            .flatten()
+    };
+    let (modal_basis, harmonic) = if system.dofs.num_free() <= CONCURRENT_HARMONIC_MAX_DOFS {
+        rayon::join(modal_basis, harmonic_fields)
+    } else {
+        let harmonic = harmonic_fields();
+        (modal_basis(), harmonic)
+    };
+    let (mut basis, factor) = modal_basis.map_err(|e| match e {
         modal::ModalError::Cancelled { .. } => PipelineError::Cancelled { stage: "modes" },
         e => e.into(),
     })?;
@@ -88,6 +112,7 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         basis,
         derivatives,
         gravity,
+        harmonic,
         timings,
     };
     if let Some(cache) = cache {

@@ -105,6 +105,7 @@ pub fn run(job: &ValidJob, options: &RunOptions) -> Result<HomogenizationResult,
         &coarse,
         &method,
         Some((&data.basis, &data.derivatives)),
+        data.harmonic.as_deref(),
         progress,
         cancelled,
     )?;
