@@ -5,7 +5,7 @@
 use homogenizer::accuracy::bench::bench;
 use homogenizer::accuracy::sweep::{SweepSpace, sweep, to_csv};
 use homogenizer::accuracy::variants::of_names;
-use homogenizer::job::{Constraint, MethodName, Weighting};
+use homogenizer::job::{Constraint, MethodName, TrainingSet, Weighting};
 use homogenizer::scenes::Scene;
 
 #[test]
@@ -36,10 +36,11 @@ fn sweep_marks_a_pareto_front_and_writes_csv() {
     let space = SweepSpace {
         coarse_cells: vec![[2, 2, 9], [3, 3, 13]],
         modes: vec![6],
-        derivatives: vec![false, true],
+        derivatives: vec![true],
         strain_levels: vec![vec![0.1]],
         constraints: vec![Constraint::Spd],
         weightings: vec![Weighting::Uniform],
+        training_sets: vec![TrainingSet::Lowest, TrainingSet::Scene],
     };
     let s = sweep("bar-sag", &job, &space, &|_, _| {}).unwrap();
     assert_eq!(s.points.len(), 4);
@@ -55,6 +56,7 @@ fn sweep_marks_a_pareto_front_and_writes_csv() {
         csv.lines()
             .nth(1)
             .unwrap()
-            .starts_with("2x2x9,216,6,false,0.1,Spd,Uniform")
+            .starts_with("2x2x9,216,6,true,0.1,Spd,Uniform,Lowest,")
     );
+    assert!(csv.lines().nth(2).unwrap().contains(",Scene,"), "{csv}");
 }

@@ -54,6 +54,7 @@ fn job_from(mesh: &TetMesh, materials: Vec<IsotropicMaterial>, pick: Option<fn(&
             ..Method::default()
         },
         validation: None,
+        scene: None,
     }
 }
 

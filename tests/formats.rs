@@ -421,6 +421,7 @@ fn real_mesh(veg_rel: &str, bou_rel: &str, cells: [usize; 3]) -> (Job, Homogeniz
             ..Default::default()
         },
         validation: None,
+        scene: None,
     };
     let report = homogenizer::job::validate(&job);
     assert!(report.errors.is_empty(), "{:?}", report.errors);

@@ -47,6 +47,7 @@ fn random_job(cells: [usize; 3], size: [f64; 3], seed: u64, coarse: TetMesh, mod
             ..Method::default()
         },
         validation: None,
+        scene: None,
     }
 }
 
@@ -236,6 +237,7 @@ fn homogeneous_bar(method: MethodName, coarse_cells: [usize; 3]) -> (Job, Matrix
             ..Method::default()
         },
         validation: None,
+        scene: None,
     };
     (job, mat.lame().tensor().0)
 }

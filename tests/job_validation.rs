@@ -334,6 +334,88 @@ fn modes_at_least_one_and_strain_levels_in_range() {
 }
 
 #[test]
+fn max_frequency_hz_must_be_a_positive_finite_band_of_a_modal_method() {
+    for bad in [0.0, -1.0] {
+        assert_one_error(
+            |v| v["method"]["max_frequency_hz"] = json!(bad),
+            "method.max_frequency_hz",
+            &["> 0", &bad.to_string()],
+        );
+    }
+    let mut job = parse(&base());
+    job.method.max_frequency_hz = Some(f64::NAN);
+    let errors: Vec<String> = validate(&job).errors.iter().map(|p| p.to_string()).collect();
+    assert!(
+        errors.len() == 1 && errors[0].starts_with("method.max_frequency_hz:") && errors[0].contains("NaN"),
+        "{errors:?}"
+    );
+    assert_one_error(
+        |v| {
+            v["method"]["name"] = json!("average");
+            v["method"]["max_frequency_hz"] = json!(100.0);
+        },
+        "method.max_frequency_hz",
+        &["modal methods"],
+    );
+    // a band is not checked against the free DOFs before the modal analysis
+    // (its count is unknown), and round-trips
+    let v = {
+        let mut v = base();
+        v["method"]["max_frequency_hz"] = json!(50.0);
+        v
+    };
+    assert!(validate(&parse(&v)).errors.is_empty());
+    assert_eq!(parse(&v).method.max_frequency_hz, Some(50.0));
+}
+
+#[test]
+fn targets_and_scene_training_name_their_fields() {
+    for bad in [0.0, -0.5, 1.5] {
+        assert_one_error(
+            |v| v["method"]["target"] = json!({"freq_err": bad}),
+            "method.target.freq_err",
+            &["(0, 1]"],
+        );
+    }
+    let mut job = parse(&base());
+    job.method.target = Some(homogenizer::job::Target { freq_err: f64::NAN });
+    let errors: Vec<String> = validate(&job).errors.iter().map(|p| p.to_string()).collect();
+    assert!(
+        errors.len() == 1 && errors[0].starts_with("method.target.freq_err:"),
+        "{errors:?}"
+    );
+    assert_one_error(
+        |v| {
+            v["method"]["target"] = json!({"freq_err": 0.03});
+            v["coarse_mesh"] = v["fine_mesh"].clone();
+            v["coarse_mesh"].as_object_mut().unwrap().remove("materials");
+            v["coarse_mesh"].as_object_mut().unwrap().remove("element_materials");
+            v.as_object_mut().unwrap().remove("coarse_grid");
+        },
+        "method.target",
+        &["coarse_grid"],
+    );
+    let mut v = base();
+    v["method"]["target"] = json!({"freq_err": 0.03, "traj": 1});
+    assert!(parse_job(&v.to_string()).unwrap_err().to_string().contains("traj"));
+    // a scene-aware set needs a load case
+    assert_one_error(
+        |v| v["method"]["training_set"] = json!("scene"),
+        "method.training_set",
+        &["load case"],
+    );
+    // the scene section is checked like the validation one, probes optional
+    assert_one_error(
+        |v| {
+            v["method"]["training_set"] = json!("scene");
+            v["scene"] = json!({"gravity": [0, 0, -9.81], "duration_s": -1});
+        },
+        "scene.duration_s",
+        &["[0, 100]"],
+    );
+}
+
+#[test]
 fn all_problems_are_reported_not_only_the_first() {
     let errors = errors_of(|v| {
         v["fine_mesh"]["tets"][0] = json!([0, 2, 1, 3]);

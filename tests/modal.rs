@@ -399,3 +399,28 @@ fn translation_leaves_modes_unchanged_and_rotation_rotates_them() {
 fn bottom_layer(cells: [usize; 3]) -> Vec<usize> {
     (0..(cells[0] + 1) * (cells[1] + 1)).collect()
 }
+
+/// `method.max_frequency_hz`: a band wider than the first block (10
+/// modes) is found in blocks and holds exactly the dense solve's modes
+/// below its top; a band under the lowest mode names the field.
+#[test]
+fn a_frequency_band_holds_every_mode_below_its_top() {
+    use homogenizer::modal::{eigenvalue_of_hz, modal_basis_in_band};
+    let mut rng = Rng::new(7);
+    let mesh = jittered_grid([2, 2, 6], [0.3, 0.3, 1.2], 0.1, &mut rng);
+    let fixed = bottom_layer([2, 2, 6]);
+    let system = FineSystem::new(random_isotropic_model(mesh, &mut rng), &fixed).unwrap();
+    let dense = dense_eigenvalues(&system);
+    let hz = |l: f64| l.sqrt() / (2.0 * std::f64::consts::PI);
+    // between the 13th and 14th mode: two blocks (10, then 20)
+    let top = 0.5 * (hz(dense[12]) + hz(dense[13]));
+    let (basis, _) = modal_basis_in_band(&system, top, 1e-8, &|| false).unwrap();
+    assert_eq!(basis.eigenvalues.len(), 13, "{:?}", basis.frequencies_hz());
+    for (l, d) in basis.eigenvalues.iter().zip(&dense) {
+        assert!((l - d).abs() <= 1e-6 * d, "{l} vs dense {d}");
+    }
+    assert!(basis.eigenvalues.iter().all(|&l| l <= eigenvalue_of_hz(top)));
+    let err = modal_basis_in_band(&system, 0.5 * hz(dense[0]), 1e-8, &|| false).unwrap_err();
+    assert!(matches!(err, ModalError::EmptyBand { .. }) && err.is_input(), "{err}");
+    assert!(err.to_string().starts_with("method.max_frequency_hz:"), "{err}");
+}

@@ -109,6 +109,14 @@ fn refused_inputs_name_the_problem_and_store_nothing(backend: Backend) {
     let cases: Vec<(String, &str)> = vec![
         (edited(&|j| j["method"]["modes"] = json!(1e9)), "method.modes"),
         (
+            edited(&|j| j["method"]["max_frequency_hz"] = json!(-5.0)),
+            "method.max_frequency_hz: must be finite and > 0",
+        ),
+        (
+            edited(&|j| j["method"]["max_frequency_hz"] = json!(0.0)),
+            "method.max_frequency_hz: must be finite and > 0",
+        ),
+        (
             edited(&|j| j["method"]["modes"] = json!(3 * nv)),
             "free degrees of freedom",
         ),

@@ -7,6 +7,7 @@ mod frequencies;
 pub mod generalisation;
 pub mod horizon;
 pub mod metrics;
+pub mod plan;
 pub mod plot;
 mod simulation;
 pub mod sweep;

@@ -36,14 +36,7 @@ pub struct Recorded {
 
 /// The held vertices of `model` and their prescribed displacements.
 fn held_vertices(model: &FemModel, fixed: &[usize], case: &LoadCase) -> Held {
-    let Some(hold) = &case.hold else { return Held::none() };
-    let (mut vertices, mut displacements) = (Vec::new(), Vec::new());
-    for (v, x) in model.mesh.vertices.iter().enumerate() {
-        if hold.bbox.contains(&[x.x, x.y, x.z]) && fixed.binary_search(&v).is_err() {
-            vertices.push(v);
-            displacements.push(hold.displacement(x).into());
-        }
-    }
+    let (vertices, displacements) = case.held_displacements(&model.mesh.vertices, fixed);
     Held {
         vertices,
         displacements,

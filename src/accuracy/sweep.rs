@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use super::bench::{BenchError, FineSide, evaluate};
 use super::simulation::Recorded;
-use crate::job::{CoarseGrid, Constraint, Job, MethodName, Weighting};
+use crate::job::{CoarseGrid, Constraint, Job, MethodName, TrainingSet, Weighting};
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct SweepSpace {
@@ -16,6 +16,14 @@ pub struct SweepSpace {
     pub strain_levels: Vec<Vec<f64>>,
     pub constraints: Vec<Constraint>,
     pub weightings: Vec<Weighting>,
+    /// `lowest` and/or `scene` (the scene's strain levels replace the
+    /// point's, so with `scene` the level dimension collapses to one).
+    #[serde(default = "lowest_only")]
+    pub training_sets: Vec<TrainingSet>,
+}
+
+fn lowest_only() -> Vec<TrainingSet> {
+    vec![TrainingSet::Lowest]
 }
 
 impl SweepSpace {
@@ -28,6 +36,7 @@ impl SweepSpace {
             strain_levels: vec![vec![0.01], vec![0.1], vec![0.01, 0.1, 0.3]],
             constraints: vec![Constraint::Spd],
             weightings: vec![Weighting::Paper, Weighting::Uniform],
+            training_sets: vec![TrainingSet::Lowest, TrainingSet::Scene],
         }
     }
 
@@ -36,17 +45,25 @@ impl SweepSpace {
         for &cells in &self.coarse_cells {
             for &modes in &self.modes {
                 for &derivatives in &self.derivatives {
-                    for levels in &self.strain_levels {
-                        for &constraint in &self.constraints {
-                            for &weighting in &self.weightings {
-                                out.push(SweepConfig {
-                                    coarse_cells: cells,
-                                    modes,
-                                    derivatives,
-                                    strain_levels: levels.clone(),
-                                    constraint,
-                                    weighting,
-                                });
+                    for &training_set in &self.training_sets {
+                        // the scene sets its own levels: one point, not one per level set
+                        let levels = match training_set {
+                            TrainingSet::Lowest => &self.strain_levels[..],
+                            TrainingSet::Scene => &self.strain_levels[..self.strain_levels.len().min(1)],
+                        };
+                        for levels in levels {
+                            for &constraint in &self.constraints {
+                                for &weighting in &self.weightings {
+                                    out.push(SweepConfig {
+                                        coarse_cells: cells,
+                                        modes,
+                                        derivatives,
+                                        strain_levels: levels.clone(),
+                                        constraint,
+                                        weighting,
+                                        training_set,
+                                    });
+                                }
                             }
                         }
                     }
@@ -65,6 +82,8 @@ pub struct SweepConfig {
     pub strain_levels: Vec<f64>,
     pub constraint: Constraint,
     pub weighting: Weighting,
+    #[serde(default)]
+    pub training_set: TrainingSet,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -108,6 +127,7 @@ fn configured(job: &Job, c: &SweepConfig) -> Job {
     j.method.strain_levels = c.strain_levels.clone();
     j.method.constraint = c.constraint;
     j.method.weighting = c.weighting;
+    j.method.training_set = c.training_set;
     j
 }
 
@@ -192,13 +212,13 @@ pub fn sweep(
 /// One CSV row per point.
 pub fn to_csv(s: &Sweep) -> String {
     let mut out = String::from(
-        "coarse_cells,coarse_elements,modes,derivatives,strain_levels,constraint,weighting,t_h_s,step_ms,freq_err_mean,freq_err_max,error,pareto_t_h,pareto_step,failure\n",
+        "coarse_cells,coarse_elements,modes,derivatives,strain_levels,constraint,weighting,training_set,t_h_s,step_ms,freq_err_mean,freq_err_max,error,pareto_t_h,pareto_step,failure\n",
     );
     let opt = |x: Option<f64>| x.map_or(String::new(), |v| format!("{v:.6e}"));
     for p in &s.points {
         let c = &p.config;
         out.push_str(&format!(
-            "{}x{}x{},{},{},{},{},{:?},{:?},{:.4},{},{:.6},{:.6},{},{},{},{}\n",
+            "{}x{}x{},{},{},{},{},{:?},{:?},{:?},{:.4},{},{:.6},{:.6},{},{},{},{}\n",
             c.coarse_cells[0],
             c.coarse_cells[1],
             c.coarse_cells[2],
@@ -212,6 +232,7 @@ pub fn to_csv(s: &Sweep) -> String {
                 .join(";"),
             c.constraint,
             c.weighting,
+            c.training_set,
             p.t_h_s,
             opt(p.step_ms),
             p.freq_err_mean,

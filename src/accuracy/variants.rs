@@ -5,7 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::fit::CorrectionBasis;
-use crate::job::{CorrectionKind, CorrectionSpec, Method, MethodName, Preset};
+use crate::job::{CorrectionKind, CorrectionSpec, Method, MethodName, Preset, TrainingSet};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Variant {
@@ -19,7 +19,9 @@ pub struct Variant {
 pub const DEFAULT_VARIANTS: [&str; 5] = ["nonlinear-modal", "linear-modal", "kharevych", "average", "paper"];
 
 /// Further labels: the ablation of README (one lever off at a time).
-pub const EXTRA_VARIANTS: [&str; 10] = [
+pub const EXTRA_VARIANTS: [&str; 12] = [
+    "nm-scene",
+    "lm-scene",
     "nm-local",
     "nm-no-harmonic",
     "nm-local-no-harmonic",
@@ -55,6 +57,16 @@ pub fn variant(label: &str) -> Option<Variant> {
         "paper" => Method {
             preset: Some(Preset::Paper),
             ..nm()
+        },
+        // the scene-aware training set (issue 13): modes by participation in
+        // the load case's static response, which joins the fields, at its strain range
+        "nm-scene" => Method {
+            training_set: TrainingSet::Scene,
+            ..nm()
+        },
+        "lm-scene" => Method {
+            training_set: TrainingSet::Scene,
+            ..named(MethodName::LinearModal)
         },
         // ablation (README): one lever off at a time
         "nm-local" => corrected(&|c| c.kind = CorrectionKind::None),

@@ -170,6 +170,7 @@ pub fn run(args: &JobArgs) -> Result<(), Failure> {
         fixed,
         method,
         validation: None,
+        scene: None,
     };
     let report = validate(&job);
     for w in &report.warnings {

@@ -8,6 +8,7 @@ mod export;
 mod fidelity;
 mod job;
 mod modes;
+mod plan;
 mod progress;
 mod run;
 #[cfg(feature = "service")]
@@ -45,8 +46,10 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Homogenize: the whole pipeline; writes the result JSON.
+    /// Homogenize: the whole pipeline; writes the result JSON (with method.target: the planner's choice).
     Run(PipelineArgs),
+    /// The cheapest coarse grid and mode count meeting an accuracy target: the table of candidates tried.
+    Plan(plan::PlanArgs),
     /// Compute the fine model's modes and modal derivatives and write them as JSON.
     Modes(ModesArgs),
     /// Accuracy of a result against its job's fine model (frequency errors).
@@ -144,6 +147,7 @@ pub fn main() -> i32 {
     let outcome = match cli.command {
         Command::Check { job, json } => check::run(&job, json),
         Command::Run(args) => run::run(&args),
+        Command::Plan(args) => plan::run(&args),
         Command::Modes(args) => modes::run(&args),
         Command::Validate(args) => validate::run(&args),
         Command::Bench(args) => bench::run(&args),

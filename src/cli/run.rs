@@ -1,7 +1,7 @@
 //! `homogenizer run JOB.json [--out RESULT.json]`: the whole pipeline.
 
 use super::{Failure, PipelineArgs, StageBar, read_job, write_json};
-use crate::pipeline::{self, DirCache, FineCache, RunOptions};
+use crate::pipeline::{DirCache, FineCache, RunOptions};
 
 pub fn run(args: &PipelineArgs) -> Result<(), Failure> {
     let (job_path, out, cache, quiet) = (
@@ -18,16 +18,24 @@ pub fn run(args: &PipelineArgs) -> Result<(), Failure> {
     }
     let bar = StageBar::new(quiet);
     let dir = cache.map(DirCache::new);
-    let result = pipeline::run(
+    // with method.target: the planner's cheapest configuration meeting it
+    let result = crate::accuracy::plan::run_job(
         &job,
         &RunOptions {
             cache: dir.as_ref().map(|d| d as &dyn FineCache),
             progress: Some(&|s, f| bar.update(s, f)),
             cancel: None,
         },
+        usize::MAX,
     );
     bar.finish();
-    let result = result.map_err(|e| Failure::Runtime(e.to_string()))?;
+    let result = result.map_err(|e| {
+        if e.is_input() {
+            Failure::Input(e.to_string())
+        } else {
+            Failure::Runtime(e.to_string())
+        }
+    })?;
     write_json(&result, out)?;
     if !quiet {
         for w in &result.warnings {

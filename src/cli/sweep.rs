@@ -57,7 +57,11 @@ pub fn run(args: &SweepArgs) -> Result<(), Failure> {
         } else {
             "no derivatives"
         };
-        format!("{nx}x{ny}x{nz}, {} modes, {derivatives}", p.config.modes)
+        let scene = match p.config.training_set {
+            crate::job::TrainingSet::Scene => ", scene-aware",
+            crate::job::TrainingSet::Lowest => "",
+        };
+        format!("{nx}x{ny}x{nz}, {} modes, {derivatives}{scene}", p.config.modes)
     };
     let pts = |time: fn(&crate::accuracy::sweep::SweepPoint) -> Option<f64>,
                front: fn(&crate::accuracy::sweep::SweepPoint) -> bool| {
@@ -99,12 +103,13 @@ pub fn run(args: &SweepArgs) -> Result<(), Failure> {
     println!("{} points written to {}", s.points.len(), args.out.display());
     for p in s.points.iter().filter(|p| p.pareto_t_h) {
         println!(
-            "pareto (t_h): {:?} {} modes derivatives {} levels {:?} {:?}: t_h {:.2} s, {metric} {:.4}, freq_err {:.1} %",
+            "pareto (t_h): {:?} {} modes derivatives {} levels {:?} {:?} training {:?}: t_h {:.2} s, {metric} {:.4}, freq_err {:.1} %",
             p.config.coarse_cells,
             p.config.modes,
             p.config.derivatives,
             p.config.strain_levels,
             p.config.weighting,
+            p.config.training_set,
             p.t_h_s,
             p.error.unwrap_or(f64::NAN),
             100.0 * p.freq_err_mean

@@ -73,6 +73,21 @@ pub fn homogenize(
     progress: &(dyn Fn(&str, f64) + Sync),
     cancelled: &(dyn Fn() -> bool + Sync),
 ) -> Result<Homogenized, HomogenizeError> {
+    homogenize_with_fields(fine, coarse, method, modal, &[], progress, cancelled)
+}
+
+/// [`homogenize`] with further training fields for the modal methods
+/// (full-DOF displacements, e.g. a scene's static response), each used
+/// like a mode: at every strain level, at +α and −α, weight 1.
+pub fn homogenize_with_fields(
+    fine: &FemModel,
+    coarse: &TetMesh,
+    method: &FitOptions,
+    modal: Option<(&ModalBasis, &[ModalDerivative])>,
+    extra_fields: &[&[f64]],
+    progress: &(dyn Fn(&str, f64) + Sync),
+    cancelled: &(dyn Fn() -> bool + Sync),
+) -> Result<Homogenized, HomogenizeError> {
     let check = |stage: &'static str| {
         if cancelled() {
             Err(HomogenizeError::Cancelled { stage })
@@ -119,7 +134,7 @@ pub fn homogenize(
         MethodName::Average => average_fits(&averages)?,
         MethodName::Kharevych => kharevych_fits(&stage, &mut warnings)?,
         MethodName::NonlinearModal | MethodName::LinearModal => {
-            modal_fits(&stage, method, modal, &mut warnings, progress, &check)?
+            modal_fits(&stage, method, modal, extra_fields, &mut warnings, progress, &check)?
         }
     };
     progress("fit", 1.0);
@@ -198,6 +213,7 @@ fn modal_fits(
     s: &FitStage,
     method: &FitOptions,
     modal: Option<(&ModalBasis, &[ModalDerivative])>,
+    extra_fields: &[&[f64]],
     warnings: &mut Vec<String>,
     progress: &(dyn Fn(&str, f64) + Sync),
     check: &(dyn Fn(&'static str) -> Result<(), HomogenizeError> + Sync),
@@ -210,7 +226,8 @@ fn modal_fits(
     };
     let harmonic = harmonic_equations(s, method, warnings);
     let priors = priors(s, harmonic.as_deref(), method.prior, warnings);
-    let fields = training_fields(s.fine, basis, derivatives, method);
+    let mut fields = training_fields(s.fine, basis, derivatives, method);
+    fields.extend(extra_training_fields(s.fine, extra_fields, method));
     let count = fields.iter().map(|f| f.samples.len()).sum();
     let mut ne = normal_equations(s.fine, s.coarse_shape, &s.coarse.tets, s.overlaps, s.transfer, &fields);
     if let (Some(energies), true) = (&harmonic, method.harmonic_weight > 0.0) {
@@ -436,6 +453,25 @@ fn average_report_of(c: &ElasticityTensor, method: &str) -> FitReport {
         samples: 0,
         method: method.to_string(),
     }
+}
+
+/// Further fields at every strain level, ±α, with the weight of the first
+/// mode (1, divided by level⁴ like every sample).
+fn extra_training_fields<'a>(fine: &FemModel, extra: &[&'a [f64]], method: &FitOptions) -> Vec<TrainingField<'a>> {
+    extra
+        .iter()
+        .filter_map(|&u| {
+            let strain = crate::modal::max_element_strain(fine, u);
+            (strain > 0.0 && strain.is_finite()).then(|| TrainingField {
+                fine: u,
+                samples: method
+                    .strain_levels
+                    .iter()
+                    .flat_map(|&level| [1.0, -1.0].map(|sign| (sign * level / strain, 1.0 / level.powi(4))))
+                    .collect(),
+            })
+        })
+        .collect()
 }
 
 /// Modes and derivatives with their amplitudes and weights: paper eq. 3 or

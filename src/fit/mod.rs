@@ -27,7 +27,9 @@ pub use correction::{
 };
 pub use design::energy_row;
 pub use element_fit::{FitReport, TIKHONOV_RELATIVE, fit_element, spectrum};
-pub use homogenize::{CoarseElement, HomogenizeError, HomogenizeTimings, Homogenized, VOID_SCALE, homogenize};
+pub use homogenize::{
+    CoarseElement, HomogenizeError, HomogenizeTimings, Homogenized, VOID_SCALE, homogenize, homogenize_with_fields,
+};
 pub use kharevych::{harmonic_displacements, kharevych_tensors};
 pub use options::{Constraint, FitOptions, MethodName, Prior, Weighting};
 pub use samples::{NormalEquations, TrainingField, normal_equations};

@@ -34,6 +34,44 @@ pub struct Job {
     /// An optional load case for `homogenizer validate` (see `load_case`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub validation: Option<super::load_case::LoadCase>,
+    /// The load case the model is made for, when it is not the validation
+    /// one (same fields, probes not needed): `method.training_set`
+    /// `scene` trains on it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scene: Option<super::load_case::LoadCase>,
+}
+
+impl Job {
+    /// The load case a scene-aware training set is built from: `scene`,
+    /// else `validation`.
+    pub fn scene_load_case(&self) -> Option<&super::load_case::LoadCase> {
+        self.scene.as_ref().or(self.validation.as_ref())
+    }
+}
+
+/// `method.target`: the accuracy a user needs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Target {
+    /// The largest relative frequency error of the fine model's first 10
+    /// modes (MAC-paired; `homogenizer validate`'s freq_err max), in (0, 1]:
+    /// 0.03 is every one of them within 3 %.
+    pub freq_err: f64,
+}
+
+/// Which fine fields the modal methods train on.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrainingSet {
+    /// The lowest `modes` modes (or the band) and their derivatives, at
+    /// `strain_levels`.
+    #[default]
+    Lowest,
+    /// The job's load case decides: its linear static response joins the
+    /// training fields, the modes are the ones it excites most among the
+    /// lowest `modes` + 6 (all of a band), and the strain levels are its
+    /// largest Green strain and fractions of it.
+    Scene,
 }
 
 /// The fine mesh: explicit (`vertices`, `tets`) or a file's text (`format`,
@@ -111,10 +149,24 @@ pub struct Method {
     /// Default `nonlinear-modal`.
     #[serde(default)]
     pub name: MethodName,
-    /// Number of (non-rigid) modes, >= 1. Default 10.
+    /// Number of (non-rigid) modes, >= 1. Default 10. Ignored when
+    /// `max_frequency_hz` is given.
     #[serde(default = "default_modes")]
     pub modes: usize,
-    /// Strain levels in (0, 1]. Default [0.01, 0.1, 0.3].
+    /// Every elastic mode up to this frequency (Hz), at most
+    /// `modal::MAX_BAND_MODES`, instead of a count: a scene never excites
+    /// the modes above the frequencies it is simulated at.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_frequency_hz: Option<f64>,
+    /// An accuracy to meet instead of a configuration: the planner picks
+    /// the cheapest coarse grid and mode count that reach it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target: Option<Target>,
+    /// `lowest` (default) or `scene` (needs `scene` or `validation`).
+    #[serde(default, skip_serializing_if = "is_lowest")]
+    pub training_set: TrainingSet,
+    /// Strain levels in (0, 1]. Default [0.01, 0.1, 0.3]; with
+    /// `training_set` `scene`, the scene's own.
     #[serde(default = "default_strain_levels")]
     pub strain_levels: Vec<f64>,
     /// Default `spd`.
@@ -235,6 +287,16 @@ impl CorrectionSpec {
 }
 
 impl Method {
+    /// The most modes this method may compute: `modes`, or with a
+    /// frequency band the band's bound (the count is known only after the
+    /// modal analysis).
+    pub fn max_mode_count(&self) -> usize {
+        match self.max_frequency_hz {
+            Some(_) => crate::modal::MAX_BAND_MODES,
+            None => self.modes,
+        }
+    }
+
     /// The correction this method runs: the explicit one, else `spectral`
     /// for the modal methods and none for the baselines (`average`,
     /// `kharevych` stay as published, for side-by-side measurement) and
@@ -286,6 +348,10 @@ impl Method {
     }
 }
 
+fn is_lowest(t: &TrainingSet) -> bool {
+    *t == TrainingSet::Lowest
+}
+
 fn default_derivative_cutoff() -> f64 {
     crate::modal::DEFAULT_DERIVATIVE_CUTOFF
 }
@@ -303,6 +369,9 @@ impl Default for Method {
         Self {
             name: MethodName::default(),
             modes: DEFAULT_MODES,
+            max_frequency_hz: None,
+            training_set: TrainingSet::Lowest,
+            target: None,
             strain_levels: default_strain_levels(),
             constraint: Constraint::default(),
             derivative_cutoff: default_derivative_cutoff(),

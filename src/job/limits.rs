@@ -57,7 +57,7 @@ pub fn element_count(job: &Job) -> u64 {
 /// A lower bound of the result JSON's size, bytes.
 pub fn estimated_result_bytes(job: &Job) -> u64 {
     let (tets, vertices) = coarse_size(job);
-    let modes = job.method.modes as u64;
+    let modes = job.method.max_mode_count() as u64;
     tets.saturating_mul(RESULT_BYTES_PER_COARSE_TET)
         .saturating_add(vertices.saturating_mul(RESULT_BYTES_PER_COARSE_VERTEX))
         .saturating_add(modes.saturating_mul(RESULT_BYTES_PER_MODE))

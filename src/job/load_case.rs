@@ -40,7 +40,9 @@ pub struct LoadCase {
     pub time_step_s: f64,
     #[serde(default)]
     pub rayleigh: Rayleigh,
-    /// Points (rest configuration, m) whose displacements are compared.
+    /// Points (rest configuration, m) whose displacements are compared
+    /// (required in `validation`; a `scene` needs none).
+    #[serde(default)]
     pub probes: Vec<[f64; 3]>,
 }
 
@@ -99,9 +101,60 @@ impl Hold {
         };
         rotated + Vector3::from(self.translation) - x
     }
+
+    /// The prescribed displacement with the rotation linearised:
+    /// u = θ â × (x − p) + t.
+    pub fn linearised_displacement(&self, x: &Vector3<f64>) -> Vector3<f64> {
+        let turn = match &self.rotation {
+            Some(r) => {
+                let axis = Unit::new_normalize(Vector3::from(r.axis));
+                axis.cross(&(x - Vector3::from(r.point))) * r.angle_deg.to_radians()
+            }
+            None => Vector3::zeros(),
+        };
+        turn + Vector3::from(self.translation)
+    }
 }
 
 impl LoadCase {
+    /// The held vertices among `vertices` (not in the sorted `fixed` set)
+    /// and their prescribed displacements.
+    pub fn held_displacements(&self, vertices: &[Vector3<f64>], fixed: &[usize]) -> (Vec<usize>, Vec<[f64; 3]>) {
+        self.held_with(vertices, fixed, Hold::displacement)
+    }
+
+    /// The same with the rotation linearised (θ â × (x − p)): what a linear
+    /// static solve should be given. The finite rotation's R − I would add
+    /// a radial contraction (1 − cos θ) that is no elastic deformation at
+    /// all, and strains of order 1 at a 90° turn.
+    pub fn held_displacements_linearised(
+        &self,
+        vertices: &[Vector3<f64>],
+        fixed: &[usize],
+    ) -> (Vec<usize>, Vec<[f64; 3]>) {
+        self.held_with(vertices, fixed, Hold::linearised_displacement)
+    }
+
+    fn held_with(
+        &self,
+        vertices: &[Vector3<f64>],
+        fixed: &[usize],
+        displacement: fn(&Hold, &Vector3<f64>) -> Vector3<f64>,
+    ) -> (Vec<usize>, Vec<[f64; 3]>) {
+        let Some(hold) = &self.hold else {
+            return (Vec::new(), Vec::new());
+        };
+        vertices
+            .iter()
+            .enumerate()
+            .filter(|&(v, x)| hold.bbox.contains(&[x.x, x.y, x.z]) && fixed.binary_search(&v).is_err())
+            .map(|(v, x)| {
+                let d = displacement(hold, x);
+                (v, [d.x, d.y, d.z])
+            })
+            .unzip()
+    }
+
     pub fn is_dynamic(&self) -> bool {
         self.duration_s > 0.0
     }

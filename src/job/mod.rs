@@ -24,7 +24,7 @@ pub use crate::modal::DEFAULT_MODES;
 pub use build::{coarse_fixed_vertices, coarse_mesh, fine_mesh, fine_model, fixed_vertices, fixed_vertices_of};
 pub use format::{
     CoarseGrid, Constraint, CorrectionKind, CorrectionSpec, DEFAULT_STRAIN_LEVELS, FineMesh, FixedSpec, Job, MeshSpec,
-    Method, MethodName, PAPER_STRAIN_LEVEL, Preset, Prior, Weighting,
+    Method, MethodName, PAPER_STRAIN_LEVEL, Preset, Prior, Target, TrainingSet, Weighting,
 };
 pub use intake::{JobError, ValidJob, load_job, load_job_within};
 pub use limits::{Limits, element_count, estimated_result_bytes};

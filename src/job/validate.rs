@@ -7,7 +7,7 @@ use std::fmt;
 use nalgebra::Vector3;
 use serde::Serialize;
 
-use super::format::{Job, MeshSpec};
+use super::format::{Job, MeshSpec, MethodName};
 use crate::material::IsotropicMaterial;
 use crate::mesh::{TetMesh, signed_volume, tet_edge_lengths};
 
@@ -130,7 +130,27 @@ pub fn validate(job: &Job) -> Report {
         check_modes_fit(&mut c, job);
     }
     if let Some(case) = &job.validation {
-        check_load_case(&mut c, job, case);
+        check_load_case(&mut c, job, case, "validation");
+        if case.probes.is_empty() {
+            c.error("validation.probes", "give at least one probe point");
+        }
+    }
+    if let Some(case) = &job.scene {
+        check_load_case(&mut c, job, case, "scene");
+    }
+    if job.method.training_set == super::format::TrainingSet::Scene {
+        if job.scene_load_case().is_none() {
+            c.error(
+                "method.training_set",
+                "scene needs the job's load case: give a scene (or validation) section",
+            );
+        }
+        if !matches!(job.method.name, MethodName::NonlinearModal | MethodName::LinearModal) {
+            c.error(
+                "method.training_set",
+                format!("scene is for the modal methods, not {:?}", job.method.name),
+            );
+        }
     }
     c.finish()
 }
@@ -407,11 +427,59 @@ fn check_method(c: &mut Collector, job: &Job) {
         nonnegative(c, "method.correction.shape_weight", k.shape_weight);
         nonnegative(c, "method.correction.static_weight", k.static_weight);
         if let Some(n) = k.modes
-            && !(1..=m.modes).contains(&n)
+            && !(1..=m.max_mode_count()).contains(&n)
         {
             c.error(
                 "method.correction.modes",
-                format!("must be in 1..={} (method.modes), got {n}", m.modes),
+                format!(
+                    "must be in 1..={} ({}), got {n}",
+                    m.max_mode_count(),
+                    if m.max_frequency_hz.is_some() {
+                        "the most modes a band may hold"
+                    } else {
+                        "method.modes"
+                    }
+                ),
+            );
+        }
+    }
+    if let Some(hz) = m.max_frequency_hz
+        && !(hz.is_finite() && hz > 0.0)
+    {
+        c.error(
+            "method.max_frequency_hz",
+            format!("must be finite and > 0 Hz, got {hz}"),
+        );
+    }
+    if m.max_frequency_hz.is_some() && !matches!(m.name, MethodName::NonlinearModal | MethodName::LinearModal) {
+        c.error(
+            "method.max_frequency_hz",
+            format!(
+                "only for the modal methods (nonlinear-modal, linear-modal), not {:?}",
+                m.name
+            ),
+        );
+    }
+    if let Some(t) = &m.target {
+        if !(t.freq_err.is_finite() && t.freq_err > 0.0 && t.freq_err <= 1.0) {
+            c.error(
+                "method.target.freq_err",
+                format!("must lie in (0, 1], got {}", t.freq_err),
+            );
+        }
+        if job.coarse_grid.is_none() {
+            c.error(
+                "method.target",
+                "needs coarse_grid: the planner chooses the grid (an explicit coarse_mesh cannot be refined)",
+            );
+        }
+        if !matches!(m.name, MethodName::NonlinearModal | MethodName::LinearModal) {
+            c.error(
+                "method.target",
+                format!(
+                    "only for the modal methods (nonlinear-modal, linear-modal), not {:?}",
+                    m.name
+                ),
             );
         }
     }
@@ -440,9 +508,13 @@ fn check_method(c: &mut Collector, job: &Job) {
 /// The modal methods need `modes` non-rigid modes of the fine model: at
 /// most its free degrees of freedom less the rigid ones.
 fn check_modes_fit(c: &mut Collector, job: &Job) {
-    use super::format::MethodName;
     let m = &job.method;
-    if !matches!(m.name, MethodName::NonlinearModal | MethodName::LinearModal) || m.modes < 1 {
+    // a band's count is known only after the modal analysis (EmptyBand /
+    // BandTooWide name the field then)
+    if !matches!(m.name, MethodName::NonlinearModal | MethodName::LinearModal)
+        || m.modes < 1
+        || m.max_frequency_hz.is_some()
+    {
         return;
     }
     let fine = &job.fine_mesh;
@@ -483,27 +555,27 @@ fn check_modes_fit(c: &mut Collector, job: &Job) {
     }
 }
 
-fn check_load_case(c: &mut Collector, job: &Job, case: &super::LoadCase) {
+fn check_load_case(c: &mut Collector, job: &Job, case: &super::LoadCase, section: &str) {
     if case.gravity.iter().any(|g| !g.is_finite()) {
         c.error(
-            "validation.gravity",
+            format!("{section}.gravity"),
             format!("non-finite component in {:?}", case.gravity),
         );
     }
     if !(case.duration_s.is_finite() && (0.0..=100.0).contains(&case.duration_s)) {
         c.error(
-            "validation.duration_s",
+            format!("{section}.duration_s"),
             format!("must lie in [0, 100] s, got {}", case.duration_s),
         );
     }
     if !(case.time_step_s.is_finite() && case.time_step_s > 0.0) {
         c.error(
-            "validation.time_step_s",
+            format!("{section}.time_step_s"),
             format!("must be > 0, got {}", case.time_step_s),
         );
     } else if case.duration_s > 0.0 && case.duration_s / case.time_step_s > 1e6 {
         c.error(
-            "validation.time_step_s",
+            format!("{section}.time_step_s"),
             format!(
                 "{} s over {} s is more than 1e6 steps",
                 case.time_step_s, case.duration_s
@@ -513,20 +585,14 @@ fn check_load_case(c: &mut Collector, job: &Job, case: &super::LoadCase) {
     for (name, v) in [("mass", case.rayleigh.mass), ("stiffness", case.rayleigh.stiffness)] {
         if !(v.is_finite() && v >= 0.0) {
             c.error(
-                format!("validation.rayleigh.{name}"),
+                format!("{section}.rayleigh.{name}"),
                 format!("must be finite and >= 0, got {v}"),
             );
         }
     }
-    if case.probes.is_empty() {
-        c.error("validation.probes", "give at least one probe point");
-    }
     for (i, p) in case.probes.iter().enumerate() {
         if p.iter().any(|x| !x.is_finite()) {
-            c.error(
-                format!("validation.probes[{i}]"),
-                format!("non-finite coordinate {p:?}"),
-            );
+            c.error(format!("{section}.probes[{i}]"), format!("non-finite coordinate {p:?}"));
         }
     }
     if let Some(hold) = &case.hold {
@@ -537,10 +603,10 @@ fn check_load_case(c: &mut Collector, job: &Job, case: &super::LoadCase) {
             .chain(&hold.translation)
             .any(|x| !x.is_finite())
         {
-            c.error("validation.hold", "non-finite bound or translation");
+            c.error(format!("{section}.hold"), "non-finite bound or translation");
         } else if !job.fine_mesh.vertices.iter().any(|p| b.contains(p)) {
             c.error(
-                "validation.hold.box",
+                format!("{section}.hold.box"),
                 format!("contains no vertex of the fine mesh (min {:?}, max {:?})", b.min, b.max),
             );
         }
@@ -548,7 +614,7 @@ fn check_load_case(c: &mut Collector, job: &Job, case: &super::LoadCase) {
             let n = r.axis.iter().map(|a| a * a).sum::<f64>().sqrt();
             if !(n.is_finite() && n > 0.0 && r.angle_deg.is_finite()) || r.point.iter().any(|x| !x.is_finite()) {
                 c.error(
-                    "validation.hold.rotation",
+                    format!("{section}.hold.rotation"),
                     format!("axis must be non-zero and finite, angle finite: {r:?}"),
                 );
             }

@@ -22,6 +22,22 @@ pub enum ModalError {
     Invalid { stage: &'static str, reason: String },
     #[error("modal analysis: cancelled after {steps} Lanczos steps")]
     Cancelled { steps: usize },
+    #[error(
+        "method.max_frequency_hz: no mode in the band: the lowest elastic mode is at {lowest_hz:.4} Hz, above {max_hz} Hz"
+    )]
+    EmptyBand { max_hz: f64, lowest_hz: f64 },
+    #[error(
+        "method.max_frequency_hz: the band up to {max_hz} Hz holds more than {limit} modes (the {limit}th is at {limit_hz:.4} Hz): lower it or give method.modes"
+    )]
+    BandTooWide { max_hz: f64, limit: usize, limit_hz: f64 },
+}
+
+impl ModalError {
+    /// An error of the job's input (a band the model has no mode in, or
+    /// too many), not of the numerics: the CLI exits 2 on it.
+    pub fn is_input(&self) -> bool {
+        matches!(self, ModalError::EmptyBand { .. } | ModalError::BandTooWide { .. })
+    }
 }
 
 impl From<EigenError> for ModalError {

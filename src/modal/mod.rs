@@ -7,16 +7,19 @@
 //! modes and derivatives into the weighted, amplitude-scaled training set.
 
 mod analysis;
+mod band;
 mod canonical;
 mod deformations;
 mod derivatives;
 pub mod eigensolver;
 mod rigid;
+mod scene;
 mod static_responses;
 
 pub use analysis::{
     DEFAULT_MODES, FineSystem, ModalBasis, ModalError, ModalOptions, modal_basis, modal_basis_cancellable,
 };
+pub use band::{MAX_BAND_MODES, eigenvalue_of_hz, modal_basis_in_band};
 pub use canonical::{DEGENERATE_RELATIVE, canonicalize_clusters, degenerate_clusters};
 pub use deformations::{
     DEFAULT_DERIVATIVE_CUTOFF, Deformation, DeformationOptions, Source, cluster_ranges, deformation_set,
@@ -24,4 +27,5 @@ pub use deformations::{
 };
 pub use derivatives::{ModalDerivative, modal_derivatives, solve_projected};
 pub use rigid::{expected_rigid_modes, rigid_body_modes};
+pub use scene::{PARTICIPATION_THRESHOLD, SceneLoad, participation, scene_response, select_by_participation};
 pub use static_responses::{GravityResponses, gravity_responses};

@@ -31,6 +31,9 @@ pub struct FineData {
     #[serde(default)]
     pub gravity: Option<modal::GravityResponses>,
     pub timings: FineTimings,
+    /// The scene-aware training data (`method.training_set` `scene`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scene: Option<super::scene_stage::SceneTraining>,
 }
 
 /// The content hash the fine stages are cached under.
@@ -43,13 +46,27 @@ pub fn fine_cache_key(job: &Job) -> String {
         fixed: Vec<usize>,
         modes: usize,
         derivative_cutoff: Option<f64>,
+        // absent without a band: the keys of count-based jobs are unchanged
+        #[serde(skip_serializing_if = "Option::is_none")]
+        max_frequency_hz: Option<f64>,
+        // the load case a scene-aware set is made from; absent otherwise
+        #[serde(skip_serializing_if = "Option::is_none")]
+        scene: Option<&'a job::LoadCase>,
     }
     let key = Key {
         format: CACHE_FORMAT,
         version: env!("CARGO_PKG_VERSION"),
         fine_mesh: &job.fine_mesh,
         fixed: job::fixed_vertices(job),
-        modes: job.method.modes,
+        modes: if job.method.max_frequency_hz.is_some() {
+            0
+        } else {
+            job.method.modes
+        },
+        max_frequency_hz: job.method.max_frequency_hz,
+        scene: job
+            .scene_load_case()
+            .filter(|_| job.method.training_set == job::TrainingSet::Scene),
         derivative_cutoff: (job.method.name == MethodName::NonlinearModal).then_some(job.method.derivative_cutoff),
     };
     let bytes = serde_json::to_vec(&key).expect("key serialises");

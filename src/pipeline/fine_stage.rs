@@ -4,9 +4,10 @@
 use std::time::Instant;
 
 use super::cache::{FineData, FineTimings, fine_cache_key};
+use super::scene_stage;
 use super::{PipelineError, RunOptions};
 use crate::fem::FemModel;
-use crate::job::{self, MethodName, ValidJob};
+use crate::job::{self, MethodName, TrainingSet, ValidJob};
 use crate::modal::{self, FineSystem, ModalOptions};
 
 /// The fine model and its modal data.
@@ -51,14 +52,21 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
     check("fem")?;
     let t = Instant::now();
     progress("modes", 0.0);
-    let (mut basis, factor) = modal::modal_basis_cancellable(
-        &system,
-        &ModalOptions {
-            modes: job.method.modes,
-            ..ModalOptions::default()
-        },
-        cancelled,
-    )
+    let tol = ModalOptions::default().tol;
+    let scene_aware = job.method.training_set == TrainingSet::Scene && job.scene_load_case().is_some();
+    let modes = if scene_aware {
+        let available = system
+            .dofs
+            .num_free()
+            .saturating_sub(modal::expected_rigid_modes(&system.model.mesh, &system.dofs));
+        scene_stage::candidate_count(job.method.modes, available)
+    } else {
+        job.method.modes
+    };
+    let (mut basis, factor) = match job.method.max_frequency_hz {
+        Some(hz) => modal::modal_basis_in_band(&system, hz, tol, cancelled),
+        None => modal::modal_basis_cancellable(&system, &ModalOptions { modes, tol }, cancelled),
+    }
     .map_err(|e| match e {
         modal::ModalError::Cancelled { .. } => PipelineError::Cancelled { stage: "modes" },
         e => e.into(),
@@ -66,6 +74,7 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
     // before the derivatives: everything downstream then depends on the
     // degenerate eigenspaces, not on the basis the solver returned in them
     modal::canonicalize_clusters(&system, &mut basis);
+    let scene = scene_aware.then(|| scene_stage::select(job, &system, &mut basis, &factor));
     progress("modes", 1.0);
     let modes = t.elapsed().as_secs_f64();
 
@@ -89,6 +98,7 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         derivatives,
         gravity,
         timings,
+        scene,
     };
     if let Some(cache) = cache {
         cache.store(&cache_key, &data);

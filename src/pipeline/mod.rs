@@ -13,10 +13,11 @@
 mod cache;
 mod correction_stage;
 mod fine_stage;
+mod scene_stage;
 
 use std::time::Instant;
 
-use crate::fit::{CorrectionError, HomogenizeError, homogenize};
+use crate::fit::{CorrectionError, HomogenizeError, homogenize_with_fields};
 use crate::job::{self, MeshSpec, ValidJob};
 use crate::modal::ModalError;
 use crate::result::{Diagnostics, HomogenizationResult, ModesSummary, Timings};
@@ -24,6 +25,7 @@ use crate::result::{Diagnostics, HomogenizationResult, ModesSummary, Timings};
 pub use cache::{DirCache, FineCache, FineData, FineTimings, fine_cache_key};
 pub use correction_stage::{FineReference, run_correction};
 pub use fine_stage::{FineStage, fine_stage};
+pub use scene_stage::SceneTraining;
 
 /// Receives (stage, fraction of the stage done).
 pub type ProgressFn<'a> = &'a (dyn Fn(&str, f64) + Sync);
@@ -69,6 +71,17 @@ pub enum PipelineError {
     Cancelled { stage: &'static str },
     #[error("{0}")]
     Correction(CorrectionError),
+    /// The accuracy planner (`method.target`) found nothing to return.
+    #[error("{0}")]
+    Plan(String),
+}
+
+impl PipelineError {
+    /// The job's input is at fault (e.g. a frequency band holding no
+    /// mode), though only the numerics could tell: the message names the field.
+    pub fn is_input(&self) -> bool {
+        matches!(self, PipelineError::Modal(m) if m.is_input())
+    }
 }
 
 impl From<CorrectionError> for PipelineError {
@@ -99,12 +112,17 @@ pub fn run(job: &ValidJob, options: &RunOptions) -> Result<HomogenizationResult,
     let fine = fine_stage(job, options)?;
     let coarse = job::coarse_mesh(job, &fine.model.mesh.bounding_box());
     let data = &fine.data;
-    let method = job.method.fit_options();
-    let mut h = homogenize(
+    let mut method = job.method.fit_options();
+    let scene_fields: Vec<&[f64]> = data.scene.iter().filter_map(|s| s.response.as_deref()).collect();
+    if let Some(scene) = &data.scene {
+        method.strain_levels = scene.report.strain_levels.clone();
+    }
+    let mut h = homogenize_with_fields(
         &fine.model,
         &coarse,
         &method,
         Some((&data.basis, &data.derivatives)),
+        &scene_fields,
         progress,
         cancelled,
     )?;
@@ -171,6 +189,8 @@ pub fn run(job: &ValidJob, options: &RunOptions) -> Result<HomogenizationResult,
             cache_key: fine.cache_key.clone(),
             correction,
             tensor_bounds: Some(tensor_bounds),
+            scene_training: data.scene.as_ref().map(|s| s.report.clone()),
+            plan: None,
         },
     })
 }

@@ -3,6 +3,8 @@
 //! diagnostics; and the coarse FE model a result describes.
 
 mod coarse_model;
+mod plan;
+mod scene;
 
 use serde::{Deserialize, Serialize};
 
@@ -11,6 +13,8 @@ use crate::job::{MeshSpec, MethodName};
 use crate::modal::ModalBasis;
 
 pub use coarse_model::coarse_model;
+pub use plan::{PlanCandidate, PlanReport};
+pub use scene::{CandidateMode, SceneTrainingReport};
 
 /// The `modes` section of a result.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -58,6 +62,12 @@ pub struct Diagnostics {
     /// The tensors against the Hill bounds and the SPD floor.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tensor_bounds: Option<TensorBounds>,
+    /// What the scene-aware training set chose (`method.training_set` `scene`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scene_training: Option<SceneTrainingReport>,
+    /// The configuration `method.target` chose and every candidate tried.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plan: Option<PlanReport>,
 }
 
 /// The result of a job (JSON; extend, never rename).

@@ -104,6 +104,7 @@ pub fn bar_job(
         }),
         method: Method::default(),
         validation: Some(load_case),
+        scene: None,
     }
 }
 

@@ -129,6 +129,7 @@ impl VegaScene {
                 },
                 probes,
             }),
+            scene: None,
         }
     }
 }

@@ -15,7 +15,7 @@ use super::events::JobEvent;
 use super::store::{Claimed, Status};
 use super::{AppState, CacheConfig, fine_cache};
 use crate::job::load_job;
-use crate::pipeline::{self, DirCache, FineCache, PipelineError, RunOptions};
+use crate::pipeline::{DirCache, FineCache, PipelineError, RunOptions};
 
 /// What stops a running job: a user's DELETE, shutdown after the grace
 /// period, or the loss of its lease (another worker owns the job now).
@@ -230,7 +230,9 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, claimed: 
                 progress: Some(&progress),
                 cancel: Some(&cancelled),
             };
-            let result = pool.install(|| pipeline::run(&job, &options));
+            // with method.target: the planner's cheapest configuration meeting it
+            let max_elements = state.config.max_elements;
+            let result = pool.install(|| crate::accuracy::plan::run_job(&job, &options, max_elements));
             let l = live.lock().unwrap_or_else(|p| p.into_inner());
             if !l.stage.is_empty() {
                 state.metrics.stage(&l.stage, l.stage_started.elapsed().as_secs_f64());
@@ -365,9 +367,12 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, claimed: 
             let (status, code) = match &e {
                 PipelineError::Cancelled { .. } => (Status::Cancelled, "cancelled"),
                 PipelineError::Fem(_) => (Status::Failed, "fine_model"),
+                // a band with no mode (or too many) is the job's fault: it names the field
+                PipelineError::Modal(m) if m.is_input() => (Status::Failed, "invalid_job"),
                 PipelineError::Modal(_) => (Status::Failed, "modal_analysis"),
                 PipelineError::Homogenize(_) => (Status::Failed, "homogenization"),
                 PipelineError::Correction(_) => (Status::Failed, "correction"),
+                PipelineError::Plan(_) => (Status::Failed, "homogenization"),
             };
             let message = e.to_string();
             info!(status = status.as_str(), code, error = %message, "job ended");
