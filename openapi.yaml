@@ -371,6 +371,17 @@ components:
             method: {type: string}
             cache_hit: {type: boolean}
             cache_key: {type: string}
+            scene_training: {type: object, description: "method.training_set scene: the load case used, its static response's largest strain, the strain levels, every candidate mode with its participation and whether it was selected, and why"}
+            plan:
+              type: object
+              description: "method.target: the target, whether it was met, the chosen candidate's index, the best freq_err max reached and every candidate tried (coarse_cells, coarse_elements, modes, t_h_s, freq_err_mean, freq_err_max, unreliable_pairs, meets_target, failure)"
+              required: [target_freq_err, met, chosen, best_freq_err, candidates]
+              properties:
+                target_freq_err: {type: number}
+                met: {type: boolean}
+                chosen: {type: integer, minimum: 0}
+                best_freq_err: {type: number}
+                candidates: {type: array, items: {type: object}}
     Vec3:
       type: array
       items: {type: number}
@@ -444,7 +455,16 @@ components:
           additionalProperties: false
           properties:
             name: {type: string, enum: [nonlinear-modal, linear-modal, kharevych, average], default: nonlinear-modal}
-            modes: {type: integer, minimum: 1, default: 10}
+            modes: {type: integer, minimum: 1, default: 10, description: "non-rigid modes; ignored with max_frequency_hz"}
+            max_frequency_hz: {type: number, exclusiveMinimum: 0, description: "every elastic mode up to this frequency instead of a count (at most 64; a band with no mode, or more, fails the job naming this field: CLI exit 2, service code invalid_job); modal methods only"}
+            training_set: {type: string, enum: [lowest, scene], default: lowest, description: "scene: the job's load case (scene, else validation) decides: its linear static response (held rotations linearised) joins the training fields, the modes are the ones carrying at least 1 % of it among the lowest modes + 6 (then the lowest), the strain levels are its largest element strain x [1/30, 1/3, 1]; reported in diagnostics.scene_training"}
+            target:
+              type: object
+              additionalProperties: false
+              required: [freq_err]
+              description: "an accuracy instead of a configuration: the cheapest coarse grid (coarsest first) and mode count (6, 10, 16) whose first 10 fine modes are all within freq_err (MAC-paired above 0.5); needs coarse_grid; reported in diagnostics.plan, with a warning naming the best error when no candidate within the element bound meets it"
+              properties:
+                freq_err: {type: number, exclusiveMinimum: 0, maximum: 1, description: "largest relative frequency error of the first 10 modes, 0.03 = 3 %"}
             strain_levels: {type: array, items: {type: number, exclusiveMinimum: 0, maximum: 1}, default: [0.01, 0.1, 0.3]}
             constraint: {type: string, enum: [spd, paper, none], default: spd}
             derivative_cutoff: {type: number, minimum: 0, default: 1.0e-6, description: "modal-derivative pairs whose eq.-3 weight λ1²/(λj λk) is below this are skipped"}
@@ -501,3 +521,39 @@ components:
                 mass: {type: number, minimum: 0}
                 stiffness: {type: number, minimum: 0}
             probes: {type: array, items: {$ref: '#/components/schemas/Vec3'}, minItems: 1}
+        scene:
+          type: object
+          additionalProperties: false
+          description: the load case the model is made for (method.training_set scene), when it is not the validation one; the validation section's fields, probes optional
+          properties:
+            gravity: {$ref: '#/components/schemas/Vec3'}
+            hold:
+              type: object
+              additionalProperties: false
+              required: [box]
+              properties:
+                box:
+                  type: object
+                  additionalProperties: false
+                  required: [min, max]
+                  properties:
+                    min: {$ref: '#/components/schemas/Vec3'}
+                    max: {$ref: '#/components/schemas/Vec3'}
+                translation: {$ref: '#/components/schemas/Vec3'}
+                rotation:
+                  type: object
+                  additionalProperties: false
+                  required: [point, axis, angle_deg]
+                  properties:
+                    point: {$ref: '#/components/schemas/Vec3'}
+                    axis: {$ref: '#/components/schemas/Vec3'}
+                    angle_deg: {type: number}
+            duration_s: {type: number, minimum: 0, maximum: 100, default: 0}
+            time_step_s: {type: number, exclusiveMinimum: 0, default: 0.001}
+            rayleigh:
+              type: object
+              additionalProperties: false
+              properties:
+                mass: {type: number, minimum: 0}
+                stiffness: {type: number, minimum: 0}
+            probes: {type: array, items: {$ref: '#/components/schemas/Vec3'}, minItems: 0}

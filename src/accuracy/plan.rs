@@ -4,7 +4,8 @@
 //! mode counts from the fewest up; each is homogenized (the fine stages
 //! come from a cache after the first run of a mode count) and measured by
 //! the fast measure, freq_err of the first 10 fine modes (every one of
-//! them within the target: the max), until one meets the target. None within the element bound: the most accurate, with a
+//! them within the target: the max, and every one MAC-paired above 0.5),
+//! until one meets the target. None within the element bound: the most accurate, with a
 //! warning naming the best error reached.
 
 use std::collections::HashMap;
@@ -199,6 +200,7 @@ fn measure(
         t_h_s: 0.0,
         freq_err_mean: None,
         freq_err_max: None,
+        unreliable_pairs: 0,
         meets_target: false,
         failure: None,
     };
@@ -213,7 +215,8 @@ fn measure(
             candidate.t_h_s = r.timings_s.total;
             candidate.freq_err_mean = Some(report.mean);
             candidate.freq_err_max = Some(report.max);
-            candidate.meets_target = report.max <= target;
+            candidate.unreliable_pairs = report.unreliable;
+            candidate.meets_target = report.max <= target && report.unreliable == 0;
             Ok((candidate, Some(r)))
         }
         Err(e @ PipelineError::Cancelled { .. }) => Err(e),

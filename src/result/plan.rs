@@ -16,6 +16,11 @@ pub struct PlanCandidate {
     /// freq_err over the fine model's first 10 modes (MAC-paired), mean / max.
     pub freq_err_mean: Option<f64>,
     pub freq_err_max: Option<f64>,
+    /// Fine modes whose best coarse partner has MAC < 0.5: their error
+    /// means little (the coarse mode has another shape), so a candidate
+    /// with any does not meet a target.
+    #[serde(default)]
+    pub unreliable_pairs: usize,
     pub meets_target: bool,
     /// Why the candidate has no measurement, when it failed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
