@@ -117,6 +117,17 @@ fn refused_inputs_name_the_problem_and_store_nothing(backend: Backend) {
             "method.max_frequency_hz: must be finite and > 0",
         ),
         (
+            edited(&|j| j["method"]["target"] = json!({"freq_err": -0.03})),
+            "method.target.freq_err: must lie in (0, 1]",
+        ),
+        (
+            edited(&|j| {
+                j["method"]["training_set"] = json!("scene");
+                j.as_object_mut().unwrap().remove("validation");
+            }),
+            "method.training_set: scene needs the job's load case",
+        ),
+        (
             edited(&|j| j["method"]["modes"] = json!(3 * nv)),
             "free degrees of freedom",
         ),
