@@ -374,7 +374,7 @@ components:
             scene_training: {type: object, description: "method.training_set scene: the load case used, its static response's largest strain, the strain levels, every candidate mode with its participation and whether it was selected, and why"}
             plan:
               type: object
-              description: "method.target: the target, whether it was met, the chosen candidate's index, the best freq_err max reached and every candidate tried (coarse_cells, coarse_elements, modes, t_h_s, freq_err_mean, freq_err_max, unreliable_pairs, meets_target, failure)"
+              description: "method.target: the target, whether it was met, the chosen candidate's index, the best freq_err max reached and every candidate tried (coarse_cells, coarse_elements, modes, t_h_s, freq_err_mean, freq_err_max, unreliable_pairs, static_err_linear: the linear static response to the validation load case at its probes, coarse vs fine, meets_target, failure)"
               required: [target_freq_err, met, chosen, best_freq_err, candidates]
               properties:
                 target_freq_err: {type: number}

@@ -116,6 +116,11 @@ fn the_planner_returns_the_first_candidate_meeting_the_target() {
     // the result is the chosen configuration
     assert_eq!(r.elements.len(), chosen.coarse_elements);
     assert_eq!(r.modes.frequencies_hz.len(), chosen.modes);
+    // the linear static measure of the validation load case, beside it
+    for c in plan.candidates.iter().filter(|c| c.failure.is_none()) {
+        let e = c.static_err_linear.expect("bar-swing has a load case");
+        assert!(e.is_finite() && e > 0.0, "{c:?}");
+    }
     // coarsest first
     let sizes: Vec<usize> = plan.candidates.iter().map(|c| c.coarse_elements).collect();
     assert!(sizes.windows(2).all(|w| w[0] <= w[1]), "{sizes:?}");

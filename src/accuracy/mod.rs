@@ -6,6 +6,7 @@ pub mod fidelity;
 mod frequencies;
 pub mod generalisation;
 pub mod horizon;
+mod linear_static;
 pub mod metrics;
 pub mod plan;
 pub mod plot;

@@ -3,7 +3,8 @@
 //! size along every axis of the fine bounding box) and, within a grid,
 //! mode counts from the fewest up; each is homogenized (the fine stages
 //! come from a cache after the first run of a mode count) and measured by
-//! the fast measure, freq_err of the first 10 fine modes (every one of
+//! the fast measure, freq_err of the first 10 fine modes (and, reported
+//! beside it, the linear static response to the validation load case) (every one of
 //! them within the target: the max, and every one MAC-paired above 0.5),
 //! until one meets the target. None within the element bound: the most accurate, with a
 //! warning naming the best error reached.
@@ -12,6 +13,7 @@ use std::collections::HashMap;
 use std::sync::Mutex;
 
 use super::frequencies::{FREQUENCY_MODES, fine_reference, frequency_report};
+use super::linear_static::LinearStatic;
 use crate::job::{CoarseGrid, Job, ValidJob};
 use crate::mesh::BoundingBox;
 use crate::pipeline::{self, FineCache, FineData, PipelineError, RunOptions};
@@ -97,6 +99,7 @@ pub fn plan(
     let progress = options.progress.unwrap_or(&|_, _| {});
     progress("plan: fine reference", 0.0);
     let (fine, reference) = fine_reference(job, FREQUENCY_MODES)?;
+    let statics = LinearStatic::new(job, &fine);
     let fine_tets = fine.mesh.num_tets();
     let max_coarse = max_elements.saturating_sub(fine_tets);
     let grids = candidate_grids(&fine.mesh.bounding_box(), fine_tets, max_coarse);
@@ -122,7 +125,16 @@ pub fn plan(
                 candidates.len() as f64 / total,
             );
             let candidate_job = configured(job, *cells, modes);
-            let (candidate, result) = measure(&candidate_job, &fine, &reference, target, &run_options)?;
+            let (candidate, result) = measure(
+                &candidate_job,
+                &Reference {
+                    fine: &fine,
+                    modes: &reference,
+                    statics: statics.as_ref(),
+                },
+                target,
+                &run_options,
+            )?;
             let met = candidate.meets_target;
             let err = candidate.freq_err_max.unwrap_or(f64::INFINITY);
             candidates.push(candidate);
@@ -170,6 +182,13 @@ pub fn plan(
     Ok(result)
 }
 
+/// What candidates are measured against, computed once.
+struct Reference<'a> {
+    fine: &'a crate::fem::FemModel,
+    modes: &'a crate::modal::ModalBasis,
+    statics: Option<&'a LinearStatic>,
+}
+
 /// `job` on a coarse grid of `cells` with `modes` modes, no target.
 fn configured(job: &Job, cells: [usize; 3], modes: usize) -> ValidJob {
     let mut j = job.clone();
@@ -187,8 +206,7 @@ fn configured(job: &Job, cells: [usize; 3], modes: usize) -> ValidJob {
 /// may have too few DOFs for the modes), except a cancel.
 fn measure(
     job: &ValidJob,
-    fine: &crate::fem::FemModel,
-    reference: &crate::modal::ModalBasis,
+    reference: &Reference,
     target: f64,
     options: &RunOptions,
 ) -> Result<(PlanCandidate, Option<HomogenizationResult>), PipelineError> {
@@ -201,12 +219,14 @@ fn measure(
         freq_err_mean: None,
         freq_err_max: None,
         unreliable_pairs: 0,
+        static_err_linear: None,
         meets_target: false,
         failure: None,
     };
     let outcome = pipeline::run(job, options).and_then(|r| {
         let coarse = coarse_model(&r)?;
-        let report = frequency_report(job, fine, reference, &coarse)?;
+        let report = frequency_report(job, reference.fine, reference.modes, &coarse)?;
+        candidate.static_err_linear = reference.statics.and_then(|s| s.error(job, &coarse));
         Ok((r, report))
     });
     match outcome {

@@ -73,7 +73,7 @@ pub fn run(args: &PlanArgs) -> Result<(), Failure> {
 pub fn table(report: &PlanReport) -> String {
     let pct = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{:.2} %", 100.0 * v));
     let mut out = format!(
-        "target freq_err (max over the first 10 modes) {:.2} %: {}\n\n| coarse grid | coarse tets | modes | t_h s | freq_err mean | max | MAC<0.5 | meets |\n|---|---|---|---|---|---|---|---|\n",
+        "target freq_err (max over the first 10 modes) {:.2} %: {}\n\n| coarse grid | coarse tets | modes | t_h s | freq_err mean | max | MAC<0.5 | linear static_err | meets |\n|---|---|---|---|---|---|---|---|---|\n",
         100.0 * report.target_freq_err,
         if report.met {
             "met".to_string()
@@ -89,13 +89,14 @@ pub fn table(report: &PlanReport) -> String {
             format!("{nx}x{ny}x{nz}")
         };
         out.push_str(&format!(
-            "| {grid} | {} | {} | {:.2} | {} | {} | {} | {} |\n",
+            "| {grid} | {} | {} | {:.2} | {} | {} | {} | {} | {} |\n",
             c.coarse_elements,
             c.modes,
             c.t_h_s,
             pct(c.freq_err_mean),
             pct(c.freq_err_max),
             c.unreliable_pairs,
+            c.static_err_linear.map_or("-".to_string(), |e| format!("{e:.3}")),
             match (&c.failure, c.meets_target) {
                 (Some(f), _) => format!("failed: {f}"),
                 (None, true) => "yes".into(),

@@ -27,5 +27,7 @@ pub use deformations::{
 };
 pub use derivatives::{ModalDerivative, modal_derivatives, solve_projected};
 pub use rigid::{expected_rigid_modes, rigid_body_modes};
-pub use scene::{PARTICIPATION_THRESHOLD, SceneLoad, participation, scene_response, select_by_participation};
+pub use scene::{
+    PARTICIPATION_THRESHOLD, SceneLoad, participation, scene_response, select_by_participation, static_response,
+};
 pub use static_responses::{GravityResponses, gravity_responses};

@@ -20,13 +20,21 @@ pub struct SceneLoad {
 /// the held DOFs are eliminated (K_rr u_r = M_r g − K_rh ū), which needs
 /// a factorisation of the reduced K0. `None` when the load leaves rigid
 /// motions free (gravity on a free-floating body accelerates it) or moves
-/// nothing.
+/// nothing. `basis` and `factor` are the modal stage's (the factor is K0
+/// itself only when the basis has no rigid motion and no shift).
 pub fn scene_response(
     system: &FineSystem,
     basis: &ModalBasis,
     factor: &SparseCholesky,
     load: &SceneLoad,
 ) -> Option<Vec<f64>> {
+    let k0 = (basis.rigid.is_empty() && basis.shift == 0.0).then_some(factor);
+    static_response(system, k0, load)
+}
+
+/// [`scene_response`] given the factorisation of K0 itself, if K0 is
+/// regular (`None`: the system has rigid motions).
+pub fn static_response(system: &FineSystem, k0: Option<&SparseCholesky>, load: &SceneLoad) -> Option<Vec<f64>> {
     let model = &system.model;
     let mut gravity = vec![0.0; model.num_dofs()];
     for (i, g) in gravity.iter_mut().enumerate() {
@@ -36,10 +44,7 @@ pub fn scene_response(
     let mut force = vec![0.0; n];
     sym_matvec(&system.mass, &system.dofs.restrict(&gravity), &mut force);
     let u = if load.held_vertices.is_empty() {
-        if !basis.rigid.is_empty() || basis.shift != 0.0 {
-            return None;
-        }
-        factor.solve_in_place(&mut force);
+        k0?.solve_in_place(&mut force);
         system.dofs.extend(&force)
     } else {
         let mut prescribed = vec![0.0; model.num_dofs()];

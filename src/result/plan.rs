@@ -21,6 +21,11 @@ pub struct PlanCandidate {
     /// with any does not meet a target.
     #[serde(default)]
     pub unreliable_pairs: usize,
+    /// The linear static response to the job's `validation` load case at
+    /// its probes, coarse against fine (`static_err`'s formula): reported,
+    /// not part of the target.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub static_err_linear: Option<f64>,
     pub meets_target: bool,
     /// Why the candidate has no measurement, when it failed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
