@@ -815,7 +815,42 @@ fn submit_status_and_fetch_commands_talk_to_the_server(backend: Backend) {
     assert_eq!(fetched, result);
 }
 
+/// `method.target` over HTTP: the worker runs the planner, and the stored
+/// result is its choice with `diagnostics.plan`.
+fn a_target_job_returns_the_planners_choice(backend: Backend) {
+    let server = Server::start(backend, |c| c.workers = 1);
+    let c = client();
+    let mut job = small_job();
+    job["method"]["target"] = json!({"freq_err": 0.5});
+    let r = post_job(&c, &server.url("/v1/jobs"), &job);
+    assert_eq!(r.status(), 202);
+    let id = r.json::<Value>().unwrap()["id"].as_str().unwrap().to_string();
+    let done = wait_for(
+        &c,
+        &server.url(&format!("/v1/jobs/{id}")),
+        Duration::from_secs(120),
+        terminal,
+    );
+    assert_eq!(done["status"], "succeeded", "{done}");
+    let result: Value = c
+        .get(server.url(&format!("/v1/jobs/{id}/result")))
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
+    assert_schema("Result", &result);
+    let plan = &result["diagnostics"]["plan"];
+    assert_eq!(plan["met"], true, "{plan}");
+    let chosen = &plan["candidates"][plan["chosen"].as_u64().unwrap() as usize];
+    assert_eq!(
+        result["elements"].as_array().unwrap().len() as u64,
+        chosen["coarse_elements"].as_u64().unwrap()
+    );
+    assert!(chosen["freq_err_max"].as_f64().unwrap() <= 0.5);
+}
+
 both_backends!(
+    a_target_job_returns_the_planners_choice,
     the_whole_lifecycle_gives_the_cli_result,
     every_v1_route_needs_the_bearer_token,
     bad_requests_are_problems_naming_the_problem_and_store_nothing,
