@@ -832,12 +832,7 @@ fn a_target_job_returns_the_planners_choice(backend: Backend) {
         terminal,
     );
     assert_eq!(done["status"], "succeeded", "{done}");
-    let result: Value = c
-        .get(server.url(&format!("/v1/jobs/{id}/result")))
-        .send()
-        .unwrap()
-        .json()
-        .unwrap();
+    let result = get_json(&c, &server.url(&format!("/v1/jobs/{id}/result")));
     assert_schema("Result", &result);
     let plan = &result["diagnostics"]["plan"];
     assert_eq!(plan["met"], true, "{plan}");
