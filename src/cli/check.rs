@@ -32,9 +32,20 @@ pub fn run(path: &Path, json: bool) -> Result<(), Failure> {
         s.fixed_fine_vertices, s.fixed_coarse_vertices
     );
     println!("  coarse mesh  {} vertices, {} tets", s.coarse_vertices, s.coarse_tets);
+    let modes = match s.method.max_frequency_hz {
+        Some(hz) => format!("every mode up to {hz} Hz"),
+        None => format!("{} modes", s.method.modes),
+    };
     println!(
-        "  method       {:?}, {} modes, strain levels {:?}, constraint {:?}",
-        s.method.name, s.method.modes, s.method.strain_levels, s.method.constraint
+        "  method       {:?}, {modes}, strain levels {:?}, constraint {:?}, training set {:?}{}",
+        s.method.name,
+        s.method.strain_levels,
+        s.method.constraint,
+        s.method.training_set,
+        s.method
+            .target
+            .as_ref()
+            .map_or(String::new(), |t| format!(", target freq_err {}", t.freq_err))
     );
     for w in &s.warnings {
         println!("  warning      {w}");
