@@ -4,9 +4,10 @@
 use std::time::Instant;
 
 use super::cache::{FineData, FineTimings, fine_cache_key};
+use super::scene_stage;
 use super::{PipelineError, RunOptions};
 use crate::fem::FemModel;
-use crate::job::{self, MethodName, ValidJob};
+use crate::job::{self, MethodName, TrainingSet, ValidJob};
 use crate::modal::{self, FineSystem, ModalOptions};
 
 /// Up to this many free DOFs (~100k fine tets) the harmonic fields are
@@ -55,15 +56,20 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
     check("fem")?;
     let t = Instant::now();
     progress("modes", 0.0);
-    let modal_basis = || {
-        modal::modal_basis_cancellable(
-            &system,
-            &ModalOptions {
-                modes: job.method.modes,
-                ..ModalOptions::default()
-            },
-            cancelled,
-        )
+    let tol = ModalOptions::default().tol;
+    let scene_aware = job.method.training_set == TrainingSet::Scene && job.scene_load_case().is_some();
+    let modes = if scene_aware {
+        let available = system
+            .dofs
+            .num_free()
+            .saturating_sub(modal::expected_rigid_modes(&system.model.mesh, &system.dofs));
+        scene_stage::candidate_count(job.method.modes, available)
+    } else {
+        job.method.modes
+    };
+    let modal_basis = || match job.method.max_frequency_hz {
+        Some(hz) => modal::modal_basis_in_band(&system, hz, tol, cancelled),
+        None => modal::modal_basis_cancellable(&system, &ModalOptions { modes, tol }, cancelled),
     };
     // The harmonic fields (a factorisation of the free body's K and six
     // solves, ~0.35 s of bar-swing's 2.3 s) do not depend on the modes: on
@@ -90,6 +96,7 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
     // before the derivatives: everything downstream then depends on the
     // degenerate eigenspaces, not on the basis the solver returned in them
     modal::canonicalize_clusters(&system, &mut basis);
+    let scene = scene_aware.then(|| scene_stage::select(job, &system, &mut basis, &factor));
     progress("modes", 1.0);
     let modes = t.elapsed().as_secs_f64();
 
@@ -114,6 +121,7 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         gravity,
         harmonic,
         timings,
+        scene,
     };
     if let Some(cache) = cache {
         cache.store(&cache_key, &data);
