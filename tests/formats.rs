@@ -478,3 +478,39 @@ fn real_mesh_beam() {
     let (mean, _) = frequency_errors("beam3", &job, &r);
     assert!(mean < 0.3, "beam3 freq_err mean {mean} (measured 0.115)");
 }
+
+/// Issue 14: a header's count is the input's claim. `usize::MAX` vertices
+/// or tets declared in a three-line file aborted with "capacity overflow"
+/// (and 10^12 asked for terabytes) before a line was read; now each file
+/// fails on its missing lines.
+#[test]
+fn hostile_counts_in_headers_do_not_preallocate() {
+    let huge = usize::MAX.to_string();
+    let big = 1_000_000_000_000u64.to_string();
+    for count in [&huge, &big] {
+        let veg_text = format!("*VERTICES\n{count} 3 0 0\n1 0 0 0\n");
+        let e = veg::read("h.veg", &veg_text, &no_includes).unwrap_err();
+        assert_eq!(e.file.as_str(), "h.veg", "{e}");
+
+        let node = format!("{count} 3 0 0\n1 0 0 0\n");
+        let e = tetgen::read("h.node", &node, "h.ele", "1 4 0\n1 1 1 1 1\n").unwrap_err();
+        assert!(e.message.contains("file ends early"), "{e}");
+        let node = "4 3 0 0\n1 0 0 0\n2 1 0 0\n3 0 1 0\n4 0 0 1\n";
+        let e = tetgen::read("h.node", node, "h.ele", &format!("{count} 4 0\n1 1 2 3 4\n")).unwrap_err();
+        assert!(e.message.contains("file ends early"), "{e}");
+
+        let msh41 = format!(
+            "$MeshFormat\n4.1 0 8\n$EndMeshFormat\n$Entities\n{count} {count} {count} 1\n$EndEntities\n\
+             $Nodes\n1 {count} 1 {count}\n3 1 0 {count}\n1\n$EndNodes\n"
+        );
+        let e = msh::read("h.msh", &msh41).unwrap_err();
+        assert_eq!(e.file.as_str(), "h.msh", "{e}");
+        let msh41 =
+            format!("$MeshFormat\n4.1 0 8\n$EndMeshFormat\n$Nodes\n1 {count} 1 {count}\n3 1 0 {count}\n1\n$EndNodes\n");
+        let e = msh::read("h.msh", &msh41).unwrap_err();
+        assert!(
+            e.message.contains("file ends early") || e.message.contains("expected"),
+            "{e}"
+        );
+    }
+}

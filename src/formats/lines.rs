@@ -119,6 +119,18 @@ impl Cursor {
             .ok_or_else(|| self.eof(format!("file ends early: expected {what}")))
     }
 
+    /// Lines not read yet.
+    pub fn remaining(&self) -> usize {
+        self.lines.len().saturating_sub(self.pos)
+    }
+
+    /// Room for `declared` records of at least one line each, capped by
+    /// the lines left: a header's count is the input's claim, and a huge
+    /// one must fail on the missing lines, not abort on the allocation.
+    pub fn capacity_for(&self, declared: usize) -> usize {
+        declared.min(self.remaining())
+    }
+
     pub fn eof(&self, message: impl Into<String>) -> FormatError {
         FormatError::new(&self.end_file, self.end_line, message)
     }

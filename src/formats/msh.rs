@@ -151,7 +151,7 @@ impl Sections {
         for k in 0..4 {
             counts[k] = l.num(&f, k, "entity count")?;
         }
-        for _ in 0..counts[0] + counts[1] + counts[2] {
+        for _ in 0..counts[0].saturating_add(counts[1]).saturating_add(counts[2]) {
             r.data("a point, curve or surface entity", "$Entities")?;
         }
         for _ in 0..counts[3] {
@@ -195,7 +195,7 @@ impl Sections {
                     return Err(b.error("parametric nodes are not supported"));
                 }
                 let n: usize = b.num(&bf, 3, "number of nodes in the block")?;
-                let mut tags = Vec::with_capacity(n);
+                let mut tags = Vec::with_capacity(r.cur.capacity_for(n));
                 for _ in 0..n {
                     let t = r.data("a node tag", "$Nodes")?;
                     let tf = t.fields();

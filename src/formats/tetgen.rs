@@ -31,7 +31,7 @@ pub fn read(node_file: &str, node_text: &str, ele_file: &str, ele_text: &str) ->
     } else {
         0
     };
-    let mut vertices = Vec::with_capacity(n);
+    let mut vertices = Vec::with_capacity(cur.capacity_for(n));
     let mut index: HashMap<i64, usize> = HashMap::new();
     let mut base = 0i64;
     for i in 0..n {
@@ -75,8 +75,8 @@ pub fn read(node_file: &str, node_text: &str, ele_file: &str, ele_text: &str) ->
     } else {
         0
     };
-    let mut tets = Vec::with_capacity(m);
-    let mut groups = Vec::with_capacity(m);
+    let mut tets = Vec::with_capacity(cur.capacity_for(m));
+    let mut groups = Vec::with_capacity(cur.capacity_for(m));
     for i in 0..m {
         let l = cur.expect(&format!("tet {} of the {m} declared on line {}", i + 1, head.number))?;
         let ef = l.fields();

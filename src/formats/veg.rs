@@ -131,7 +131,7 @@ impl Sections {
         }
         let count_line = cur.expect("the vertex count line `N 3 0 0` after *VERTICES")?;
         let n: usize = count_line.num(&count_line.fields(), 0, "vertex count")?;
-        let mut vs = Vec::with_capacity(n);
+        let mut vs = Vec::with_capacity(cur.capacity_for(n));
         while cur.peek().is_some_and(|l| !is_section(l)) {
             let l = cur.next_line().expect("peeked");
             if vs.len() == n {
