@@ -299,3 +299,41 @@ fn parallel_assembly_is_bit_identical_to_serial() {
     assert_eq!(run(1), run(2));
     assert_eq!(run(1), run(3));
 }
+
+/// Issue 14: N copies of one tet share all four vertices, so each needs a
+/// colour of its own; the colouring searched every vertex's list colour by
+/// colour (O(N³): 37 s at 20k copies). Each copy must still land in its
+/// own colour, and the assembled matrix must be N times one element's.
+#[test]
+fn many_elements_on_one_vertex_are_coloured_and_assembled() {
+    let vertices = vec![
+        Vector3::new(0.0, 0.0, 0.0),
+        Vector3::new(1.0, 0.0, 0.0),
+        Vector3::new(0.0, 1.0, 0.0),
+        Vector3::new(0.0, 0.0, 1.0),
+    ];
+    let law = StvkLaw::Isotropic(
+        IsotropicMaterial {
+            youngs_modulus: 1e6,
+            poisson_ratio: 0.3,
+            density: 1000.0,
+        }
+        .lame(),
+    );
+    let model = |n: usize| {
+        let mesh = homogenizer::mesh::TetMesh::new(vertices.clone(), vec![[0, 1, 2, 3]; n]);
+        FemModel::new(mesh, vec![law; n], vec![1000.0; n]).unwrap()
+    };
+    let n = 20_000;
+    let (one, many) = (model(1), model(n));
+    let dofs = DofMap::all_free(4);
+    let u = vec![0.0; 12];
+    let k1 = one.tangent_stiffness(&one.pattern(&dofs), &u);
+    let kn = many.tangent_stiffness(&many.pattern(&dofs), &u);
+    for (a, b) in k1.val().iter().zip(kn.val()) {
+        assert!(
+            (b - n as f64 * a).abs() <= 1e-9 * (n as f64 * a).abs().max(1.0),
+            "{b} vs {n} x {a}"
+        );
+    }
+}

@@ -228,21 +228,33 @@ impl SharedSlice {
 
 /// Greedy colouring: each element takes the smallest colour none of its
 /// vertices has seen yet. Elements stay in input order within a colour.
+/// The colours a vertex has seen are a bit set, so an element costs
+/// O(colours / 64): with lists searched colour by colour, N elements on one
+/// vertex (N copies of a tet, a fan of slivers) cost O(N³).
 fn color_elements(mesh: &TetMesh) -> Vec<Vec<u32>> {
-    let mut vertex_colors: Vec<Vec<u16>> = vec![Vec::new(); mesh.num_vertices()];
+    let mut seen: Vec<Vec<u64>> = vec![Vec::new(); mesh.num_vertices()];
     let mut colors: Vec<Vec<u32>> = Vec::new();
     for (e, tet) in mesh.tets.iter().enumerate() {
-        let mut c = 0u16;
-        while tet.iter().any(|&v| vertex_colors[v].contains(&c)) {
-            c += 1;
-        }
+        let words = tet.iter().map(|&v| seen[v].len()).max().unwrap_or(0);
+        let c = (0..=words)
+            .find_map(|w| {
+                let taken = tet
+                    .iter()
+                    .fold(0u64, |acc, &v| acc | seen[v].get(w).copied().unwrap_or(0));
+                (taken != u64::MAX).then(|| 64 * w + taken.trailing_ones() as usize)
+            })
+            .expect("the word past the last has a free bit");
         for &v in tet {
-            vertex_colors[v].push(c);
+            let bits = &mut seen[v];
+            if bits.len() <= c / 64 {
+                bits.resize(c / 64 + 1, 0);
+            }
+            bits[c / 64] |= 1 << (c % 64);
         }
-        if colors.len() <= c as usize {
-            colors.resize(c as usize + 1, Vec::new());
+        if colors.len() <= c {
+            colors.resize(c + 1, Vec::new());
         }
-        colors[c as usize].push(e as u32);
+        colors[c].push(e as u32);
     }
     colors
 }
