@@ -114,6 +114,7 @@ pub fn homogenize(
         overlaps: &overlaps,
         transfer: &transfer,
         averages: &averages,
+        cancelled,
     };
     let (tensors, reports, deformations) = match method.name {
         MethodName::Average => average_fits(&averages)?,
@@ -145,6 +146,9 @@ struct FitStage<'a> {
     overlaps: &'a OverlapTable,
     transfer: &'a TransferMap,
     averages: &'a [ElementAverage],
+    /// The caller's cancel flag, polled inside the harmonic solves and the
+    /// normal equations.
+    cancelled: &'a (dyn Fn() -> bool + Sync),
 }
 
 /// Every element's tensor and report, and the training deformations used.
@@ -159,7 +163,7 @@ fn average_fits(averages: &[ElementAverage]) -> Result<Fits, HomogenizeError> {
 /// `kharevych`: KMOD09's exactly matched tensors, the average where they
 /// fail or the element is void.
 fn kharevych_fits(s: &FitStage, warnings: &mut Vec<String>) -> Result<Fits, HomogenizeError> {
-    let harmonic = harmonic_displacements(s.fine)?;
+    let harmonic = harmonic_displacements(s.fine, s.cancelled).map_err(in_fit)?;
     let matched = kharevych_tensors(
         s.fine,
         s.coarse_shape,
@@ -208,11 +212,20 @@ fn modal_fits(
     } else {
         derivatives
     };
-    let harmonic = harmonic_equations(s, method, warnings);
+    let harmonic = harmonic_equations(s, method, warnings)?;
     let priors = priors(s, harmonic.as_deref(), method.prior, warnings);
     let fields = training_fields(s.fine, basis, derivatives, method);
     let count = fields.iter().map(|f| f.samples.len()).sum();
-    let mut ne = normal_equations(s.fine, s.coarse_shape, &s.coarse.tets, s.overlaps, s.transfer, &fields);
+    let mut ne = normal_equations(
+        s.fine,
+        s.coarse_shape,
+        &s.coarse.tets,
+        s.overlaps,
+        s.transfer,
+        &fields,
+        s.cancelled,
+    )
+    .ok_or(HomogenizeError::Cancelled { stage: "fit" })?;
     if let (Some(energies), true) = (&harmonic, method.harmonic_weight > 0.0) {
         for (n, (ec, b)) in ne.iter_mut().zip(energies) {
             add_harmonic_rows(n, ec, b, method.harmonic_weight);
@@ -269,14 +282,16 @@ fn modal_fits(
 }
 
 /// Each element's 21 bilinear energy equations of KMOD09's six harmonic
-/// fields (as (A, B) blocks), when the prior or the fit uses them.
+/// fields (as (A, B) blocks), when the prior or the fit uses them; a
+/// cancel seen in their solves is the fit stage's.
 fn harmonic_equations(
     s: &FitStage,
     method: &FitOptions,
     warnings: &mut Vec<String>,
-) -> Option<Vec<(Matrix6<f64>, Matrix6<f64>)>> {
+) -> Result<Option<Vec<(Matrix6<f64>, Matrix6<f64>)>>, HomogenizeError> {
     if method.prior == Prior::Harmonic || method.harmonic_weight > 0.0 {
-        match harmonic_displacements(s.fine) {
+        Ok(match harmonic_displacements(s.fine, s.cancelled) {
+            Err(ModalError::Cancelled) => return Err(HomogenizeError::Cancelled { stage: "fit" }),
             Ok(u) => Some(harmonic_energies(
                 s.fine,
                 s.coarse_shape,
@@ -291,9 +306,17 @@ fn harmonic_equations(
                 ));
                 None
             }
-        }
+        })
     } else {
-        None
+        Ok(None)
+    }
+}
+
+/// A cancel seen in the fit's solves is a cancel of the fit stage.
+fn in_fit(e: ModalError) -> HomogenizeError {
+    match e {
+        ModalError::Cancelled => HomogenizeError::Cancelled { stage: "fit" },
+        e => e.into(),
     }
 }
 

@@ -22,10 +22,14 @@ const HARMONIC_RESIDUAL: f64 = 1e-6;
 
 /// The six harmonic displacements (full fine DOF vectors), rigid motions
 /// removed. The body is solved free (KMOD09 homogenises the material, not
-/// the boundary conditions of a scene).
-pub fn harmonic_displacements(fine: &FemModel) -> Result<Vec<Vec<f64>>, ModalError> {
-    let system = FineSystem::new(fine.clone(), &[])?;
+/// the boundary conditions of a scene). `cancelled` is polled as in the
+/// modal stage (`ModalError::Cancelled`).
+pub fn harmonic_displacements(fine: &FemModel, cancelled: &dyn Fn() -> bool) -> Result<Vec<Vec<f64>>, ModalError> {
+    let system = FineSystem::new_cancellable(fine.clone(), &[], cancelled)?;
     let shift = -1e-4 * system.eigenvalue_scale();
+    if cancelled() {
+        return Err(ModalError::Cancelled);
+    }
     let factor = system.factor_shifted(shift).map_err(|e| ModalError::Factorization {
         stage: "kharevych harmonic displacements",
         shift,
@@ -50,7 +54,7 @@ pub fn harmonic_displacements(fine: &FemModel) -> Result<Vec<Vec<f64>>, ModalErr
                 }
             }
             // free DOFs only: unreferenced vertices are held by `FineSystem`
-            let (u, residual) = solve_projected(&system, &factor, &rigid, &system.dofs.restrict(&f));
+            let (u, residual) = solve_projected(&system, &factor, &rigid, &system.dofs.restrict(&f), cancelled)?;
             // 1e-6: the fields feed a fit, not a solution (contrast 1e6 reaches 1e-9)
             if !(residual <= HARMONIC_RESIDUAL) {
                 return Err(ModalError::NotConverged {

@@ -67,6 +67,7 @@ struct FieldOnCoarse {
 /// gathered onto the coarse elements through the overlap table; then per
 /// coarse element (in parallel): rows from the transferred field's coarse
 /// strain. Sums run in a fixed order, so results do not depend on threads.
+/// `cancelled` is polled per field; `None` when it said stop.
 pub fn normal_equations(
     fine: &FemModel,
     coarse_shape: &[ShapeGradients],
@@ -74,11 +75,15 @@ pub fn normal_equations(
     overlaps: &OverlapTable,
     transfer: &TransferMap,
     fields: &[TrainingField],
-) -> Vec<NormalEquations> {
+    cancelled: &(dyn Fn() -> bool + Sync),
+) -> Option<Vec<NormalEquations>> {
     let coarse_volume: Vec<f64> = coarse_shape.iter().map(|s| s.volume).collect();
     let per_field: Vec<FieldOnCoarse> = fields
         .par_iter()
         .map(|field| {
+            if cancelled() {
+                return None;
+            }
             let ns = field.samples.len();
             // fine energy densities, ns per fine tet, flat
             let mut fine_energy = vec![0.0; fine.mesh.num_tets() * ns];
@@ -106,10 +111,10 @@ pub fn normal_equations(
             let gradients = (0..coarse_shape.len())
                 .map(|p| element::displacement_gradient(&coarse_shape[p], &element::gather(&coarse_u, &coarse_tets[p])))
                 .collect();
-            FieldOnCoarse { targets, gradients }
+            Some(FieldOnCoarse { targets, gradients })
         })
-        .collect();
-    (0..coarse_shape.len())
+        .collect::<Option<_>>()?;
+    let ne = (0..coarse_shape.len())
         .into_par_iter()
         .map(|p| {
             let mut ne = NormalEquations::zeros();
@@ -125,7 +130,8 @@ pub fn normal_equations(
             }
             ne
         })
-        .collect()
+        .collect();
+    Some(ne)
 }
 
 /// Adds KMOD09's 21 bilinear energy equations ½ ê_kᵀ Ĉ ê_l = ½ B_kl (the

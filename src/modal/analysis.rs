@@ -20,8 +20,10 @@ pub enum ModalError {
     NotConverged { stage: &'static str, residuals: Vec<f64> },
     #[error("{stage}: {reason}")]
     Invalid { stage: &'static str, reason: String },
-    #[error("modal analysis: cancelled after {steps} Lanczos steps")]
-    Cancelled { steps: usize },
+    /// The caller's cancel flag was seen (at a loop head of any stage of
+    /// the fine model: assembly, Lanczos steps, derivative solves).
+    #[error("cancelled")]
+    Cancelled,
 }
 
 impl From<EigenError> for ModalError {
@@ -44,7 +46,7 @@ impl From<EigenError> for ModalError {
                 stage: "modal analysis",
                 reason,
             },
-            EigenError::Cancelled { steps } => ModalError::Cancelled { steps },
+            EigenError::Cancelled { .. } => ModalError::Cancelled,
         }
     }
 }
@@ -63,6 +65,24 @@ pub struct FineSystem {
 
 impl FineSystem {
     pub fn new(model: FemModel, fixed_vertices: &[usize]) -> Result<Self, ModalError> {
+        Self::new_cancellable(model, fixed_vertices, &|| false)
+    }
+
+    /// [`FineSystem::new`], polling `cancelled` between its steps (the
+    /// pattern, K0, M, the symbolic analysis: each under 0.2 s at 104k tets)
+    /// (`ModalError::Cancelled`).
+    pub fn new_cancellable(
+        model: FemModel,
+        fixed_vertices: &[usize],
+        cancelled: &dyn Fn() -> bool,
+    ) -> Result<Self, ModalError> {
+        let poll = || {
+            if cancelled() {
+                Err(ModalError::Cancelled)
+            } else {
+                Ok(())
+            }
+        };
         let dofs = DofMap::for_mesh(&model.mesh, fixed_vertices);
         if dofs.num_free() == 0 {
             return Err(ModalError::Invalid {
@@ -70,9 +90,13 @@ impl FineSystem {
                 reason: "every vertex is fixed".into(),
             });
         }
+        poll()?;
         let pattern = model.pattern(&dofs);
+        poll()?;
         let stiffness = model.tangent_stiffness(&pattern, &vec![0.0; model.num_dofs()]);
+        poll()?;
         let mass = model.mass_matrix(&pattern);
+        poll()?;
         let symbolic = CholeskySymbolic::analyse(&stiffness).map_err(|e| ModalError::Factorization {
             stage: "modal analysis",
             shift: 0.0,
@@ -201,6 +225,9 @@ pub fn modal_basis_cancellable(
     let expected_rigid = expected_rigid_modes(&system.model.mesh, &system.dofs);
     let scale = system.eigenvalue_scale();
     let t0 = Instant::now();
+    if cancelled() {
+        return Err(ModalError::Cancelled);
+    }
     let (shift, factor) = {
         let first = if expected_rigid == 0 { 0.0 } else { -1e-6 * scale };
         match system.factor_shifted(first) {

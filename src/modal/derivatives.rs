@@ -26,10 +26,15 @@ const SOLVE_TOL: f64 = 1e-11;
 const ACCEPT_TOL: f64 = 1e-8;
 const MAX_PCG_ITERATIONS: usize = 500;
 
+/// Right-hand sides per block solve: a poll of the cancel flag between
+/// blocks (a block of 16 takes ~0.3 s at 104k tets) costs little of the
+/// block solve's speed.
+const SOLVE_BLOCK: usize = 16;
+
 /// Solves for the derivatives of `pairs`, reusing the modal factorisation.
 ///
 /// With no rigid motion the factorisation is K0 itself and all right-hand
-/// sides go through one block solve. With rigid motions R (M-orthonormal)
+/// sides go through block solves. With rigid motions R (M-orthonormal)
 /// K0 is singular: right-hand sides are projected onto range(K0)
 /// (b − M R Rᵀ b), and the system is solved by conjugate gradients on the
 /// M-orthogonal complement of R, preconditioned by (K0 − σM)⁻¹ (σ < 0 tiny,
@@ -40,35 +45,54 @@ pub fn modal_derivatives(
     factor: &SparseCholesky,
     pairs: &[(usize, usize)],
 ) -> Result<Vec<ModalDerivative>, ModalError> {
+    modal_derivatives_cancellable(system, basis, factor, pairs, &|| false)
+}
+
+/// [`modal_derivatives`], polling `cancelled` per right-hand side, per
+/// block solve and per conjugate-gradient iteration (`ModalError::Cancelled`).
+pub fn modal_derivatives_cancellable(
+    system: &FineSystem,
+    basis: &ModalBasis,
+    factor: &SparseCholesky,
+    pairs: &[(usize, usize)],
+    cancelled: &(dyn Fn() -> bool + Sync),
+) -> Result<Vec<ModalDerivative>, ModalError> {
     let n = system.dofs.num_free();
     let zero = vec![0.0; system.model.num_dofs()];
     // right-hand sides b = −d²f[ψ_j, ψ_k] on the free DOFs
     let rhs: Vec<Vec<f64>> = pairs
         .par_iter()
         .map(|&(j, k)| {
+            if cancelled() {
+                return Err(ModalError::Cancelled);
+            }
             let d2f = system
                 .model
                 .second_derivative_forces(&system.pattern, &zero, &basis.modes[j], &basis.modes[k]);
             let mut b = system.dofs.restrict(&d2f);
             b.iter_mut().for_each(|x| *x = -*x);
-            b
+            Ok(b)
         })
-        .collect();
+        .collect::<Result<_, _>>()?;
     let rigid = &basis.rigid;
-    let solutions: Vec<(Vec<f64>, f64)> = if rigid.is_empty() && basis.shift == 0.0 {
-        let mut block: Vec<f64> = rhs.iter().flatten().copied().collect();
-        factor.solve_block_in_place(&mut block, rhs.len());
-        block
-            .chunks(n)
-            .zip(&rhs)
-            .map(|(x, b)| {
+    let mut solutions: Vec<(Vec<f64>, f64)> = Vec::with_capacity(rhs.len());
+    if rigid.is_empty() && basis.shift == 0.0 {
+        for group in rhs.chunks(SOLVE_BLOCK) {
+            if cancelled() {
+                return Err(ModalError::Cancelled);
+            }
+            let mut block: Vec<f64> = group.iter().flatten().copied().collect();
+            factor.solve_block_in_place(&mut block, group.len());
+            solutions.extend(block.chunks(n).zip(group).map(|(x, b)| {
                 let r = residual(system, x, b);
                 (x.to_vec(), r)
-            })
-            .collect()
+            }));
+        }
     } else {
-        rhs.iter().map(|b| solve_projected(system, factor, rigid, b)).collect()
-    };
+        for b in &rhs {
+            solutions.push(solve_projected(system, factor, rigid, b, cancelled)?);
+        }
+    }
     let mut out = Vec::with_capacity(pairs.len());
     for (&pair, (x, res)) in pairs.iter().zip(solutions) {
         if !(res <= ACCEPT_TOL) || x.iter().any(|v| !v.is_finite()) {
@@ -119,13 +143,20 @@ fn project_solution(system: &FineSystem, rigid: &[Vec<f64>], x: &mut [f64]) {
 /// Solves K0 x = b for a singular K0 with null space `rigid` (M-orthonormal
 /// free-DOF vectors): b is first projected onto range(K0), the solution is
 /// M-orthogonal to the null space. Conjugate gradients preconditioned by
-/// `factor` = (K0 − σM)⁻¹, σ < 0. Returns x and ‖K0 x − Pᵀb‖ / ‖Pᵀb‖.
-pub fn solve_projected(system: &FineSystem, factor: &SparseCholesky, rigid: &[Vec<f64>], b: &[f64]) -> (Vec<f64>, f64) {
+/// `factor` = (K0 − σM)⁻¹, σ < 0. Returns x and ‖K0 x − Pᵀb‖ / ‖Pᵀb‖;
+/// `cancelled` is polled at every iteration (`ModalError::Cancelled`).
+pub fn solve_projected(
+    system: &FineSystem,
+    factor: &SparseCholesky,
+    rigid: &[Vec<f64>],
+    b: &[f64],
+    cancelled: &dyn Fn() -> bool,
+) -> Result<(Vec<f64>, f64), ModalError> {
     let b = project_rhs(system, rigid, b);
     let n = b.len();
     let bnorm = norm(&b);
     if bnorm == 0.0 {
-        return (vec![0.0; n], 0.0);
+        return Ok((vec![0.0; n], 0.0));
     }
     let precondition = |r: &[f64]| {
         let mut z = r.to_vec();
@@ -140,6 +171,9 @@ pub fn solve_projected(system: &FineSystem, factor: &SparseCholesky, rigid: &[Ve
     let mut rz = dot(&r, &z);
     let mut kp = vec![0.0; n];
     for _ in 0..MAX_PCG_ITERATIONS {
+        if cancelled() {
+            return Err(ModalError::Cancelled);
+        }
         sym_matvec(&system.stiffness, &p, &mut kp);
         let pkp = dot(&p, &kp);
         if !(pkp > 0.0) {
@@ -159,5 +193,5 @@ pub fn solve_projected(system: &FineSystem, factor: &SparseCholesky, rigid: &[Ve
     }
     project_solution(system, rigid, &mut x);
     let res = residual(system, &x, &b);
-    (x, res)
+    Ok((x, res))
 }

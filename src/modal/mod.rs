@@ -22,6 +22,6 @@ pub use deformations::{
     DEFAULT_DERIVATIVE_CUTOFF, Deformation, DeformationOptions, Source, cluster_ranges, deformation_set,
     derivative_pairs, eigenvalue_clusters, max_element_strain,
 };
-pub use derivatives::{ModalDerivative, modal_derivatives, solve_projected};
+pub use derivatives::{ModalDerivative, modal_derivatives, modal_derivatives_cancellable, solve_projected};
 pub use rigid::{expected_rigid_modes, rigid_body_modes};
 pub use static_responses::{GravityResponses, gravity_responses};

@@ -7,7 +7,7 @@ use super::cache::{FineData, FineTimings, fine_cache_key};
 use super::{PipelineError, RunOptions};
 use crate::fem::FemModel;
 use crate::job::{self, MethodName, ValidJob};
-use crate::modal::{self, FineSystem, ModalOptions};
+use crate::modal::{self, FineSystem, ModalError, ModalOptions};
 
 /// The fine model and its modal data.
 pub struct FineStage {
@@ -44,7 +44,7 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         });
     }
     let fixed = job::fixed_vertices(job);
-    let system = FineSystem::new(model, &fixed)?;
+    let system = FineSystem::new_cancellable(model, &fixed, cancelled).map_err(cancel_in("fem"))?;
     progress("fem", 1.0);
     let fem = t.elapsed().as_secs_f64();
 
@@ -59,10 +59,7 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         },
         cancelled,
     )
-    .map_err(|e| match e {
-        modal::ModalError::Cancelled { .. } => PipelineError::Cancelled { stage: "modes" },
-        e => e.into(),
-    })?;
+    .map_err(cancel_in("modes"))?;
     // before the derivatives: everything downstream then depends on the
     // degenerate eigenspaces, not on the basis the solver returned in them
     modal::canonicalize_clusters(&system, &mut basis);
@@ -76,7 +73,9 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         _ => Vec::new(),
     };
     progress("derivatives", 0.0);
-    let derivatives = modal::modal_derivatives(&system, &basis, &factor, &pairs)?;
+    let derivatives = modal::modal_derivatives_cancellable(&system, &basis, &factor, &pairs, cancelled)
+        .map_err(cancel_in("derivatives"))?;
+    check("derivatives")?;
     let gravity = modal::gravity_responses(&system, &basis, &factor);
     progress("derivatives", 1.0);
     let timings = FineTimings {
@@ -99,4 +98,12 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         cache_hit: false,
         cache_key,
     })
+}
+
+/// A cancel seen inside a fine stage's numerics is a cancel of that stage.
+fn cancel_in(stage: &'static str) -> impl Fn(ModalError) -> PipelineError {
+    move |e| match e {
+        ModalError::Cancelled => PipelineError::Cancelled { stage },
+        e => e.into(),
+    }
 }

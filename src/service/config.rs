@@ -59,7 +59,12 @@ pub struct ServeConfig {
     /// own limit on a value (SQLite's 1e9 bytes, PostgreSQL's 1 GiB) less 1 MiB.
     #[arg(long, env = "HOMOGENIZER_MAX_RESULT_MB", default_value_t = 512, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     pub max_result_mb: u64,
-    /// Seconds a run may take (wall clock) before it is stopped and the job fails (`too_slow`);
+    /// Largest estimated peak memory of one run, MiB: a job estimated larger (from its fine DOFs,
+    /// the Cholesky factor's fill, modes, derivative pairs, coarse elements, result) is refused at
+    /// submission (422, naming the estimate). Size it to the machine's memory divided by --workers.
+    #[arg(long, env = "HOMOGENIZER_MAX_JOB_MEMORY_MB", default_value_t = 16384, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
+    pub max_job_memory_mb: u64,
+    /// Seconds a run may take (wall clock) before it is stopped and the job fails (`time_limit`);
     /// default: no limit.
     #[arg(long, env = "HOMOGENIZER_MAX_JOB_SECONDS", value_parser = parse_positive)]
     pub max_job_seconds: Option<f64>,
@@ -106,6 +111,11 @@ pub struct ServeConfig {
     /// regardless; other nodes see the database's copy.
     #[arg(long, env = "HOMOGENIZER_PROGRESS_INTERVAL_MS", default_value_t = 1000)]
     pub progress_interval_ms: u64,
+    /// Tests only: `STAGE:MS` makes every poll of the cancel flag during STAGE (`fem`, `modes`,
+    /// `derivatives`, `fit`, `correction`, ...) sleep MS milliseconds, so that a stage of a small
+    /// job lasts as long as the test needs while its numerics stay the same.
+    #[arg(long, hide = true, value_parser = parse_slow_stage)]
+    pub test_slow_stage: Option<SlowStage>,
     /// Log lines as JSON (structured) instead of text.
     #[arg(long, env = "HOMOGENIZER_LOG_JSON", value_parser = clap::builder::FalseyValueParser::new())]
     pub log_json: bool,
@@ -144,6 +154,24 @@ fn parse_cache(s: &str) -> Result<CacheConfig, String> {
         "none" => Ok(CacheConfig::None),
         dir => Ok(CacheConfig::Dir(PathBuf::from(dir))),
     }
+}
+
+/// `--test-slow-stage`: the stage and the sleep per poll.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SlowStage {
+    pub stage: String,
+    pub per_poll: Duration,
+}
+
+fn parse_slow_stage(s: &str) -> Result<SlowStage, String> {
+    let (stage, ms) = s.split_once(':').ok_or("expected STAGE:MS")?;
+    let ms: u64 = ms
+        .parse()
+        .map_err(|_| format!("'{ms}' is not a number of milliseconds"))?;
+    Ok(SlowStage {
+        stage: stage.to_string(),
+        per_poll: Duration::from_millis(ms),
+    })
 }
 
 fn parse_positive(s: &str) -> Result<f64, String> {
@@ -191,6 +219,7 @@ impl ServeConfig {
         crate::job::Limits {
             max_elements: self.max_elements,
             max_result_bytes: self.max_result_bytes(),
+            max_memory_bytes: self.max_job_memory_mb.saturating_mul(1 << 20),
         }
     }
 

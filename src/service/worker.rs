@@ -194,6 +194,7 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, claimed: 
         let (state, pool, flags, live, id) = (state.clone(), pool.clone(), flags.clone(), live.clone(), id.clone());
         let span = tracing::Span::current();
         let max_result = state.config.max_result_bytes();
+        let slow_stage = state.config.test_slow_stage.clone();
         tokio::task::spawn_blocking(move || -> RunOutcome {
             let _entered = span.enter();
             // the intake of the submission and the CLI: imports mesh files given as text
@@ -220,6 +221,11 @@ async fn run_one(state: &Arc<AppState>, pool: &Arc<rayon::ThreadPool>, claimed: 
                 }
             };
             let cancelled = || {
+                if let Some(slow) = &slow_stage
+                    && live.lock().unwrap_or_else(|p| p.into_inner()).stage == slow.stage
+                {
+                    std::thread::sleep(slow.per_poll);
+                }
                 flags.cancel.load(Ordering::SeqCst)
                     || flags.abort.load(Ordering::SeqCst)
                     || flags.timed_out.load(Ordering::SeqCst)
