@@ -50,6 +50,44 @@ impl SparseCholesky {
             })
     }
 
+    /// [`SparseCholesky::factor`] on a thread of its own (with a rayon pool
+    /// of the caller's size), polling `cancelled` every 50 ms meanwhile:
+    /// faer's numeric factorisation has no place to poll, and it is most of
+    /// the modes stage from 100k tets on (5-20 s). `Ok(None)` on a cancel,
+    /// at once; the abandoned factorisation then runs to its end on its
+    /// thread (its CPU time and memory are freed there) and is dropped.
+    pub fn factor_cancellable(
+        symbolic: &CholeskySymbolic,
+        a: &SymmetricSparse,
+        cancelled: &dyn Fn() -> bool,
+    ) -> Result<Option<Self>, CholeskyError> {
+        use std::sync::mpsc::{RecvTimeoutError, channel};
+        let (symbolic, a) = (symbolic.clone(), a.clone());
+        let threads = rayon::current_num_threads();
+        let (tx, rx) = channel();
+        std::thread::Builder::new()
+            .name("cholesky".into())
+            .spawn(move || {
+                let factor = || Self::factor(&symbolic, &a);
+                let result = match rayon::ThreadPoolBuilder::new().num_threads(threads).build() {
+                    Ok(pool) => pool.install(factor),
+                    Err(_) => factor(),
+                };
+                let _ = tx.send(result);
+            })
+            .map_err(|e| CholeskyError::Other(format!("cannot start the factorisation's thread: {e}")))?;
+        loop {
+            match rx.recv_timeout(std::time::Duration::from_millis(50)) {
+                Ok(result) => return result.map(Some),
+                Err(RecvTimeoutError::Timeout) if cancelled() => return Ok(None),
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => {
+                    return Err(CholeskyError::Other("the factorisation's thread panicked".into()));
+                }
+            }
+        }
+    }
+
     pub fn dim(&self) -> usize {
         self.dim
     }

@@ -16,7 +16,7 @@ use crate::fem::FemModel;
 use crate::material::ElasticityTensor;
 use crate::mesh::{ShapeGradients, TetMesh, shape_gradients};
 use crate::modal::{DeformationOptions, ModalBasis, ModalDerivative, ModalError, Source, deformation_set};
-use crate::transfer::{OverlapTable, TransferMap, overlap_volumes};
+use crate::transfer::{OverlapTable, TransferMap, overlap_volumes_cancellable};
 
 /// Void elements get this fraction of the mean stiffness and density, so
 /// the coarse model stays well posed (no zero-mass node) but carries nothing.
@@ -88,9 +88,9 @@ pub fn homogenize(
 
     progress("overlaps", 0.0);
     let t = Instant::now();
-    let overlaps = overlap_volumes(&fine.mesh, coarse);
+    let overlaps = overlap_volumes_cancellable(&fine.mesh, coarse, cancelled)
+        .ok_or(HomogenizeError::Cancelled { stage: "overlaps" })?;
     timings.overlaps = t.elapsed().as_secs_f64();
-    check("overlaps")?;
     progress("transfer", 0.0);
     let t = Instant::now();
     let transfer = TransferMap::new(&fine.mesh, &coarse.vertices);

@@ -27,14 +27,14 @@ const HARMONIC_RESIDUAL: f64 = 1e-6;
 pub fn harmonic_displacements(fine: &FemModel, cancelled: &dyn Fn() -> bool) -> Result<Vec<Vec<f64>>, ModalError> {
     let system = FineSystem::new_cancellable(fine.clone(), &[], cancelled)?;
     let shift = -1e-4 * system.eigenvalue_scale();
-    if cancelled() {
-        return Err(ModalError::Cancelled);
-    }
-    let factor = system.factor_shifted(shift).map_err(|e| ModalError::Factorization {
-        stage: "kharevych harmonic displacements",
-        shift,
-        reason: e.to_string(),
-    })?;
+    let factor = system
+        .factor_shifted_cancellable(shift, cancelled)
+        .map_err(|e| ModalError::Factorization {
+            stage: "kharevych harmonic displacements",
+            shift,
+            reason: e.to_string(),
+        })?
+        .ok_or(ModalError::Cancelled)?;
     let rigid = rigid_body_modes(&fine.mesh, &system.dofs, &system.mass);
     let faces = fine.mesh.boundary_faces();
     (0..6)

@@ -123,13 +123,27 @@ impl FineSystem {
 
     /// Factors K0 − σ M.
     pub fn factor_shifted(&self, shift: f64) -> Result<SparseCholesky, CholeskyError> {
+        SparseCholesky::factor(&self.symbolic, &self.shifted(shift))
+    }
+
+    /// [`FineSystem::factor_shifted`], stopped by `cancelled`
+    /// (`SparseCholesky::factor_cancellable`): `Ok(None)`.
+    pub fn factor_shifted_cancellable(
+        &self,
+        shift: f64,
+        cancelled: &dyn Fn() -> bool,
+    ) -> Result<Option<SparseCholesky>, CholeskyError> {
+        SparseCholesky::factor_cancellable(&self.symbolic, &self.shifted(shift), cancelled)
+    }
+
+    fn shifted(&self, shift: f64) -> SymmetricSparse {
         let mut a = self.stiffness.clone();
         if shift != 0.0 {
             for (v, m) in a.val_mut().iter_mut().zip(self.mass.val()) {
                 *v -= shift * m;
             }
         }
-        SparseCholesky::factor(&self.symbolic, &a)
+        a
     }
 }
 
@@ -225,19 +239,21 @@ pub fn modal_basis_cancellable(
     let expected_rigid = expected_rigid_modes(&system.model.mesh, &system.dofs);
     let scale = system.eigenvalue_scale();
     let t0 = Instant::now();
-    if cancelled() {
-        return Err(ModalError::Cancelled);
-    }
+    let factor_shifted = |shift: f64| match system.factor_shifted_cancellable(shift, cancelled) {
+        Ok(Some(f)) => Ok(Ok(f)),
+        Ok(None) => Err(ModalError::Cancelled),
+        Err(e) => Ok(Err(e)),
+    };
     let (shift, factor) = {
         let first = if expected_rigid == 0 { 0.0 } else { -1e-6 * scale };
-        match system.factor_shifted(first) {
+        match factor_shifted(first)? {
             Ok(f) => (first, f),
             // K0 singular although the topology said otherwise (a mechanism): shift.
             Err(_) if first == 0.0 => {
                 let s = RIGID_SHIFT * scale;
                 (
                     s,
-                    system.factor_shifted(s).map_err(|e| ModalError::Factorization {
+                    factor_shifted(s)?.map_err(|e| ModalError::Factorization {
                         stage: "modal analysis",
                         shift: s,
                         reason: e.to_string(),

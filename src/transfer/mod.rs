@@ -20,7 +20,8 @@ mod spatial;
 pub use interpolate::TransferMap;
 pub use locate::{BARY_TOL, Location, barycentric, locate, point_tet_distance};
 pub use overlap::{
-    OVERLAP_EPS_REL, OverlapTable, overlap_volumes, overlap_volumes_with_index, tet_intersection_volume,
+    OVERLAP_EPS_REL, OverlapTable, overlap_volumes, overlap_volumes_cancellable, overlap_volumes_with_index,
+    tet_intersection_volume,
 };
 pub use spatial::TetIndex;
 

@@ -405,11 +405,36 @@ impl OverlapTable {
 /// from a spatial index over the fine mesh queried with each coarse tet's
 /// bounding box. Degenerate tets contribute nothing.
 pub fn overlap_volumes(fine: &TetMesh, coarse: &TetMesh) -> OverlapTable {
-    overlap_volumes_with_index(fine, &TetIndex::new(fine), coarse)
+    overlap_volumes_cancellable(fine, coarse, &|| false).expect("never cancelled")
+}
+
+/// [`overlap_volumes`], polling `cancelled` per coarse tet; `None` when it said stop.
+pub fn overlap_volumes_cancellable(
+    fine: &TetMesh,
+    coarse: &TetMesh,
+    cancelled: &(dyn Fn() -> bool + Sync),
+) -> Option<OverlapTable> {
+    let index = TetIndex::new(fine);
+    if cancelled() {
+        return None;
+    }
+    let table = overlap_volumes_polling(fine, &index, coarse, cancelled);
+    (!cancelled()).then_some(table)
 }
 
 /// As [`overlap_volumes`], reusing an index built from `fine`.
 pub fn overlap_volumes_with_index(fine: &TetMesh, index: &TetIndex, coarse: &TetMesh) -> OverlapTable {
+    overlap_volumes_polling(fine, index, coarse, &|| false)
+}
+
+/// The table, skipping the remaining coarse tets once `cancelled` says stop
+/// (the caller then drops the partial table).
+fn overlap_volumes_polling(
+    fine: &TetMesh,
+    index: &TetIndex,
+    coarse: &TetMesh,
+    cancelled: &(dyn Fn() -> bool + Sync),
+) -> OverlapTable {
     let solids: Vec<Option<Solid>> = (0..fine.num_tets())
         .into_par_iter()
         .map(|q| Solid::new(&fine.tet_points(q)))
@@ -417,6 +442,9 @@ pub fn overlap_volumes_with_index(fine: &TetMesh, index: &TetIndex, coarse: &Tet
     let rows: Vec<Vec<(usize, f64)>> = (0..coarse.num_tets())
         .into_par_iter()
         .map_init(Clipper::default, |clipper, p| {
+            if cancelled() {
+                return Vec::new();
+            }
             let Some(cp) = Solid::new(&coarse.tet_points(p)) else {
                 return Vec::new();
             };
