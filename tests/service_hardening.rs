@@ -426,6 +426,40 @@ fn idle_and_slow_connections_are_closed_and_health_still_answers(backend: Backen
     server.stop().unwrap();
 }
 
+/// Item 4: the cost model at submission. A job whose estimated peak memory
+/// is over --max-job-memory-mb is refused (422) with the estimate, what it
+/// comes from and the limit; one under it runs.
+fn a_job_over_the_memory_bound_is_refused_with_the_estimate(backend: Backend) {
+    let small: homogenizer::job::Job = serde_json::from_value(small_job()).unwrap();
+    let small_mib = homogenizer::job::estimate_cost(&small).memory_bytes.div_ceil(1 << 20);
+    let server = Server::start(backend, |c| c.max_job_memory_mb = small_mib);
+    let c = client();
+    let mut bigger = small_job();
+    bigger["method"]["modes"] = json!(12);
+    let bigger_job: homogenizer::job::Job = serde_json::from_value(bigger.clone()).unwrap();
+    let bigger_mib = homogenizer::job::estimate_cost(&bigger_job)
+        .memory_bytes
+        .div_ceil(1 << 20);
+    assert!(bigger_mib > small_mib, "{bigger_mib} vs {small_mib}");
+    let problem = assert_problem(
+        post_job(&c, &server.url("/v1/jobs"), &bigger),
+        422,
+        &format!("the run would need about {bigger_mib} MiB of memory"),
+    );
+    let detail = problem.to_string();
+    for needle in [
+        "fine DOFs",
+        "Cholesky factor entries",
+        "12 modes, 78 derivative pairs",
+        &format!("at most {small_mib} MiB (--max-job-memory-mb)"),
+    ] {
+        assert!(detail.contains(needle), "{needle:?} not in {detail}");
+    }
+    let r = post_job(&c, &server.url("/v1/jobs"), &small_job());
+    assert_eq!(r.status(), 202, "{}", r.text().unwrap());
+    server.stop().unwrap();
+}
+
 /// Item 3's wall-time limit: a run longer than --max-job-seconds fails with
 /// that reason.
 fn a_run_over_max_job_seconds_fails_with_that_reason(backend: Backend) {
@@ -529,4 +563,5 @@ both_backends!(
     a_run_over_max_job_seconds_fails_with_that_reason,
     submit_wait_survives_a_server_restart,
     a_cancel_is_seen_inside_the_modes_stage,
+    a_job_over_the_memory_bound_is_refused_with_the_estimate,
 );

@@ -41,10 +41,9 @@ impl ValidJob {
             return Err(JobError::Invalid(vec![p]));
         }
         let mut report = validate(&job);
-        if report.errors.is_empty()
-            && let Some(p) = limits::check_result_size(&job, limits)
-        {
-            report.errors.push(p);
+        if report.errors.is_empty() {
+            report.errors.extend(limits::check_result_size(&job, limits));
+            report.errors.extend(limits::check_memory(&job, limits));
         }
         if report.errors.is_empty() {
             Ok(Self {

@@ -5,13 +5,16 @@
 use super::format::Job;
 use super::validate::Problem;
 
-/// Bounds of a server (`homogenizer serve --max-elements`, `--max-result-mb`).
+/// Bounds of a server (`homogenizer serve --max-elements`, `--max-result-mb`,
+/// `--max-job-memory-mb`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Limits {
     /// Fine tets plus coarse tets (of the mesh or the grid).
     pub max_elements: usize,
     /// Largest result the job store can hold, bytes.
     pub max_result_bytes: u64,
+    /// Largest estimated peak memory of a run, bytes (`job::estimate_cost`).
+    pub max_memory_bytes: u64,
 }
 
 impl Limits {
@@ -19,6 +22,7 @@ impl Limits {
     pub const NONE: Limits = Limits {
         max_elements: usize::MAX,
         max_result_bytes: u64::MAX,
+        max_memory_bytes: u64::MAX,
     };
 }
 
@@ -100,6 +104,29 @@ pub fn check_result_size(job: &Job, limits: &Limits) -> Option<Problem> {
              this server stores results of at most {} bytes: use a coarser mesh",
             coarse_size(job).0,
             limits.max_result_bytes
+        ),
+    })
+}
+
+/// The memory bound: the estimate (with the sizes it comes from) and the limit.
+pub fn check_memory(job: &Job, limits: &Limits) -> Option<Problem> {
+    let cost = super::cost::estimate_cost(job);
+    const MIB: u64 = 1 << 20;
+    (cost.memory_bytes > limits.max_memory_bytes).then(|| Problem {
+        field: "job".into(),
+        message: format!(
+            "the run would need about {} MiB of memory ({} fine DOFs, {} matrix and about {} Cholesky factor entries, \
+             {} modes, {} derivative pairs, {} coarse elements, a result of about {} MiB); \
+             this server runs jobs of at most {} MiB (--max-job-memory-mb): use fewer elements or modes",
+            cost.memory_bytes.div_ceil(MIB),
+            cost.fine_dofs,
+            cost.matrix_entries,
+            cost.factor_entries,
+            cost.modes,
+            cost.derivative_pairs,
+            cost.coarse_elements,
+            cost.result_bytes.div_ceil(MIB),
+            limits.max_memory_bytes / MIB
         ),
     })
 }

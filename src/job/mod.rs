@@ -9,6 +9,7 @@
 //! fields are an error so that typos are never silently ignored.
 
 mod build;
+mod cost;
 mod format;
 mod intake;
 mod limits;
@@ -22,6 +23,7 @@ mod validate;
 
 pub use crate::modal::DEFAULT_MODES;
 pub use build::{coarse_fixed_vertices, coarse_mesh, fine_mesh, fine_model, fixed_vertices, fixed_vertices_of};
+pub use cost::{CostEstimate, estimate_cost};
 pub use format::{
     CoarseGrid, Constraint, CorrectionKind, CorrectionSpec, DEFAULT_STRAIN_LEVELS, FineMesh, FixedSpec, Job, MeshSpec,
     Method, MethodName, PAPER_STRAIN_LEVEL, Preset, Prior, Weighting,
