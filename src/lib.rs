@@ -46,6 +46,9 @@
 //! - [`cli`]: the `homogenizer` command line (thin; calls the library).
 //! - `service`: the HTTP job service (`homogenizer serve`), behind the
 //!   default cargo feature `service`; the numerics never import it.
+//! - [`fuzz_targets`]: every parser's entry point for the fuzzer (`fuzz/`)
+//!   and for the corpus replay in `cargo test` (the list query's only with
+//!   the `service` feature).
 
 pub mod accuracy;
 pub mod cli;
@@ -53,6 +56,7 @@ pub mod fd;
 pub mod fem;
 pub mod fit;
 pub mod formats;
+pub mod fuzz_targets;
 pub mod job;
 pub mod linalg;
 pub mod material;

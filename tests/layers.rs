@@ -26,7 +26,7 @@ const LAYERS: &[&[&str]] = &[
     &["pipeline"],
     &["accuracy"],
     &["service"],
-    &["cli"],
+    &["cli", "fuzz_targets"],
 ];
 
 type Module = Vec<String>;

@@ -375,38 +375,40 @@ struct JobList {
     next_cursor: Option<String>,
 }
 
-async fn list_jobs(
-    State(state): State<Arc<AppState>>,
-    query: Result<Query<HashMap<String, String>>, axum::extract::rejection::QueryRejection>,
-) -> Result<Response, ApiError> {
-    let Query(params) = query.map_err(|e| ApiError::bad_request(format!("bad query string: {e}")))?;
+/// `GET /v1/jobs`'s parameters, checked.
+#[derive(Debug, PartialEq)]
+pub struct ListParams {
+    pub status: Option<Status>,
+    pub limit: u32,
+    /// The cursor's sequence number: jobs before it.
+    pub before: Option<i64>,
+}
+
+/// Checks the decoded query of `GET /v1/jobs`; the error is a 400's detail.
+/// (Public for the fuzz target of query strings, `crate::fuzz_targets`.)
+pub fn list_params(params: &HashMap<String, String>) -> Result<ListParams, String> {
     if let Some(unknown) = params
         .keys()
         .find(|k| !["status", "limit", "cursor"].contains(&k.as_str()))
     {
-        return Err(ApiError::bad_request(format!(
+        return Err(format!(
             "unknown query parameter '{}' (known: status, limit, cursor)",
             truncate(unknown, 40)
-        )));
+        ));
     }
     let status = params
         .get("status")
         .filter(|s| !s.is_empty())
         .map(|s| s.parse::<Status>())
         .transpose()
-        .map_err(|e| ApiError::bad_request(format!("status: {}", truncate(&e, 120))))?;
+        .map_err(|e| format!("status: {}", truncate(&e, 120)))?;
     let limit = match params.get("limit") {
         None => DEFAULT_LIMIT,
         Some(l) => l
             .parse::<u32>()
             .ok()
             .filter(|l| (1..=MAX_LIMIT).contains(l))
-            .ok_or_else(|| {
-                ApiError::bad_request(format!(
-                    "limit: '{}' is not an integer in 1..={MAX_LIMIT}",
-                    truncate(l, 40)
-                ))
-            })?,
+            .ok_or_else(|| format!("limit: '{}' is not an integer in 1..={MAX_LIMIT}", truncate(l, 40)))?,
     };
     let before = params
         .get("cursor")
@@ -415,14 +417,18 @@ async fn list_jobs(
             c.strip_prefix('j')
                 .and_then(|n| n.parse::<i64>().ok())
                 .filter(|&n| n > 0)
-                .ok_or_else(|| {
-                    ApiError::bad_request(format!(
-                        "cursor: '{}' is not a cursor this server returned",
-                        truncate(c, 40)
-                    ))
-                })
+                .ok_or_else(|| format!("cursor: '{}' is not a cursor this server returned", truncate(c, 40)))
         })
         .transpose()?;
+    Ok(ListParams { status, limit, before })
+}
+
+async fn list_jobs(
+    State(state): State<Arc<AppState>>,
+    query: Result<Query<HashMap<String, String>>, axum::extract::rejection::QueryRejection>,
+) -> Result<Response, ApiError> {
+    let Query(params) = query.map_err(|e| ApiError::bad_request(format!("bad query string: {e}")))?;
+    let ListParams { status, limit, before } = list_params(&params).map_err(ApiError::bad_request)?;
     let mut rows = state.store.list(status, before, limit + 1).await?;
     let next_cursor = if rows.len() > limit as usize {
         rows.truncate(limit as usize);
