@@ -143,6 +143,51 @@ impl Api {
         }
     }
 
+    /// Follows the job's event stream until its final `job` event, which it
+    /// returns. A stream that breaks (a server restart, a proxy's timeout) is
+    /// opened again with backoff (0.2 s doubling to 5 s) for up to
+    /// `retry_for` since the last event; each new stream starts with the
+    /// job's whole status, so nothing is missed.
+    fn follow(&self, id: &str, retry_for: Duration, bar: &StageBar) -> Result<Value, Failure> {
+        let mut failing_since: Option<Instant> = None;
+        let mut backoff = Duration::from_millis(200);
+        loop {
+            let request = self
+                .client
+                .get(format!("{}/v1/jobs/{id}/events", self.base))
+                .header("accept", "text/event-stream")
+                // a stream lasts as long as the job; the server's keep-alive comments come every 15 s
+                .timeout(Duration::from_secs(365 * 24 * 3600));
+            let failure = match self.try_send(request) {
+                Ok(response) => match read_events(response, bar, &mut || {
+                    failing_since = None;
+                    backoff = Duration::from_millis(200);
+                }) {
+                    Ok(job) => return Ok(job),
+                    Err(why) => Attempt {
+                        transient: true,
+                        failure: Failure::Runtime(format!("{}: the event stream broke off ({why})", self.base)),
+                    },
+                },
+                Err(a) => a,
+            };
+            if !failure.transient || failing_since.is_some_and(|t| t.elapsed() >= retry_for) {
+                return Err(failure.failure);
+            }
+            let since = *failing_since.get_or_insert_with(Instant::now);
+            eprintln!(
+                "{}; following again in {:.1} s (for up to {:.0} s more)",
+                match &failure.failure {
+                    Failure::Input(m) | Failure::Runtime(m) => m,
+                },
+                backoff.as_secs_f64(),
+                retry_for.saturating_sub(since.elapsed()).as_secs_f64()
+            );
+            std::thread::sleep(backoff);
+            backoff = (backoff * 2).min(Duration::from_secs(5));
+        }
+    }
+
     fn job_with_retry(&self, id: &str, retry_for: Duration) -> Result<Value, Failure> {
         self.get_with_retry(&format!("/v1/jobs/{id}"), retry_for, |r| {
             r.json().map_err(|e| format!("bad status answer: {e}"))
@@ -174,6 +219,35 @@ impl Attempt {
     fn into_failure(self) -> Failure {
         self.failure
     }
+}
+
+/// Reads server-sent events (`event:` and `data:` lines, a blank line ends
+/// one) until a `job` event of a finished job, which it returns; progress
+/// goes to `bar`; `seen` is called at every event. An error: the stream
+/// ended or broke first.
+fn read_events(response: Response, bar: &StageBar, seen: &mut dyn FnMut()) -> Result<Value, String> {
+    use std::io::BufRead;
+    let mut event = String::new();
+    let mut data = String::new();
+    for line in std::io::BufReader::new(response).lines() {
+        let line = line.map_err(|e| e.to_string())?;
+        if let Some(e) = line.strip_prefix("event:") {
+            event = e.trim().to_string();
+        } else if let Some(d) = line.strip_prefix("data:") {
+            data.push_str(d.strip_prefix(' ').unwrap_or(d));
+        } else if line.is_empty() && !data.is_empty() {
+            seen();
+            let value: Value = serde_json::from_str(&data).map_err(|e| format!("bad event data: {e}"))?;
+            data.clear();
+            if let Some(stage) = value["stage"].as_str() {
+                bar.update(stage, value["progress"].as_f64().unwrap_or(0.0));
+            }
+            if event == "job" && matches!(value["status"].as_str(), Some("succeeded" | "failed" | "cancelled")) {
+                return Ok(value);
+            }
+        }
+    }
+    Err("it ended before the job did".into())
 }
 
 /// A problem+json answer as a failure: 4xx is the input's fault (exit 2).
@@ -230,17 +304,7 @@ pub fn submit(args: &SubmitArgs) -> Result<(), Failure> {
     }
     let retry_for = Duration::from_secs_f64(args.retry_for.max(0.0));
     let bar = StageBar::new(args.quiet);
-    let status = loop {
-        let job = api.job_with_retry(&id, retry_for)?;
-        let status = job["status"].as_str().unwrap_or("").to_string();
-        if let Some(stage) = job["stage"].as_str() {
-            bar.update(stage, job["progress"].as_f64().unwrap_or(0.0));
-        }
-        if matches!(status.as_str(), "succeeded" | "failed" | "cancelled") {
-            break job;
-        }
-        std::thread::sleep(Duration::from_millis(200));
-    };
+    let status = api.follow(&id, retry_for, &bar)?;
     bar.finish();
     match status["status"].as_str() {
         Some("succeeded") => write_text(&api.result_with_retry(&id, retry_for)?, args.out.as_deref()),
