@@ -24,6 +24,7 @@ paths:
         content:
           application/json:
             schema: {$ref: '#/components/schemas/Job'}
+            example: {"fine_mesh": {"vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1]], "tets": [[0, 1, 2, 3], [1, 2, 3, 4]], "materials": [{"youngs_modulus": 1000000.0, "poisson_ratio": 0.3, "density": 1000}], "element_materials": [0, 0]}, "coarse_grid": {"cells": [1, 1, 1]}, "method": {"modes": 2}}
       responses:
         '202':
           description: Accepted and queued (committed to the database).
@@ -32,6 +33,11 @@ paths:
           content:
             application/json:
               schema: {$ref: '#/components/schemas/JobStatus'}
+          links:
+            GetJob: {operationId: getJob, parameters: {id: '$response.body#/id'}}
+            GetResult: {operationId: getResult, parameters: {id: '$response.body#/id'}}
+            JobEvents: {operationId: jobEvents, parameters: {id: '$response.body#/id'}}
+            CancelJob: {operationId: cancelJob, parameters: {id: '$response.body#/id'}}
         '200':
           description: A repeated Idempotency-Key; the job it created.
           headers:
@@ -63,7 +69,7 @@ paths:
       parameters:
         - {name: status, in: query, schema: {$ref: '#/components/schemas/Status'}}
         - {name: limit, in: query, schema: {type: integer, minimum: 1, maximum: 100, default: 20}}
-        - {name: cursor, in: query, description: next_cursor of the previous page, schema: {type: string}}
+        - {name: cursor, in: query, description: next_cursor of the previous page, schema: {type: string, pattern: '^(j[1-9][0-9]{0,17})?$'}}
       responses:
         '200':
           description: A page of jobs.
@@ -84,6 +90,9 @@ paths:
           content:
             application/json:
               schema: {$ref: '#/components/schemas/JobStatus'}
+          links:
+            GetResult: {operationId: getResult, parameters: {id: '$response.body#/id'}}
+            CancelJob: {operationId: cancelJob, parameters: {id: '$response.body#/id'}}
         '400': {$ref: '#/components/responses/BadRequest'}
         '401': {$ref: '#/components/responses/Unauthorized'}
         '404': {$ref: '#/components/responses/NotFound'}
@@ -133,10 +142,15 @@ paths:
       operationId: jobEvents
       responses:
         '200':
-          description: An event stream.
+          description: An event stream; each event as its fields (data is JSON text, see above).
           content:
             text/event-stream:
-              schema: {type: string}
+              schema:
+                type: object
+                required: [event, data]
+                properties:
+                  event: {enum: [job, progress]}
+                  data: {type: string, contentMediaType: application/json}
         '400': {$ref: '#/components/responses/BadRequest'}
         '401': {$ref: '#/components/responses/Unauthorized'}
         '404': {$ref: '#/components/responses/NotFound'}
@@ -388,7 +402,7 @@ components:
       type: array
       items:
         type: array
-        items: {type: integer, minimum: 0}
+        items: {type: integer, minimum: 0, maximum: 18446744073709551615}
         minItems: 4
         maxItems: 4
     Job:
@@ -407,11 +421,11 @@ components:
             vertices: {type: array, items: {$ref: '#/components/schemas/Vec3'}}
             tets: {$ref: '#/components/schemas/Tets'}
             materials: {type: array, items: {$ref: '#/components/schemas/Material'}, minItems: 1}
-            element_materials: {type: array, items: {type: integer, minimum: 0}}
+            element_materials: {type: array, items: {type: integer, minimum: 0, maximum: 18446744073709551615}}
             format: {type: string, enum: [veg, msh, tetgen]}
             data: {type: string, description: the mesh file's text}
             files: {type: object, additionalProperties: {type: string}, description: "included files by name (never a server path)"}
-            group_materials: {type: object, additionalProperties: {type: integer, minimum: 0}, description: "physical group / region attribute / Vega material name -> index into materials"}
+            group_materials: {type: object, additionalProperties: {type: integer, minimum: 0, maximum: 18446744073709551615}, description: "physical group / region attribute / Vega material name -> index into materials"}
         coarse_mesh:
           type: object
           additionalProperties: false
@@ -426,12 +440,12 @@ components:
           additionalProperties: false
           required: [cells]
           properties:
-            cells: {type: array, items: {type: integer, minimum: 1}, minItems: 3, maxItems: 3}
+            cells: {type: array, items: {type: integer, minimum: 1, maximum: 18446744073709551615}, minItems: 3, maxItems: 3}
         fixed:
           type: object
           additionalProperties: false
           properties:
-            vertices: {type: array, items: {type: integer, minimum: 0}}
+            vertices: {type: array, items: {type: integer, minimum: 0, maximum: 18446744073709551615}}
             box:
               type: object
               additionalProperties: false
@@ -444,7 +458,7 @@ components:
           additionalProperties: false
           properties:
             name: {type: string, enum: [nonlinear-modal, linear-modal, kharevych, average], default: nonlinear-modal}
-            modes: {type: integer, minimum: 1, default: 10}
+            modes: {type: integer, minimum: 1, maximum: 18446744073709551615, default: 10}
             strain_levels: {type: array, items: {type: number, exclusiveMinimum: 0, maximum: 1}, default: [0.01, 0.1, 0.3]}
             constraint: {type: string, enum: [spd, paper, none], default: spd}
             derivative_cutoff: {type: number, minimum: 0, default: 1.0e-6, description: "modal-derivative pairs whose eq.-3 weight λ1²/(λj λk) is below this are skipped"}
@@ -459,7 +473,7 @@ components:
               description: "the global correction after the local fits (absent: spectral for the modal methods, none for kharevych, average and the paper constraint)"
               properties:
                 kind: {type: string, enum: [none, spectral], default: spectral}
-                modes: {type: integer, minimum: 1, description: fine modes matched (the lowest); default all of method.modes}
+                modes: {type: integer, minimum: 1, maximum: 18446744073709551615, description: fine modes matched (the lowest); default all of method.modes}
                 basis: {type: string, enum: [tensor, scale], default: tensor}
                 regularization: {type: number, exclusiveMinimum: 0, default: 0.01}
                 shape_weight: {type: number, minimum: 0, default: 1}

@@ -36,6 +36,15 @@ pub fn run(path: &Path, json: bool) -> Result<(), Failure> {
         "  method       {:?}, {} modes, strain levels {:?}, constraint {:?}",
         s.method.name, s.method.modes, s.method.strain_levels, s.method.constraint
     );
+    let cost = crate::job::estimate_cost(&job);
+    println!(
+        "  cost         about {} MiB peak memory (a server's --max-job-memory-mb): {} matrix and ~{} factor entries, {} derivative pairs, a result of ~{} kB",
+        cost.memory_bytes >> 20,
+        cost.matrix_entries,
+        cost.factor_entries,
+        cost.derivative_pairs,
+        cost.result_bytes >> 10
+    );
     for w in &s.warnings {
         println!("  warning      {w}");
     }
