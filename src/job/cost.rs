@@ -5,7 +5,7 @@
 //! `--max-job-memory-mb` (`limits::check_memory`).
 //!
 //! The constants are calibrated against peak RSS of `homogenizer run`
-//! (README, "Cost model at submission"): within 0.8-1.2x on the bar grids.
+//! (README, "Cost model at submission"): within 0.9-1.25x on the bar grids.
 
 use super::format::{Job, MethodName};
 use super::limits::{coarse_size, estimated_result_bytes};
