@@ -43,7 +43,13 @@ fn every_long_stage_polls_the_cancel_flag_inside() {
         *polls.lock().unwrap().entry(s).or_default() += 1;
         false
     };
-    homogenizer::pipeline::run_cancellable(&job, None, &progress, &cancelled).unwrap();
+    let options = homogenizer::pipeline::RunOptions {
+        cache: None,
+        progress: Some(&progress),
+        cancel: Some(&cancelled),
+    };
+    let valid = homogenizer::job::ValidJob::new(job.clone()).unwrap();
+    homogenizer::pipeline::run(&valid, &options).unwrap();
     let polls = polls.into_inner().unwrap();
     eprintln!("polls per stage: {polls:?}");
     let coarse_tets = 6 * job.coarse_grid.unwrap().cells.iter().product::<usize>();

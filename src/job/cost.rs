@@ -8,7 +8,8 @@
 //! (README, "Cost model at submission"): within 0.9-1.25x on the bar grids.
 
 use super::format::{Job, MethodName};
-use super::limits::{coarse_size, estimated_result_bytes};
+use super::limits::{Limits, coarse_size, estimated_result_bytes};
+use super::validate::Problem;
 
 /// The job's sizes and its estimated peak memory.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -131,4 +132,27 @@ pub fn estimate_cost(job: &Job) -> CostEstimate {
         result_bytes,
         memory_bytes: memory,
     }
+}
+
+/// The memory bound: the estimate (with the sizes it comes from) and the limit.
+pub fn check_memory(job: &Job, limits: &Limits) -> Option<Problem> {
+    let cost = estimate_cost(job);
+    const MIB: u64 = 1 << 20;
+    (cost.memory_bytes > limits.max_memory_bytes).then(|| Problem {
+        field: "job".into(),
+        message: format!(
+            "the run would need about {} MiB of memory ({} fine DOFs, {} matrix and about {} Cholesky factor entries, \
+             {} modes, {} derivative pairs, {} coarse elements, a result of about {} MiB); \
+             this server runs jobs of at most {} MiB (--max-job-memory-mb): use fewer elements or modes",
+            cost.memory_bytes.div_ceil(MIB),
+            cost.fine_dofs,
+            cost.matrix_entries,
+            cost.factor_entries,
+            cost.modes,
+            cost.derivative_pairs,
+            cost.coarse_elements,
+            cost.result_bytes.div_ceil(MIB),
+            limits.max_memory_bytes / MIB
+        ),
+    })
 }

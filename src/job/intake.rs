@@ -2,6 +2,7 @@
 //! the only input the pipeline takes.
 
 use super::format::Job;
+use super::cost;
 use super::limits::{self, Limits};
 use super::parse::{ParseError, parse_job};
 use super::resolve::resolve_imports;
@@ -43,7 +44,7 @@ impl ValidJob {
         let mut report = validate(&job);
         if report.errors.is_empty() {
             report.errors.extend(limits::check_result_size(&job, limits));
-            report.errors.extend(limits::check_memory(&job, limits));
+            report.errors.extend(cost::check_memory(&job, limits));
         }
         if report.errors.is_empty() {
             Ok(Self {

@@ -107,26 +107,3 @@ pub fn check_result_size(job: &Job, limits: &Limits) -> Option<Problem> {
         ),
     })
 }
-
-/// The memory bound: the estimate (with the sizes it comes from) and the limit.
-pub fn check_memory(job: &Job, limits: &Limits) -> Option<Problem> {
-    let cost = super::cost::estimate_cost(job);
-    const MIB: u64 = 1 << 20;
-    (cost.memory_bytes > limits.max_memory_bytes).then(|| Problem {
-        field: "job".into(),
-        message: format!(
-            "the run would need about {} MiB of memory ({} fine DOFs, {} matrix and about {} Cholesky factor entries, \
-             {} modes, {} derivative pairs, {} coarse elements, a result of about {} MiB); \
-             this server runs jobs of at most {} MiB (--max-job-memory-mb): use fewer elements or modes",
-            cost.memory_bytes.div_ceil(MIB),
-            cost.fine_dofs,
-            cost.matrix_entries,
-            cost.factor_entries,
-            cost.modes,
-            cost.derivative_pairs,
-            cost.coarse_elements,
-            cost.result_bytes.div_ceil(MIB),
-            limits.max_memory_bytes / MIB
-        ),
-    })
-}
