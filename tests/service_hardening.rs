@@ -555,7 +555,60 @@ fn submit_wait_survives_a_server_restart(backend: Backend) {
     assert_schema("Result", &result);
 }
 
+/// Item 9 / "results are streamed": a result is stored in chunks of
+/// `RESULT_CHUNK_BYTES` and the download streams them, byte for byte, with
+/// its Content-Length (multibyte characters across the cuts); a result
+/// stored whole before migration 0003 still downloads.
+fn a_large_result_is_stored_in_chunks_and_streamed_byte_for_byte(backend: Backend) {
+    use homogenizer::service::config::Role;
+    use homogenizer::service::store::{RESULT_CHUNK_BYTES, Store};
+    // no workers: the test's store claims the jobs
+    let server = Server::start(backend, |c| c.role = Role::Api);
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let store = runtime.block_on(Store::open(&server.database)).unwrap();
+    let job = small_job().to_string();
+    const CHUNKED: &str = "00000000-0000-4000-8000-000000000001";
+    const WHOLE: &str = "00000000-0000-4000-8000-000000000002";
+    let pad = "a\u{3bd}\u{20ac}\u{1f600}".repeat(RESULT_CHUNK_BYTES * 5 / 2 / 10);
+    let result = format!("{{\"pad\":\"{pad}\"}}");
+    runtime.block_on(async {
+        for id in [CHUNKED, WHOLE] {
+            store.insert(id, &job, None, &[], 100).await.unwrap();
+        }
+        let claimed = store.claim("test", 60_000).await.unwrap().unwrap();
+        assert_eq!(claimed.row.id, CHUNKED);
+        assert!(store.succeed(CHUNKED, &claimed.lease, &result, "{}").await.unwrap());
+        let stored = store.result_info(CHUNKED).await.unwrap().unwrap();
+        assert_eq!(stored.bytes, Some(result.len() as u64));
+        assert_eq!(stored.chunks as usize, result.len().div_ceil(RESULT_CHUNK_BYTES));
+        assert!(stored.chunks >= 3, "{stored:?}");
+    });
+    execute_sql(
+        &server.database,
+        &[
+            "UPDATE jobs SET status = 'succeeded' WHERE id = '00000000-0000-4000-8000-000000000002'",
+            "INSERT INTO results (job_id, result) VALUES ('00000000-0000-4000-8000-000000000002', '{\"whole\":true}')",
+        ],
+    );
+    let c = client();
+    let r = c.get(server.url(&format!("/v1/jobs/{CHUNKED}/result"))).send().unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(r.content_length(), Some(result.len() as u64));
+    assert_eq!(r.headers()["content-type"], "application/json");
+    let body = r.bytes().unwrap();
+    assert!(body == result.as_bytes(), "the download differs from the stored result");
+    let r = c.get(server.url(&format!("/v1/jobs/{WHOLE}/result"))).send().unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(r.text().unwrap(), "{\"whole\":true}");
+    runtime.block_on(store.close());
+    server.stop().unwrap();
+}
+
 both_backends!(
+    a_large_result_is_stored_in_chunks_and_streamed_byte_for_byte,
     refused_inputs_name_the_problem_and_store_nothing,
     file_import_jobs_run_over_http,
     a_result_that_cannot_be_stored_fails_the_job_once_with_the_reason,

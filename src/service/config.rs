@@ -55,8 +55,8 @@ pub struct ServeConfig {
     #[arg(long, env = "HOMOGENIZER_MAX_ELEMENTS", default_value_t = 2_000_000)]
     pub max_elements: usize,
     /// Largest result stored, MiB: a job whose result is estimated larger is refused at submission
-    /// (422), one whose result turns out larger fails (`result_too_large`). At most the database's
-    /// own limit on a value (SQLite's 1e9 bytes, PostgreSQL's 1 GiB) less 1 MiB.
+    /// (422), one whose result turns out larger fails (`result_too_large`). Results are stored in
+    /// chunks of 1 MiB, so the database's limit on one value (SQLite's 1e9 bytes) does not bound it.
     #[arg(long, env = "HOMOGENIZER_MAX_RESULT_MB", default_value_t = 512, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     pub max_result_mb: u64,
     /// Largest estimated peak memory of one run, MiB: a job estimated larger (from its fine DOFs,
@@ -206,12 +206,10 @@ impl ServeConfig {
         config
     }
 
-    /// The largest result stored, bytes: `--max-result-mb`, within what
-    /// either database holds in one value (SQLite 1e9 bytes, PostgreSQL
-    /// 1 GiB) less 1 MiB for the transaction's other work.
+    /// The largest result stored, bytes: `--max-result-mb` (stored in
+    /// chunks, so no database limit on one value applies).
     pub fn max_result_bytes(&self) -> u64 {
-        const DATABASE_VALUE_LIMIT: u64 = 1_000_000_000 - (1 << 20);
-        self.max_result_mb.saturating_mul(1 << 20).min(DATABASE_VALUE_LIMIT)
+        self.max_result_mb.saturating_mul(1 << 20)
     }
 
     /// What a submission is checked against.

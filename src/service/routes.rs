@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use axum::Router;
-use axum::body::Bytes;
+use axum::body::{Body, Bytes};
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{DefaultBodyLimit, FromRequest, MatchedPath, Query, Request, State};
 use axum::http::{HeaderValue, Method, StatusCode, header};
@@ -340,12 +340,20 @@ async fn get_result(State(state): State<Arc<AppState>>, JobId(id): JobId) -> Res
         };
         return Err(ApiError::conflict(format!("job {id} is {}{why}", row.status.as_str())));
     }
-    let result = state
+    let stored = state
         .store
-        .result(&id)
+        .result_info(&id)
         .await?
         .ok_or_else(|| ApiError::internal(format!("job {id} succeeded but its result is missing")))?;
-    Ok((StatusCode::OK, [(header::CONTENT_TYPE, "application/json")], result).into_response())
+    // streamed from the store chunk by chunk: a download holds about one
+    // chunk, not the result (a database error mid-way cuts the body short
+    // of its Content-Length, which the client sees)
+    let body = Body::from_stream(state.store.result_stream(id, stored));
+    let mut response = (StatusCode::OK, [(header::CONTENT_TYPE, "application/json")], body).into_response();
+    if let Some(bytes) = stored.bytes {
+        response.headers_mut().insert(header::CONTENT_LENGTH, HeaderValue::from(bytes));
+    }
+    Ok(response)
 }
 
 async fn cancel_job(State(state): State<Arc<AppState>>, JobId(id): JobId) -> Result<Response, ApiError> {

@@ -6,7 +6,8 @@
 //!
 //! - this file: opening, submissions and reads;
 //! - [`queue`]: claims under leases, heartbeats, fenced outcomes, reaping;
-//! - [`cache`]: the fine-model cache shared by all nodes.
+//! - [`cache`]: the fine-model cache shared by all nodes;
+//! - [`results`]: results in chunks, written by a run and streamed to a download.
 //!
 //! Placeholders are `$N` everywhere: PostgreSQL's syntax, which SQLite
 //! (and sqlx's SQLite driver) accepts too.
@@ -96,8 +97,10 @@ macro_rules! cols {
 // after `cols!`: the submodules use it
 mod cache;
 mod queue;
+mod results;
 
 pub use queue::{Claimed, Recovery, Run};
+pub use results::{RESULT_CHUNK_BYTES, StoredResult};
 
 fn row(r: &AnyRow) -> Result<JobRow, sqlx::Error> {
     let status: String = r.try_get("status")?;
@@ -431,15 +434,6 @@ impl Store {
                 .execute(&self.pool)
                 .await?;
         Ok(done.rows_affected() == 1)
-    }
-
-    pub async fn result(&self, id: &str) -> Result<Option<String>, sqlx::Error> {
-        sqlx::query("SELECT result FROM results WHERE job_id = $1")
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await?
-            .map(|r| r.try_get("result"))
-            .transpose()
     }
 
     /// How many results a job has (0 or 1: the schema and the fenced

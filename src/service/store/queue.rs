@@ -134,7 +134,7 @@ impl Store {
             .transpose()
     }
 
-    /// Stores the result and marks the job succeeded, in one transaction;
+    /// Stores the result (in chunks) and marks the job succeeded, in one transaction;
     /// `false` (and nothing written) if `lease` no longer holds the job.
     pub async fn succeed(&self, id: &str, lease: &str, result: &str, timings: &str) -> Result<bool, sqlx::Error> {
         let now = now_ms();
@@ -149,12 +149,11 @@ impl Store {
         .bind(now)
         .execute(&mut *tx)
         .await?;
-        // never replaces a result; rolled back with the rest if the lease is lost
-        sqlx::query("INSERT INTO results (job_id, result) VALUES ($1, $2) ON CONFLICT (job_id) DO NOTHING")
-            .bind(id)
-            .bind(result)
-            .execute(&mut *tx)
-            .await?;
+        // only while the lease holds (else close_run rolls back); never
+        // replaces a result
+        if done.rows_affected() == 1 {
+            super::results::write_result(&mut tx, id, result).await?;
+        }
         close_run(tx, done.rows_affected(), lease, "succeeded", now).await
     }
 
