@@ -6,7 +6,11 @@ info:
     The homogenizer job service (`homogenizer serve`). Submit the job JSON of
     the CLI; it is validated, committed to the database and run by a worker
     through the same pipeline as `homogenizer run`; the result is the CLI's
-    result JSON. Every error is application/problem+json (Problem). With a
+    result JSON. Every error is application/problem+json (Problem), including
+    431 (more than 100 header fields or 64 KiB of them) and 414 (a request
+    target over 8 KiB); only a request head beyond the HTTP parser's own
+    bounds (512 fields, 256 KiB) or one that is not HTTP/1.1 gets a bare
+    status from it, before any route is matched. With a
     token configured, every /v1 route needs `Authorization: Bearer <token>`.
     Several API nodes may share one (PostgreSQL) database: any node answers
     for any job, whichever worker node runs it.

@@ -400,6 +400,13 @@ fn idle_and_slow_connections_are_closed_and_health_still_answers(backend: Backen
     for (i, s) in sockets.iter_mut().enumerate() {
         assert!(closed_by_server(s, Duration::from_secs(10)), "socket {i} is still open");
     }
+    // a kept-alive connection idle after its request: closed by the same timeout
+    let mut kept = TcpStream::connect(&addr).unwrap();
+    kept.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
+    assert!(
+        closed_by_server(&mut kept, Duration::from_secs(10)),
+        "an idle kept-alive connection is still open"
+    );
     // a body that stalls: 408 within the body timeout
     let mut s = TcpStream::connect(&addr).unwrap();
     s.write_all(b"POST /v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: 1000\r\n\r\n{\"fine_mesh\": ")
@@ -604,6 +611,91 @@ fn a_large_result_is_stored_in_chunks_and_streamed_byte_for_byte(backend: Backen
     assert_eq!(r.status(), 200);
     assert_eq!(r.text().unwrap(), "{\"whole\":true}");
     runtime.block_on(store.close());
+    server.stop().unwrap();
+}
+
+/// Item 9 / "problem+json on every 4xx": each kind of refusal the server
+/// itself makes (unknown route, method, path and query extractors, header
+/// values, too many or too large header fields, a long target) is
+/// application/problem+json naming the problem. Only a head beyond hyper's
+/// own bounds (512 fields, 256 KiB) gets hyper's bare status, before any
+/// handler runs.
+#[test]
+fn every_refusal_of_a_request_is_problem_json() {
+    let server = Server::start(Backend::Sqlite, |c| c.api_token = Some(TOKEN.into()));
+    let c = client();
+    let get = |path: &str| authed(&c, reqwest::Method::GET, &server.url(path));
+    assert_problem(get("/v1/nothing").send().unwrap(), 404, "no route GET /v1/nothing");
+    assert_problem(get("/").send().unwrap(), 404, "no route");
+    assert_problem(
+        authed(&c, reqwest::Method::POST, &server.url("/healthz")).send().unwrap(),
+        405,
+        "POST is not allowed",
+    );
+    assert_problem(
+        authed(&c, reqwest::Method::PUT, &server.url("/v1/jobs")).send().unwrap(),
+        405,
+        "PUT",
+    );
+    assert_problem(get("/v1/jobs/not-a-uuid").send().unwrap(), 400, "not a UUID");
+    assert_problem(get("/v1/jobs/%ff/events").send().unwrap(), 400, "job id");
+    assert_problem(
+        get("/v1/jobs/00000000-0000-4000-8000-000000000009/result").send().unwrap(),
+        404,
+        "no job with id",
+    );
+    assert_problem(get("/v1/jobs?limit=%ff").send().unwrap(), 400, "limit");
+    assert_problem(get("/v1/jobs?status=").send().unwrap(), 400, "unknown status ''");
+    // header values: not UTF-8, too long, wrong media type
+    let bad = reqwest::header::HeaderValue::from_bytes(b"Bearer \xff\xfe").unwrap();
+    assert_problem(
+        c.get(server.url("/v1/jobs")).header("authorization", bad).send().unwrap(),
+        401,
+        "Bearer",
+    );
+    assert_problem(
+        authed(&c, reqwest::Method::POST, &server.url("/v1/jobs"))
+            .header("content-type", "application/json")
+            .header("idempotency-key", "k".repeat(300))
+            .body("{}")
+            .send()
+            .unwrap(),
+        400,
+        "Idempotency-Key",
+    );
+    assert_problem(
+        authed(&c, reqwest::Method::POST, &server.url("/v1/jobs"))
+            .header("content-type", "text/plain")
+            .body("{}")
+            .send()
+            .unwrap(),
+        415,
+        "text/plain",
+    );
+    // the request head's bounds (431, 414) are the server's, with problem+json
+    let mut many = get("/healthz");
+    for i in 0..150 {
+        many = many.header(format!("x-h{i}"), "v");
+    }
+    assert_problem(many.send().unwrap(), 431, "at most 100 fields");
+    assert_problem(
+        get("/healthz").header("x-big", "v".repeat(70_000)).send().unwrap(),
+        431,
+        "at most 100 fields and 65536 bytes",
+    );
+    assert_problem(
+        get(&format!("/v1/jobs/{}", "a".repeat(10_000))).send().unwrap(),
+        414,
+        "at most 8192",
+    );
+    // beyond hyper's own bound the status is still 431, from hyper itself
+    let mut flood = get("/healthz");
+    for i in 0..600 {
+        flood = flood.header(format!("x-h{i}"), "v");
+    }
+    assert_eq!(flood.send().unwrap().status(), 431);
+    // and the server still answers
+    assert_eq!(get("/healthz").send().unwrap().status(), 200);
     server.stop().unwrap();
 }
 

@@ -59,6 +59,7 @@ pub fn router(state: Arc<AppState>) -> Router {
         .fallback(no_route)
         .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(state.config.max_body_bytes))
+        .layer(middleware::from_fn(super::http::head_limits))
         .layer(middleware::from_fn_with_state(state.clone(), request_id))
         .with_state(state)
 }
@@ -71,6 +72,7 @@ pub fn ops_router(state: Arc<AppState>) -> Router {
         .route("/metrics", get(metrics))
         .fallback(no_route)
         .method_not_allowed_fallback(method_not_allowed)
+        .layer(middleware::from_fn(super::http::head_limits))
         .layer(middleware::from_fn_with_state(state.clone(), request_id))
         .with_state(state)
 }
@@ -404,9 +406,9 @@ pub fn list_params(params: &HashMap<String, String>) -> Result<ListParams, Strin
             truncate(unknown, 40)
         ));
     }
+    // an empty status is refused too: the schema's enum has no ""
     let status = params
         .get("status")
-        .filter(|s| !s.is_empty())
         .map(|s| s.parse::<Status>())
         .transpose()
         .map_err(|e| format!("status: {}", truncate(&e, 120)))?;
