@@ -628,19 +628,25 @@ fn every_refusal_of_a_request_is_problem_json() {
     assert_problem(get("/v1/nothing").send().unwrap(), 404, "no route GET /v1/nothing");
     assert_problem(get("/").send().unwrap(), 404, "no route");
     assert_problem(
-        authed(&c, reqwest::Method::POST, &server.url("/healthz")).send().unwrap(),
+        authed(&c, reqwest::Method::POST, &server.url("/healthz"))
+            .send()
+            .unwrap(),
         405,
         "POST is not allowed",
     );
     assert_problem(
-        authed(&c, reqwest::Method::PUT, &server.url("/v1/jobs")).send().unwrap(),
+        authed(&c, reqwest::Method::PUT, &server.url("/v1/jobs"))
+            .send()
+            .unwrap(),
         405,
         "PUT",
     );
     assert_problem(get("/v1/jobs/not-a-uuid").send().unwrap(), 400, "not a UUID");
     assert_problem(get("/v1/jobs/%ff/events").send().unwrap(), 400, "job id");
     assert_problem(
-        get("/v1/jobs/00000000-0000-4000-8000-000000000009/result").send().unwrap(),
+        get("/v1/jobs/00000000-0000-4000-8000-000000000009/result")
+            .send()
+            .unwrap(),
         404,
         "no job with id",
     );
@@ -649,7 +655,10 @@ fn every_refusal_of_a_request_is_problem_json() {
     // header values: not UTF-8, too long, wrong media type
     let bad = reqwest::header::HeaderValue::from_bytes(b"Bearer \xff\xfe").unwrap();
     assert_problem(
-        c.get(server.url("/v1/jobs")).header("authorization", bad).send().unwrap(),
+        c.get(server.url("/v1/jobs"))
+            .header("authorization", bad)
+            .send()
+            .unwrap(),
         401,
         "Bearer",
     );

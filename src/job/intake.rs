@@ -1,8 +1,8 @@
 //! The intake: from job text (or a job built in code) to a [`ValidJob`],
 //! the only input the pipeline takes.
 
-use super::format::Job;
 use super::cost;
+use super::format::Job;
 use super::limits::{self, Limits};
 use super::parse::{ParseError, parse_job};
 use super::resolve::resolve_imports;

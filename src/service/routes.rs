@@ -353,7 +353,9 @@ async fn get_result(State(state): State<Arc<AppState>>, JobId(id): JobId) -> Res
     let body = Body::from_stream(state.store.result_stream(id, stored));
     let mut response = (StatusCode::OK, [(header::CONTENT_TYPE, "application/json")], body).into_response();
     if let Some(bytes) = stored.bytes {
-        response.headers_mut().insert(header::CONTENT_LENGTH, HeaderValue::from(bytes));
+        response
+            .headers_mut()
+            .insert(header::CONTENT_LENGTH, HeaderValue::from(bytes));
     }
     Ok(response)
 }
