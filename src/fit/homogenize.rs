@@ -281,6 +281,9 @@ fn modal_fits(
     Ok((tensors, reports, count))
 }
 
+/// One element's harmonic energy equations as (A, B) blocks.
+type HarmonicEquations = (Matrix6<f64>, Matrix6<f64>);
+
 /// Each element's 21 bilinear energy equations of KMOD09's six harmonic
 /// fields (as (A, B) blocks), when the prior or the fit uses them; a
 /// cancel seen in their solves is the fit stage's.
@@ -288,7 +291,7 @@ fn harmonic_equations(
     s: &FitStage,
     method: &FitOptions,
     warnings: &mut Vec<String>,
-) -> Result<Option<Vec<(Matrix6<f64>, Matrix6<f64>)>>, HomogenizeError> {
+) -> Result<Option<Vec<HarmonicEquations>>, HomogenizeError> {
     if method.prior == Prior::Harmonic || method.harmonic_weight > 0.0 {
         Ok(match harmonic_displacements(s.fine, s.cancelled) {
             Err(ModalError::Cancelled) => return Err(HomogenizeError::Cancelled { stage: "fit" }),
@@ -323,7 +326,7 @@ fn in_fit(e: ModalError) -> HomogenizeError {
 /// The tensor each element's fit is pulled toward.
 fn priors(
     s: &FitStage,
-    harmonic: Option<&[(Matrix6<f64>, Matrix6<f64>)]>,
+    harmonic: Option<&[HarmonicEquations]>,
     prior: Prior,
     warnings: &mut Vec<String>,
 ) -> Vec<ElasticityTensor> {
