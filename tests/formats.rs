@@ -514,3 +514,23 @@ fn hostile_counts_in_headers_do_not_preallocate() {
         );
     }
 }
+
+/// Found by the fuzzer (tests/fuzz_corpus.rs): `*MATERIAL m x` was read as
+/// the material "m x", which the `.veg` writer's `*REGION` line (`set,
+/// material`) cannot name, so a written mesh did not read back. A material
+/// or set name is one word; others are refused naming the name.
+#[test]
+fn veg_material_and_set_names_with_a_blank_are_refused() {
+    let mesh = "*VERTICES\n4 3 0 0\n1 0 0 0\n2 1 0 0\n3 0 1 0\n4 0 0 1\n*ELEMENTS\nTET\n1 4 0\n1 1 2 3 4\n";
+    let with_material = format!("{mesh}*MATERIAL m*INCLUDE 1\nENU, 1000, 1e6, 0.3\n");
+    let e = veg::read("n.veg", &with_material, &no_includes).unwrap_err();
+    assert_eq!(e.line, 11, "{e}");
+    assert!(e.message.contains("material name \"m*INCLUDE 1\" has a blank"), "{e}");
+    let with_set = format!("{mesh}*SET my set\n1\n");
+    let e = veg::read("n.veg", &with_set, &no_includes).unwrap_err();
+    assert!(e.message.contains("set name \"my set\" has a blank or a comma"), "{e}");
+    let fine = format!("{mesh}*MATERIAL m\nENU, 1000, 1e6, 0.3\n*SET s\n1\n*REGION\ns, m\n");
+    let m = veg::read("n.veg", &fine, &no_includes).unwrap();
+    let again = veg::read("w.veg", &veg::write(&m), &no_includes).unwrap();
+    assert_eq!(again.tets, m.tets);
+}

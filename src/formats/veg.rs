@@ -123,6 +123,18 @@ fn parse(mut cur: Cursor) -> Result<ImportedMesh, FormatError> {
     s.into_mesh(&cur)
 }
 
+/// A material or set name is one word: a `*REGION` line names both as
+/// `set, material`, so a name with a blank or a comma could not be read
+/// back from the `.veg` this crate writes (found by the fuzzer).
+fn one_word_name(head: &Line, what: &str, name: &str) -> Result<(), FormatError> {
+    if name.contains(|c: char| c.is_whitespace() || c == ',') {
+        return Err(head.error(format!(
+            "{what} name {name:?} has a blank or a comma: a name is one word (a *REGION line is `set, material`)"
+        )));
+    }
+    Ok(())
+}
+
 impl Sections {
     /// `*VERTICES`: the count line `N 3 0 0`, then `index x y z` lines.
     fn vertices(&mut self, cur: &mut Cursor, head: &Line) -> Result<(), FormatError> {
@@ -209,6 +221,7 @@ impl Sections {
         if rest.is_empty() {
             return Err(head.error("*MATERIAL without a name"));
         }
+        one_word_name(head, "material", rest)?;
         let spec = cur.expect("`ENU, density, E, nu` after *MATERIAL")?;
         let f = spec.fields();
         if f.first() != Some(&"ENU") {
@@ -244,6 +257,7 @@ impl Sections {
         if rest.is_empty() {
             return Err(head.error("*SET without a name"));
         }
+        one_word_name(head, "set", rest)?;
         if rest == "allElements" || self.sets.iter().any(|(n, _)| n == rest) {
             return Err(head.error(format!("set {rest} defined twice (allElements is built in)")));
         }
