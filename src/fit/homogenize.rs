@@ -253,12 +253,21 @@ fn modal_fits(
     let done = std::sync::atomic::AtomicUsize::new(0);
     let paper_fallbacks = std::sync::Mutex::new(Vec::new());
     let n = ne.len();
+    // once a cancel is seen, the elements left return at once without
+    // asking again (the collect below does not stop early)
+    let stopped = std::sync::atomic::AtomicBool::new(false);
     let fitted: Vec<Result<(ElasticityTensor, FitReport), HomogenizeError>> = ne
         .par_iter()
         .zip(s.averages.par_iter().zip(&priors))
         .enumerate()
         .map(|(p, (ne, (avg, prior)))| {
-            check("fit")?;
+            if stopped.load(std::sync::atomic::Ordering::Relaxed) {
+                return Err(HomogenizeError::Cancelled { stage: "fit" });
+            }
+            if let Err(e) = check("fit") {
+                stopped.store(true, std::sync::atomic::Ordering::Relaxed);
+                return Err(e);
+            }
             let out = if avg.is_void() {
                 Ok((avg.tensor, average_report(avg, "void")))
             } else {
