@@ -6,7 +6,11 @@ info:
     The homogenizer job service (`homogenizer serve`). Submit the job JSON of
     the CLI; it is validated, committed to the database and run by a worker
     through the same pipeline as `homogenizer run`; the result is the CLI's
-    result JSON. Every error is application/problem+json (Problem). With a
+    result JSON. Every error is application/problem+json (Problem), including
+    431 (more than 100 header fields or 64 KiB of them) and 414 (a request
+    target over 8 KiB); only a request head beyond the HTTP parser's own
+    bounds (512 fields, 256 KiB) or one that is not HTTP/1.1 gets a bare
+    status from it, before any route is matched. With a
     token configured, every /v1 route needs `Authorization: Bearer <token>`.
     Several API nodes may share one (PostgreSQL) database: any node answers
     for any job, whichever worker node runs it.
@@ -24,6 +28,7 @@ paths:
         content:
           application/json:
             schema: {$ref: '#/components/schemas/Job'}
+            example: {"fine_mesh": {"vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1]], "tets": [[0, 1, 2, 3], [1, 2, 3, 4]], "materials": [{"youngs_modulus": 1000000.0, "poisson_ratio": 0.3, "density": 1000}], "element_materials": [0, 0]}, "coarse_grid": {"cells": [1, 1, 1]}, "method": {"modes": 2}}
       responses:
         '202':
           description: Accepted and queued (committed to the database).
@@ -32,6 +37,11 @@ paths:
           content:
             application/json:
               schema: {$ref: '#/components/schemas/JobStatus'}
+          links:
+            GetJob: {operationId: getJob, parameters: {id: '$response.body#/id'}}
+            GetResult: {operationId: getResult, parameters: {id: '$response.body#/id'}}
+            JobEvents: {operationId: jobEvents, parameters: {id: '$response.body#/id'}}
+            CancelJob: {operationId: cancelJob, parameters: {id: '$response.body#/id'}}
         '200':
           description: A repeated Idempotency-Key; the job it created.
           headers:
@@ -63,7 +73,7 @@ paths:
       parameters:
         - {name: status, in: query, schema: {$ref: '#/components/schemas/Status'}}
         - {name: limit, in: query, schema: {type: integer, minimum: 1, maximum: 100, default: 20}}
-        - {name: cursor, in: query, description: next_cursor of the previous page, schema: {type: string}}
+        - {name: cursor, in: query, description: next_cursor of the previous page, schema: {type: string, pattern: '^(j[1-9][0-9]{0,17})?$'}}
       responses:
         '200':
           description: A page of jobs.
@@ -84,6 +94,9 @@ paths:
           content:
             application/json:
               schema: {$ref: '#/components/schemas/JobStatus'}
+          links:
+            GetResult: {operationId: getResult, parameters: {id: '$response.body#/id'}}
+            CancelJob: {operationId: cancelJob, parameters: {id: '$response.body#/id'}}
         '400': {$ref: '#/components/responses/BadRequest'}
         '401': {$ref: '#/components/responses/Unauthorized'}
         '404': {$ref: '#/components/responses/NotFound'}
@@ -133,10 +146,15 @@ paths:
       operationId: jobEvents
       responses:
         '200':
-          description: An event stream.
+          description: An event stream; each event as its fields (data is JSON text, see above).
           content:
             text/event-stream:
-              schema: {type: string}
+              schema:
+                type: object
+                required: [event, data]
+                properties:
+                  event: {enum: [job, progress]}
+                  data: {type: string, contentMediaType: application/json}
         '400': {$ref: '#/components/responses/BadRequest'}
         '401': {$ref: '#/components/responses/Unauthorized'}
         '404': {$ref: '#/components/responses/NotFound'}
@@ -399,7 +417,7 @@ components:
       type: array
       items:
         type: array
-        items: {type: integer, minimum: 0}
+        items: {type: integer, minimum: 0, maximum: 18446744073709551615}
         minItems: 4
         maxItems: 4
     Job:
@@ -418,11 +436,11 @@ components:
             vertices: {type: array, items: {$ref: '#/components/schemas/Vec3'}}
             tets: {$ref: '#/components/schemas/Tets'}
             materials: {type: array, items: {$ref: '#/components/schemas/Material'}, minItems: 1}
-            element_materials: {type: array, items: {type: integer, minimum: 0}}
+            element_materials: {type: array, items: {type: integer, minimum: 0, maximum: 18446744073709551615}}
             format: {type: string, enum: [veg, msh, tetgen]}
             data: {type: string, description: the mesh file's text}
             files: {type: object, additionalProperties: {type: string}, description: "included files by name (never a server path)"}
-            group_materials: {type: object, additionalProperties: {type: integer, minimum: 0}, description: "physical group / region attribute / Vega material name -> index into materials"}
+            group_materials: {type: object, additionalProperties: {type: integer, minimum: 0, maximum: 18446744073709551615}, description: "physical group / region attribute / Vega material name -> index into materials"}
         coarse_mesh:
           type: object
           additionalProperties: false
@@ -437,12 +455,12 @@ components:
           additionalProperties: false
           required: [cells]
           properties:
-            cells: {type: array, items: {type: integer, minimum: 1}, minItems: 3, maxItems: 3}
+            cells: {type: array, items: {type: integer, minimum: 1, maximum: 18446744073709551615}, minItems: 3, maxItems: 3}
         fixed:
           type: object
           additionalProperties: false
           properties:
-            vertices: {type: array, items: {type: integer, minimum: 0}}
+            vertices: {type: array, items: {type: integer, minimum: 0, maximum: 18446744073709551615}}
             box:
               type: object
               additionalProperties: false
@@ -455,7 +473,7 @@ components:
           additionalProperties: false
           properties:
             name: {type: string, enum: [nonlinear-modal, linear-modal, kharevych, average], default: nonlinear-modal}
-            modes: {type: integer, minimum: 1, default: 10, description: "non-rigid modes; ignored with max_frequency_hz"}
+            modes: {type: integer, minimum: 1, maximum: 18446744073709551615, default: 10, description: "non-rigid modes; ignored with max_frequency_hz"}
             max_frequency_hz: {type: number, exclusiveMinimum: 0, description: "every elastic mode up to this frequency instead of a count (at most 64; a band with no mode, or more, fails the job naming this field: CLI exit 2, service code invalid_job); modal methods only"}
             training_set: {type: string, enum: [lowest, scene], default: lowest, description: "scene: the job's load case (scene, else validation) decides: its linear static response (held rotations linearised) joins the training fields, the modes are the ones carrying at least 1 % of it among the lowest modes + 6 (then the lowest), the strain levels are its largest element strain x [1/30, 1/3, 1]; reported in diagnostics.scene_training"}
             target:
@@ -479,7 +497,7 @@ components:
               description: "the global correction after the local fits (absent: spectral for the modal methods, none for kharevych, average and the paper constraint)"
               properties:
                 kind: {type: string, enum: [none, spectral], default: spectral}
-                modes: {type: integer, minimum: 1, description: fine modes matched (the lowest); default all of method.modes}
+                modes: {type: integer, minimum: 1, maximum: 18446744073709551615, description: fine modes matched (the lowest); default all of method.modes}
                 basis: {type: string, enum: [tensor, scale], default: tensor}
                 regularization: {type: number, exclusiveMinimum: 0, default: 0.01}
                 shape_weight: {type: number, minimum: 0, default: 1}

@@ -419,6 +419,13 @@ fn idle_and_slow_connections_are_closed_and_health_still_answers(backend: Backen
     for (i, s) in sockets.iter_mut().enumerate() {
         assert!(closed_by_server(s, Duration::from_secs(10)), "socket {i} is still open");
     }
+    // a kept-alive connection idle after its request: closed by the same timeout
+    let mut kept = TcpStream::connect(&addr).unwrap();
+    kept.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
+    assert!(
+        closed_by_server(&mut kept, Duration::from_secs(10)),
+        "an idle kept-alive connection is still open"
+    );
     // a body that stalls: 408 within the body timeout
     let mut s = TcpStream::connect(&addr).unwrap();
     s.write_all(b"POST /v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: 1000\r\n\r\n{\"fine_mesh\": ")
@@ -442,6 +449,40 @@ fn idle_and_slow_connections_are_closed_and_health_still_answers(backend: Backen
     let r = client().get(server.url("/healthz")).send().unwrap();
     assert_eq!(r.status(), 200);
     drop(idle);
+    server.stop().unwrap();
+}
+
+/// Item 4: the cost model at submission. A job whose estimated peak memory
+/// is over --max-job-memory-mb is refused (422) with the estimate, what it
+/// comes from and the limit; one under it runs.
+fn a_job_over_the_memory_bound_is_refused_with_the_estimate(backend: Backend) {
+    let small: homogenizer::job::Job = serde_json::from_value(small_job()).unwrap();
+    let small_mib = homogenizer::job::estimate_cost(&small).memory_bytes.div_ceil(1 << 20);
+    let server = Server::start(backend, |c| c.max_job_memory_mb = small_mib);
+    let c = client();
+    let mut bigger = small_job();
+    bigger["method"]["modes"] = json!(12);
+    let bigger_job: homogenizer::job::Job = serde_json::from_value(bigger.clone()).unwrap();
+    let bigger_mib = homogenizer::job::estimate_cost(&bigger_job)
+        .memory_bytes
+        .div_ceil(1 << 20);
+    assert!(bigger_mib > small_mib, "{bigger_mib} vs {small_mib}");
+    let problem = assert_problem(
+        post_job(&c, &server.url("/v1/jobs"), &bigger),
+        422,
+        &format!("the run would need about {bigger_mib} MiB of memory"),
+    );
+    let detail = problem.to_string();
+    for needle in [
+        "fine DOFs",
+        "Cholesky factor entries",
+        "12 modes, 78 derivative pairs",
+        &format!("at most {small_mib} MiB (--max-job-memory-mb)"),
+    ] {
+        assert!(detail.contains(needle), "{needle:?} not in {detail}");
+    }
+    let r = post_job(&c, &server.url("/v1/jobs"), &small_job());
+    assert_eq!(r.status(), 202, "{}", r.text().unwrap());
     server.stop().unwrap();
 }
 
@@ -540,7 +581,154 @@ fn submit_wait_survives_a_server_restart(backend: Backend) {
     assert_schema("Result", &result);
 }
 
+/// Item 9 / "results are streamed": a result is stored in chunks of
+/// `RESULT_CHUNK_BYTES` and the download streams them, byte for byte, with
+/// its Content-Length (multibyte characters across the cuts); a result
+/// stored whole before migration 0003 still downloads.
+fn a_large_result_is_stored_in_chunks_and_streamed_byte_for_byte(backend: Backend) {
+    use homogenizer::service::config::Role;
+    use homogenizer::service::store::{RESULT_CHUNK_BYTES, Store};
+    // no workers: the test's store claims the jobs
+    let server = Server::start(backend, |c| c.role = Role::Api);
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let store = runtime.block_on(Store::open(&server.database)).unwrap();
+    let job = small_job().to_string();
+    const CHUNKED: &str = "00000000-0000-4000-8000-000000000001";
+    const WHOLE: &str = "00000000-0000-4000-8000-000000000002";
+    let pad = "a\u{3bd}\u{20ac}\u{1f600}".repeat(RESULT_CHUNK_BYTES * 5 / 2 / 10);
+    let result = format!("{{\"pad\":\"{pad}\"}}");
+    runtime.block_on(async {
+        for id in [CHUNKED, WHOLE] {
+            store.insert(id, &job, None, &[], 100).await.unwrap();
+        }
+        let claimed = store.claim("test", 60_000).await.unwrap().unwrap();
+        assert_eq!(claimed.row.id, CHUNKED);
+        assert!(store.succeed(CHUNKED, &claimed.lease, &result, "{}").await.unwrap());
+        let stored = store.result_info(CHUNKED).await.unwrap().unwrap();
+        assert_eq!(stored.bytes, Some(result.len() as u64));
+        assert_eq!(stored.chunks as usize, result.len().div_ceil(RESULT_CHUNK_BYTES));
+        assert!(stored.chunks >= 3, "{stored:?}");
+    });
+    execute_sql(
+        &server.database,
+        &[
+            "UPDATE jobs SET status = 'succeeded' WHERE id = '00000000-0000-4000-8000-000000000002'",
+            "INSERT INTO results (job_id, result) VALUES ('00000000-0000-4000-8000-000000000002', '{\"whole\":true}')",
+        ],
+    );
+    let c = client();
+    let r = c.get(server.url(&format!("/v1/jobs/{CHUNKED}/result"))).send().unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(r.content_length(), Some(result.len() as u64));
+    assert_eq!(r.headers()["content-type"], "application/json");
+    let body = r.bytes().unwrap();
+    assert!(body == result.as_bytes(), "the download differs from the stored result");
+    let r = c.get(server.url(&format!("/v1/jobs/{WHOLE}/result"))).send().unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(r.text().unwrap(), "{\"whole\":true}");
+    runtime.block_on(store.close());
+    server.stop().unwrap();
+}
+
+/// Item 9 / "problem+json on every 4xx": each kind of refusal the server
+/// itself makes (unknown route, method, path and query extractors, header
+/// values, too many or too large header fields, a long target) is
+/// application/problem+json naming the problem. Only a head beyond hyper's
+/// own bounds (512 fields, 256 KiB) gets hyper's bare status, before any
+/// handler runs.
+#[test]
+fn every_refusal_of_a_request_is_problem_json() {
+    let server = Server::start(Backend::Sqlite, |c| c.api_token = Some(TOKEN.into()));
+    let c = client();
+    let get = |path: &str| authed(&c, reqwest::Method::GET, &server.url(path));
+    assert_problem(get("/v1/nothing").send().unwrap(), 404, "no route GET /v1/nothing");
+    assert_problem(get("/").send().unwrap(), 404, "no route");
+    assert_problem(
+        authed(&c, reqwest::Method::POST, &server.url("/healthz"))
+            .send()
+            .unwrap(),
+        405,
+        "POST is not allowed",
+    );
+    assert_problem(
+        authed(&c, reqwest::Method::PUT, &server.url("/v1/jobs"))
+            .send()
+            .unwrap(),
+        405,
+        "PUT",
+    );
+    assert_problem(get("/v1/jobs/not-a-uuid").send().unwrap(), 400, "not a UUID");
+    assert_problem(get("/v1/jobs/%ff/events").send().unwrap(), 400, "job id");
+    assert_problem(
+        get("/v1/jobs/00000000-0000-4000-8000-000000000009/result")
+            .send()
+            .unwrap(),
+        404,
+        "no job with id",
+    );
+    assert_problem(get("/v1/jobs?limit=%ff").send().unwrap(), 400, "limit");
+    assert_problem(get("/v1/jobs?status=").send().unwrap(), 400, "unknown status ''");
+    // header values: not UTF-8, too long, wrong media type
+    let bad = reqwest::header::HeaderValue::from_bytes(b"Bearer \xff\xfe").unwrap();
+    assert_problem(
+        c.get(server.url("/v1/jobs"))
+            .header("authorization", bad)
+            .send()
+            .unwrap(),
+        401,
+        "Bearer",
+    );
+    assert_problem(
+        authed(&c, reqwest::Method::POST, &server.url("/v1/jobs"))
+            .header("content-type", "application/json")
+            .header("idempotency-key", "k".repeat(300))
+            .body("{}")
+            .send()
+            .unwrap(),
+        400,
+        "Idempotency-Key",
+    );
+    assert_problem(
+        authed(&c, reqwest::Method::POST, &server.url("/v1/jobs"))
+            .header("content-type", "text/plain")
+            .body("{}")
+            .send()
+            .unwrap(),
+        415,
+        "text/plain",
+    );
+    // the request head's bounds (431, 414) are the server's, with problem+json
+    let mut many = get("/healthz");
+    for i in 0..150 {
+        many = many.header(format!("x-h{i}"), "v");
+    }
+    assert_problem(many.send().unwrap(), 431, "at most 100 fields");
+    assert_problem(
+        get("/healthz").header("x-big", "v".repeat(70_000)).send().unwrap(),
+        431,
+        "at most 100 fields and 65536 bytes",
+    );
+    assert_problem(
+        get(&format!("/v1/jobs/{}", "a".repeat(10_000))).send().unwrap(),
+        414,
+        "at most 8192",
+    );
+    // beyond hyper's own bound the status is still 431, from hyper itself
+    let mut flood = get("/healthz");
+    for i in 0..600 {
+        flood = flood.header(format!("x-h{i}"), "v");
+    }
+    assert_eq!(flood.send().unwrap().status(), 431);
+    // and the server still answers
+    assert_eq!(get("/healthz").send().unwrap().status(), 200);
+    server.stop().unwrap();
+}
+
 both_backends!(
+    a_large_result_is_stored_in_chunks_and_streamed_byte_for_byte,
     refused_inputs_name_the_problem_and_store_nothing,
     file_import_jobs_run_over_http,
     a_result_that_cannot_be_stored_fails_the_job_once_with_the_reason,
@@ -548,4 +736,5 @@ both_backends!(
     a_run_over_max_job_seconds_fails_with_that_reason,
     submit_wait_survives_a_server_restart,
     a_cancel_is_seen_inside_the_modes_stage,
+    a_job_over_the_memory_bound_is_refused_with_the_estimate,
 );

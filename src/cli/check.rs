@@ -47,6 +47,15 @@ pub fn run(path: &Path, json: bool) -> Result<(), Failure> {
             .as_ref()
             .map_or(String::new(), |t| format!(", target freq_err {}", t.freq_err))
     );
+    let cost = crate::job::estimate_cost(&job);
+    println!(
+        "  cost         about {} MiB peak memory (a server's --max-job-memory-mb): {} matrix and ~{} factor entries, {} derivative pairs, a result of ~{} kB",
+        cost.memory_bytes >> 20,
+        cost.matrix_entries,
+        cost.factor_entries,
+        cost.derivative_pairs,
+        cost.result_bytes >> 10
+    );
     for w in &s.warnings {
         println!("  warning      {w}");
     }

@@ -16,7 +16,7 @@ use crate::fem::FemModel;
 use crate::material::ElasticityTensor;
 use crate::mesh::{ShapeGradients, TetMesh, shape_gradients};
 use crate::modal::{DeformationOptions, ModalBasis, ModalDerivative, ModalError, Source, deformation_set};
-use crate::transfer::{OverlapTable, TransferMap, overlap_volumes};
+use crate::transfer::{OverlapTable, TransferMap, overlap_volumes_cancellable};
 
 /// Void elements get this fraction of the mean stiffness and density, so
 /// the coarse model stays well posed (no zero-mass node) but carries nothing.
@@ -122,9 +122,9 @@ pub fn homogenize_with_fields(
 
     progress("overlaps", 0.0);
     let t = Instant::now();
-    let overlaps = overlap_volumes(&fine.mesh, coarse);
+    let overlaps = overlap_volumes_cancellable(&fine.mesh, coarse, cancelled)
+        .ok_or(HomogenizeError::Cancelled { stage: "overlaps" })?;
     timings.overlaps = t.elapsed().as_secs_f64();
-    check("overlaps")?;
     progress("transfer", 0.0);
     let t = Instant::now();
     let transfer = TransferMap::new(&fine.mesh, &coarse.vertices);
@@ -148,6 +148,7 @@ pub fn homogenize_with_fields(
         overlaps: &overlaps,
         transfer: &transfer,
         averages: &averages,
+        cancelled,
         harmonic: fields.harmonic,
     };
     let (tensors, reports, deformations) = match method.name {
@@ -186,16 +187,20 @@ struct FitStage<'a> {
     overlaps: &'a OverlapTable,
     transfer: &'a TransferMap,
     averages: &'a [ElementAverage],
+    /// The caller's cancel flag, polled inside the harmonic solves and the
+    /// normal equations.
+    cancelled: &'a (dyn Fn() -> bool + Sync),
     /// Precomputed harmonic displacements, if any.
     harmonic: Option<&'a [Vec<f64>]>,
 }
 
 impl FitStage<'_> {
-    /// The six harmonic displacements: the precomputed ones, else solved.
+    /// The six harmonic displacements: the precomputed ones, else solved
+    /// (polling the cancel flag).
     fn harmonic_displacements(&self) -> Result<std::borrow::Cow<'_, [Vec<f64>]>, ModalError> {
         match self.harmonic {
             Some(u) => Ok(std::borrow::Cow::Borrowed(u)),
-            None => harmonic_displacements(self.fine).map(std::borrow::Cow::Owned),
+            None => harmonic_displacements(self.fine, self.cancelled).map(std::borrow::Cow::Owned),
         }
     }
 }
@@ -212,7 +217,7 @@ fn average_fits(averages: &[ElementAverage]) -> Result<Fits, HomogenizeError> {
 /// `kharevych`: KMOD09's exactly matched tensors, the average where they
 /// fail or the element is void.
 fn kharevych_fits(s: &FitStage, warnings: &mut Vec<String>) -> Result<Fits, HomogenizeError> {
-    let harmonic = s.harmonic_displacements()?;
+    let harmonic = s.harmonic_displacements().map_err(in_fit)?;
     let matched = kharevych_tensors(
         s.fine,
         s.coarse_shape,
@@ -262,12 +267,21 @@ fn modal_fits(
     } else {
         derivatives
     };
-    let harmonic = harmonic_equations(s, method, warnings);
+    let harmonic = harmonic_equations(s, method, warnings)?;
     let priors = priors(s, harmonic.as_deref(), method.prior, warnings);
     let mut fields = training_fields(s.fine, basis, derivatives, method);
     fields.extend(extra_training_fields(s.fine, extra_fields, method));
     let count = fields.iter().map(|f| f.samples.len()).sum();
-    let mut ne = normal_equations(s.fine, s.coarse_shape, &s.coarse.tets, s.overlaps, s.transfer, &fields);
+    let mut ne = normal_equations(
+        s.fine,
+        s.coarse_shape,
+        &s.coarse.tets,
+        s.overlaps,
+        s.transfer,
+        &fields,
+        s.cancelled,
+    )
+    .ok_or(HomogenizeError::Cancelled { stage: "fit" })?;
     if let (Some(energies), true) = (&harmonic, method.harmonic_weight > 0.0) {
         for (n, (ec, b)) in ne.iter_mut().zip(energies) {
             add_harmonic_rows(n, ec, b, method.harmonic_weight);
@@ -276,12 +290,21 @@ fn modal_fits(
     let done = std::sync::atomic::AtomicUsize::new(0);
     let paper_fallbacks = std::sync::Mutex::new(Vec::new());
     let n = ne.len();
+    // once a cancel is seen, the elements left return at once without
+    // asking again (the collect below does not stop early)
+    let stopped = std::sync::atomic::AtomicBool::new(false);
     let fitted: Vec<Result<(ElasticityTensor, FitReport), HomogenizeError>> = ne
         .par_iter()
         .zip(s.averages.par_iter().zip(&priors))
         .enumerate()
         .map(|(p, (ne, (avg, prior)))| {
-            check("fit")?;
+            if stopped.load(std::sync::atomic::Ordering::Relaxed) {
+                return Err(HomogenizeError::Cancelled { stage: "fit" });
+            }
+            if let Err(e) = check("fit") {
+                stopped.store(true, std::sync::atomic::Ordering::Relaxed);
+                return Err(e);
+            }
             let out = if avg.is_void() {
                 Ok((avg.tensor, average_report(avg, "void")))
             } else {
@@ -323,15 +346,20 @@ fn modal_fits(
     Ok((tensors, reports, count))
 }
 
+/// One element's harmonic energy equations as (A, B) blocks.
+type HarmonicEquations = (Matrix6<f64>, Matrix6<f64>);
+
 /// Each element's 21 bilinear energy equations of KMOD09's six harmonic
-/// fields (as (A, B) blocks), when the prior or the fit uses them.
+/// fields (as (A, B) blocks), when the prior or the fit uses them; a
+/// cancel seen in their solves is the fit stage's.
 fn harmonic_equations(
     s: &FitStage,
     method: &FitOptions,
     warnings: &mut Vec<String>,
-) -> Option<Vec<(Matrix6<f64>, Matrix6<f64>)>> {
+) -> Result<Option<Vec<HarmonicEquations>>, HomogenizeError> {
     if method.prior == Prior::Harmonic || method.harmonic_weight > 0.0 {
-        match s.harmonic_displacements() {
+        Ok(match s.harmonic_displacements() {
+            Err(ModalError::Cancelled) => return Err(HomogenizeError::Cancelled { stage: "fit" }),
             Ok(u) => Some(harmonic_energies(
                 s.fine,
                 s.coarse_shape,
@@ -346,16 +374,24 @@ fn harmonic_equations(
                 ));
                 None
             }
-        }
+        })
     } else {
-        None
+        Ok(None)
+    }
+}
+
+/// A cancel seen in the fit's solves is a cancel of the fit stage.
+fn in_fit(e: ModalError) -> HomogenizeError {
+    match e {
+        ModalError::Cancelled => HomogenizeError::Cancelled { stage: "fit" },
+        e => e.into(),
     }
 }
 
 /// The tensor each element's fit is pulled toward.
 fn priors(
     s: &FitStage,
-    harmonic: Option<&[(Matrix6<f64>, Matrix6<f64>)]>,
+    harmonic: Option<&[HarmonicEquations]>,
     prior: Prior,
     warnings: &mut Vec<String>,
 ) -> Vec<ElasticityTensor> {

@@ -1,6 +1,7 @@
 //! The intake: from job text (or a job built in code) to a [`ValidJob`],
 //! the only input the pipeline takes.
 
+use super::cost;
 use super::format::Job;
 use super::limits::{self, Limits};
 use super::parse::{ParseError, parse_job};
@@ -41,10 +42,9 @@ impl ValidJob {
             return Err(JobError::Invalid(vec![p]));
         }
         let mut report = validate(&job);
-        if report.errors.is_empty()
-            && let Some(p) = limits::check_result_size(&job, limits)
-        {
-            report.errors.push(p);
+        if report.errors.is_empty() {
+            report.errors.extend(limits::check_result_size(&job, limits));
+            report.errors.extend(cost::check_memory(&job, limits));
         }
         if report.errors.is_empty() {
             Ok(Self {

@@ -5,13 +5,16 @@
 use super::format::Job;
 use super::validate::Problem;
 
-/// Bounds of a server (`homogenizer serve --max-elements`, `--max-result-mb`).
+/// Bounds of a server (`homogenizer serve --max-elements`, `--max-result-mb`,
+/// `--max-job-memory-mb`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Limits {
     /// Fine tets plus coarse tets (of the mesh or the grid).
     pub max_elements: usize,
     /// Largest result the job store can hold, bytes.
     pub max_result_bytes: u64,
+    /// Largest estimated peak memory of a run, bytes (`job::estimate_cost`).
+    pub max_memory_bytes: u64,
 }
 
 impl Limits {
@@ -19,6 +22,7 @@ impl Limits {
     pub const NONE: Limits = Limits {
         max_elements: usize::MAX,
         max_result_bytes: u64::MAX,
+        max_memory_bytes: u64::MAX,
     };
 }
 

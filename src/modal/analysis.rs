@@ -20,8 +20,10 @@ pub enum ModalError {
     NotConverged { stage: &'static str, residuals: Vec<f64> },
     #[error("{stage}: {reason}")]
     Invalid { stage: &'static str, reason: String },
-    #[error("modal analysis: cancelled after {steps} Lanczos steps")]
-    Cancelled { steps: usize },
+    /// The caller's cancel flag was seen (at a loop head of any stage of
+    /// the fine model: assembly, Lanczos steps, derivative solves).
+    #[error("cancelled")]
+    Cancelled,
     #[error(
         "method.max_frequency_hz: no mode in the band: the lowest elastic mode is at {lowest_hz:.4} Hz, above {max_hz} Hz"
     )]
@@ -60,7 +62,7 @@ impl From<EigenError> for ModalError {
                 stage: "modal analysis",
                 reason,
             },
-            EigenError::Cancelled { steps } => ModalError::Cancelled { steps },
+            EigenError::Cancelled { .. } => ModalError::Cancelled,
         }
     }
 }
@@ -79,6 +81,24 @@ pub struct FineSystem {
 
 impl FineSystem {
     pub fn new(model: FemModel, fixed_vertices: &[usize]) -> Result<Self, ModalError> {
+        Self::new_cancellable(model, fixed_vertices, &|| false)
+    }
+
+    /// [`FineSystem::new`], polling `cancelled` between its steps (the
+    /// pattern, K0, M, the symbolic analysis: each under 0.2 s at 104k tets)
+    /// (`ModalError::Cancelled`).
+    pub fn new_cancellable(
+        model: FemModel,
+        fixed_vertices: &[usize],
+        cancelled: &dyn Fn() -> bool,
+    ) -> Result<Self, ModalError> {
+        let poll = || {
+            if cancelled() {
+                Err(ModalError::Cancelled)
+            } else {
+                Ok(())
+            }
+        };
         let dofs = DofMap::for_mesh(&model.mesh, fixed_vertices);
         if dofs.num_free() == 0 {
             return Err(ModalError::Invalid {
@@ -86,9 +106,13 @@ impl FineSystem {
                 reason: "every vertex is fixed".into(),
             });
         }
+        poll()?;
         let pattern = model.pattern(&dofs);
+        poll()?;
         let stiffness = model.tangent_stiffness(&pattern, &vec![0.0; model.num_dofs()]);
+        poll()?;
         let mass = model.mass_matrix(&pattern);
+        poll()?;
         let symbolic = CholeskySymbolic::analyse(&stiffness).map_err(|e| ModalError::Factorization {
             stage: "modal analysis",
             shift: 0.0,
@@ -115,13 +139,27 @@ impl FineSystem {
 
     /// Factors K0 − σ M.
     pub fn factor_shifted(&self, shift: f64) -> Result<SparseCholesky, CholeskyError> {
+        SparseCholesky::factor(&self.symbolic, &self.shifted(shift))
+    }
+
+    /// [`FineSystem::factor_shifted`], stopped by `cancelled`
+    /// (`SparseCholesky::factor_cancellable`): `Ok(None)`.
+    pub fn factor_shifted_cancellable(
+        &self,
+        shift: f64,
+        cancelled: &dyn Fn() -> bool,
+    ) -> Result<Option<SparseCholesky>, CholeskyError> {
+        SparseCholesky::factor_cancellable(&self.symbolic, &self.shifted(shift), cancelled)
+    }
+
+    fn shifted(&self, shift: f64) -> SymmetricSparse {
         let mut a = self.stiffness.clone();
         if shift != 0.0 {
             for (v, m) in a.val_mut().iter_mut().zip(self.mass.val()) {
                 *v -= shift * m;
             }
         }
-        SparseCholesky::factor(&self.symbolic, &a)
+        a
     }
 }
 
@@ -217,16 +255,21 @@ pub fn modal_basis_cancellable(
     let expected_rigid = expected_rigid_modes(&system.model.mesh, &system.dofs);
     let scale = system.eigenvalue_scale();
     let t0 = Instant::now();
+    let factor_shifted = |shift: f64| match system.factor_shifted_cancellable(shift, cancelled) {
+        Ok(Some(f)) => Ok(Ok(f)),
+        Ok(None) => Err(ModalError::Cancelled),
+        Err(e) => Ok(Err(e)),
+    };
     let (shift, factor) = {
         let first = if expected_rigid == 0 { 0.0 } else { -1e-6 * scale };
-        match system.factor_shifted(first) {
+        match factor_shifted(first)? {
             Ok(f) => (first, f),
             // K0 singular although the topology said otherwise (a mechanism): shift.
             Err(_) if first == 0.0 => {
                 let s = RIGID_SHIFT * scale;
                 (
                     s,
-                    system.factor_shifted(s).map_err(|e| ModalError::Factorization {
+                    factor_shifted(s)?.map_err(|e| ModalError::Factorization {
                         stage: "modal analysis",
                         shift: s,
                         reason: e.to_string(),

@@ -25,7 +25,7 @@ pub use deformations::{
     DEFAULT_DERIVATIVE_CUTOFF, Deformation, DeformationOptions, Source, cluster_ranges, deformation_set,
     derivative_pairs, eigenvalue_clusters, max_element_strain,
 };
-pub use derivatives::{ModalDerivative, modal_derivatives, solve_projected};
+pub use derivatives::{ModalDerivative, modal_derivatives, modal_derivatives_cancellable, solve_projected};
 pub use rigid::{expected_rigid_modes, rigid_body_modes};
 pub use scene::{
     PARTICIPATION_THRESHOLD, SceneLoad, participation, scene_response, select_by_participation, static_response,

@@ -8,7 +8,7 @@ use super::scene_stage;
 use super::{PipelineError, RunOptions};
 use crate::fem::FemModel;
 use crate::job::{self, MethodName, TrainingSet, ValidJob};
-use crate::modal::{self, FineSystem, ModalOptions};
+use crate::modal::{self, FineSystem, ModalError, ModalOptions};
 
 /// Up to this many free DOFs (~100k fine tets) the harmonic fields are
 /// solved concurrently with the modal analysis (two sparse factors alive).
@@ -49,7 +49,7 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         });
     }
     let fixed = job::fixed_vertices(job);
-    let system = FineSystem::new(model, &fixed)?;
+    let system = FineSystem::new_cancellable(model, &fixed, cancelled).map_err(cancel_in("fem"))?;
     progress("fem", 1.0);
     let fem = t.elapsed().as_secs_f64();
 
@@ -80,7 +80,7 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         job.method
             .fit_options()
             .needs_harmonic_fields()
-            .then(|| crate::fit::harmonic_displacements(&system.model).ok())
+            .then(|| crate::fit::harmonic_displacements(&system.model, cancelled).ok())
             .flatten()
     };
     let (modal_basis, harmonic) = if system.dofs.num_free() <= CONCURRENT_HARMONIC_MAX_DOFS {
@@ -89,10 +89,7 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         let harmonic = harmonic_fields();
         (modal_basis(), harmonic)
     };
-    let (mut basis, factor) = modal_basis.map_err(|e| match e {
-        modal::ModalError::Cancelled { .. } => PipelineError::Cancelled { stage: "modes" },
-        e => e.into(),
-    })?;
+    let (mut basis, factor) = modal_basis.map_err(cancel_in("modes"))?;
     // before the derivatives: everything downstream then depends on the
     // degenerate eigenspaces, not on the basis the solver returned in them
     modal::canonicalize_clusters(&system, &mut basis);
@@ -107,7 +104,9 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         _ => Vec::new(),
     };
     progress("derivatives", 0.0);
-    let derivatives = modal::modal_derivatives(&system, &basis, &factor, &pairs)?;
+    let derivatives = modal::modal_derivatives_cancellable(&system, &basis, &factor, &pairs, cancelled)
+        .map_err(cancel_in("derivatives"))?;
+    check("derivatives")?;
     let gravity = modal::gravity_responses(&system, &basis, &factor);
     progress("derivatives", 1.0);
     let timings = FineTimings {
@@ -132,4 +131,12 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         cache_hit: false,
         cache_key,
     })
+}
+
+/// A cancel seen inside a fine stage's numerics is a cancel of that stage.
+fn cancel_in(stage: &'static str) -> impl Fn(ModalError) -> PipelineError {
+    move |e| match e {
+        ModalError::Cancelled => PipelineError::Cancelled { stage },
+        e => e.into(),
+    }
 }

@@ -55,11 +55,16 @@ pub struct ServeConfig {
     #[arg(long, env = "HOMOGENIZER_MAX_ELEMENTS", default_value_t = 2_000_000)]
     pub max_elements: usize,
     /// Largest result stored, MiB: a job whose result is estimated larger is refused at submission
-    /// (422), one whose result turns out larger fails (`result_too_large`). At most the database's
-    /// own limit on a value (SQLite's 1e9 bytes, PostgreSQL's 1 GiB) less 1 MiB.
+    /// (422), one whose result turns out larger fails (`result_too_large`). Results are stored in
+    /// chunks of 1 MiB, so the database's limit on one value (SQLite's 1e9 bytes) does not bound it.
     #[arg(long, env = "HOMOGENIZER_MAX_RESULT_MB", default_value_t = 512, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     pub max_result_mb: u64,
-    /// Seconds a run may take (wall clock) before it is stopped and the job fails (`too_slow`);
+    /// Largest estimated peak memory of one run, MiB: a job estimated larger (from its fine DOFs,
+    /// the Cholesky factor's fill, modes, derivative pairs, coarse elements, result) is refused at
+    /// submission (422, naming the estimate). Size it to the machine's memory divided by --workers.
+    #[arg(long, env = "HOMOGENIZER_MAX_JOB_MEMORY_MB", default_value_t = 16384, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
+    pub max_job_memory_mb: u64,
+    /// Seconds a run may take (wall clock) before it is stopped and the job fails (`time_limit`);
     /// default: no limit.
     #[arg(long, env = "HOMOGENIZER_MAX_JOB_SECONDS", value_parser = parse_positive)]
     pub max_job_seconds: Option<f64>,
@@ -106,6 +111,11 @@ pub struct ServeConfig {
     /// regardless; other nodes see the database's copy.
     #[arg(long, env = "HOMOGENIZER_PROGRESS_INTERVAL_MS", default_value_t = 1000)]
     pub progress_interval_ms: u64,
+    /// Tests only: `STAGE:MS` makes every poll of the cancel flag during STAGE (`fem`, `modes`,
+    /// `derivatives`, `fit`, `correction`, ...) sleep MS milliseconds, so that a stage of a small
+    /// job lasts as long as the test needs while its numerics stay the same.
+    #[arg(long, hide = true, value_parser = parse_slow_stage)]
+    pub test_slow_stage: Option<SlowStage>,
     /// Log lines as JSON (structured) instead of text.
     #[arg(long, env = "HOMOGENIZER_LOG_JSON", value_parser = clap::builder::FalseyValueParser::new())]
     pub log_json: bool,
@@ -146,6 +156,24 @@ fn parse_cache(s: &str) -> Result<CacheConfig, String> {
     }
 }
 
+/// `--test-slow-stage`: the stage and the sleep per poll.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SlowStage {
+    pub stage: String,
+    pub per_poll: Duration,
+}
+
+fn parse_slow_stage(s: &str) -> Result<SlowStage, String> {
+    let (stage, ms) = s.split_once(':').ok_or("expected STAGE:MS")?;
+    let ms: u64 = ms
+        .parse()
+        .map_err(|_| format!("'{ms}' is not a number of milliseconds"))?;
+    Ok(SlowStage {
+        stage: stage.to_string(),
+        per_poll: Duration::from_millis(ms),
+    })
+}
+
 fn parse_positive(s: &str) -> Result<f64, String> {
     let v: f64 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
     if v.is_finite() && v > 0.0 {
@@ -178,12 +206,10 @@ impl ServeConfig {
         config
     }
 
-    /// The largest result stored, bytes: `--max-result-mb`, within what
-    /// either database holds in one value (SQLite 1e9 bytes, PostgreSQL
-    /// 1 GiB) less 1 MiB for the transaction's other work.
+    /// The largest result stored, bytes: `--max-result-mb` (stored in
+    /// chunks, so no database limit on one value applies).
     pub fn max_result_bytes(&self) -> u64 {
-        const DATABASE_VALUE_LIMIT: u64 = 1_000_000_000 - (1 << 20);
-        self.max_result_mb.saturating_mul(1 << 20).min(DATABASE_VALUE_LIMIT)
+        self.max_result_mb.saturating_mul(1 << 20)
     }
 
     /// What a submission is checked against.
@@ -191,6 +217,7 @@ impl ServeConfig {
         crate::job::Limits {
             max_elements: self.max_elements,
             max_result_bytes: self.max_result_bytes(),
+            max_memory_bytes: self.max_job_memory_mb.saturating_mul(1 << 20),
         }
     }
 

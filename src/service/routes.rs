@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use axum::Router;
-use axum::body::Bytes;
+use axum::body::{Body, Bytes};
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{DefaultBodyLimit, FromRequest, MatchedPath, Query, Request, State};
 use axum::http::{HeaderValue, Method, StatusCode, header};
@@ -59,6 +59,7 @@ pub fn router(state: Arc<AppState>) -> Router {
         .fallback(no_route)
         .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(state.config.max_body_bytes))
+        .layer(middleware::from_fn(super::http::head_limits))
         .layer(middleware::from_fn_with_state(state.clone(), request_id))
         .with_state(state)
 }
@@ -71,6 +72,7 @@ pub fn ops_router(state: Arc<AppState>) -> Router {
         .route("/metrics", get(metrics))
         .fallback(no_route)
         .method_not_allowed_fallback(method_not_allowed)
+        .layer(middleware::from_fn(super::http::head_limits))
         .layer(middleware::from_fn_with_state(state.clone(), request_id))
         .with_state(state)
 }
@@ -340,12 +342,22 @@ async fn get_result(State(state): State<Arc<AppState>>, JobId(id): JobId) -> Res
         };
         return Err(ApiError::conflict(format!("job {id} is {}{why}", row.status.as_str())));
     }
-    let result = state
+    let stored = state
         .store
-        .result(&id)
+        .result_info(&id)
         .await?
         .ok_or_else(|| ApiError::internal(format!("job {id} succeeded but its result is missing")))?;
-    Ok((StatusCode::OK, [(header::CONTENT_TYPE, "application/json")], result).into_response())
+    // streamed from the store chunk by chunk: a download holds about one
+    // chunk, not the result (a database error mid-way cuts the body short
+    // of its Content-Length, which the client sees)
+    let body = Body::from_stream(state.store.result_stream(id, stored));
+    let mut response = (StatusCode::OK, [(header::CONTENT_TYPE, "application/json")], body).into_response();
+    if let Some(bytes) = stored.bytes {
+        response
+            .headers_mut()
+            .insert(header::CONTENT_LENGTH, HeaderValue::from(bytes));
+    }
+    Ok(response)
 }
 
 async fn cancel_job(State(state): State<Arc<AppState>>, JobId(id): JobId) -> Result<Response, ApiError> {
@@ -375,38 +387,40 @@ struct JobList {
     next_cursor: Option<String>,
 }
 
-async fn list_jobs(
-    State(state): State<Arc<AppState>>,
-    query: Result<Query<HashMap<String, String>>, axum::extract::rejection::QueryRejection>,
-) -> Result<Response, ApiError> {
-    let Query(params) = query.map_err(|e| ApiError::bad_request(format!("bad query string: {e}")))?;
+/// `GET /v1/jobs`'s parameters, checked.
+#[derive(Debug, PartialEq)]
+pub struct ListParams {
+    pub status: Option<Status>,
+    pub limit: u32,
+    /// The cursor's sequence number: jobs before it.
+    pub before: Option<i64>,
+}
+
+/// Checks the decoded query of `GET /v1/jobs`; the error is a 400's detail.
+/// (Public for the fuzz target of query strings, `crate::fuzz_targets`.)
+pub fn list_params(params: &HashMap<String, String>) -> Result<ListParams, String> {
     if let Some(unknown) = params
         .keys()
         .find(|k| !["status", "limit", "cursor"].contains(&k.as_str()))
     {
-        return Err(ApiError::bad_request(format!(
+        return Err(format!(
             "unknown query parameter '{}' (known: status, limit, cursor)",
             truncate(unknown, 40)
-        )));
+        ));
     }
+    // an empty status is refused too: the schema's enum has no ""
     let status = params
         .get("status")
-        .filter(|s| !s.is_empty())
         .map(|s| s.parse::<Status>())
         .transpose()
-        .map_err(|e| ApiError::bad_request(format!("status: {}", truncate(&e, 120))))?;
+        .map_err(|e| format!("status: {}", truncate(&e, 120)))?;
     let limit = match params.get("limit") {
         None => DEFAULT_LIMIT,
         Some(l) => l
             .parse::<u32>()
             .ok()
             .filter(|l| (1..=MAX_LIMIT).contains(l))
-            .ok_or_else(|| {
-                ApiError::bad_request(format!(
-                    "limit: '{}' is not an integer in 1..={MAX_LIMIT}",
-                    truncate(l, 40)
-                ))
-            })?,
+            .ok_or_else(|| format!("limit: '{}' is not an integer in 1..={MAX_LIMIT}", truncate(l, 40)))?,
     };
     let before = params
         .get("cursor")
@@ -415,14 +429,18 @@ async fn list_jobs(
             c.strip_prefix('j')
                 .and_then(|n| n.parse::<i64>().ok())
                 .filter(|&n| n > 0)
-                .ok_or_else(|| {
-                    ApiError::bad_request(format!(
-                        "cursor: '{}' is not a cursor this server returned",
-                        truncate(c, 40)
-                    ))
-                })
+                .ok_or_else(|| format!("cursor: '{}' is not a cursor this server returned", truncate(c, 40)))
         })
         .transpose()?;
+    Ok(ListParams { status, limit, before })
+}
+
+async fn list_jobs(
+    State(state): State<Arc<AppState>>,
+    query: Result<Query<HashMap<String, String>>, axum::extract::rejection::QueryRejection>,
+) -> Result<Response, ApiError> {
+    let Query(params) = query.map_err(|e| ApiError::bad_request(format!("bad query string: {e}")))?;
+    let ListParams { status, limit, before } = list_params(&params).map_err(ApiError::bad_request)?;
     let mut rows = state.store.list(status, before, limit + 1).await?;
     let next_cursor = if rows.len() > limit as usize {
         rows.truncate(limit as usize);
