@@ -26,7 +26,12 @@ const HARMONIC_RESIDUAL: f64 = 1e-6;
 /// modal stage (`ModalError::Cancelled`).
 pub fn harmonic_displacements(fine: &FemModel, cancelled: &dyn Fn() -> bool) -> Result<Vec<Vec<f64>>, ModalError> {
     let system = FineSystem::new_cancellable(fine.clone(), &[], cancelled)?;
-    let shift = -1e-4 * system.eigenvalue_scale();
+    // The preconditioner of the projected CG is (K + |σ|M)⁻¹: on range(K)
+    // its error shrinks by ~|σ|/λ₁ per iteration. 1e-6 of the eigenvalue
+    // scale (the modal analysis' shift for free bodies, so the factor is as
+    // safe as there) needs 3-4 iterations where 1e-4 needed 8-9 (each a
+    // fine triangular solve pair: ~12 ms of bar-swing's 0.1 s per field).
+    let shift = -1e-6 * system.eigenvalue_scale();
     let factor = system
         .factor_shifted_cancellable(shift, cancelled)
         .map_err(|e| ModalError::Factorization {
