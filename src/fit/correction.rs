@@ -568,43 +568,49 @@ pub fn correct(
     let local_inv: Vec<Matrix6<f64>> = tensors.par_iter().map(|c| sym_fn(c, |x| 1.0 / x)).collect();
     let mu = options.regularization;
 
-    let point = |eval: Evaluation, tensors: Vec<Matrix6<f64>>, roots: Vec<Matrix6<f64>>| -> Point {
-        let logs: Vec<Matrix6<f64>> = roots
+    let logs_of = |roots: &[Matrix6<f64>]| -> Vec<Matrix6<f64>> {
+        roots
             .par_iter()
             .zip(&local_inv)
             .map(|(r, li)| log_from_local(r, li))
-            .collect();
-        let mut log_local = vec![0.0; ne * k];
-        let mut total = 0.0;
-        for (p, lp) in logs.iter().enumerate() {
-            total += w[p] * lp.norm_squared();
-            log_local[p * k..(p + 1) * k].copy_from_slice(&coords(options.basis, lp));
-        }
-        let regularization = mu * total;
-        let objective = eval.residuals.iter().map(|r| r * r).sum::<f64>() + regularization;
-        let jt = jacobian_transposed(problem, &eval, &roots, options.basis);
-        let mut scaled = jt.clone();
-        for (n, mut row) in scaled.row_iter_mut().enumerate() {
-            row.scale_mut(1.0 / w[n / k].sqrt());
-        }
-        let gram = scaled.transpose() * &scaled;
-        let jl = jt.transpose() * DVector::from_column_slice(&log_local);
-        Point {
-            eval,
-            tensors,
-            roots,
-            log_local,
-            regularization,
-            objective,
-            jt,
-            gram,
-            jl,
-        }
+            .collect()
     };
+    // `logs`: log(S Ĉ_loc⁻¹ S) of every element, which the trial's
+    // regularizer already computed (one 6x6 eigen-decomposition each)
+    let point =
+        |eval: Evaluation, tensors: Vec<Matrix6<f64>>, roots: Vec<Matrix6<f64>>, logs: Vec<Matrix6<f64>>| -> Point {
+            let mut log_local = vec![0.0; ne * k];
+            let mut total = 0.0;
+            for (p, lp) in logs.iter().enumerate() {
+                total += w[p] * lp.norm_squared();
+                log_local[p * k..(p + 1) * k].copy_from_slice(&coords(options.basis, lp));
+            }
+            let regularization = mu * total;
+            let objective = eval.residuals.iter().map(|r| r * r).sum::<f64>() + regularization;
+            let jt = jacobian_transposed(problem, &eval, &roots, options.basis);
+            let mut scaled = jt.clone();
+            for (n, mut row) in scaled.row_iter_mut().enumerate() {
+                row.scale_mut(1.0 / w[n / k].sqrt());
+            }
+            let gram = scaled.transpose() * &scaled;
+            let jl = jt.transpose() * DVector::from_column_slice(&log_local);
+            Point {
+                eval,
+                tensors,
+                roots,
+                log_local,
+                regularization,
+                objective,
+                jt,
+                gram,
+                jl,
+            }
+        };
 
     let roots: Vec<Matrix6<f64>> = tensors.par_iter().map(|c| sym_fn(c, f64::sqrt)).collect();
     let first = evaluate(problem, &system, tensors, options, false)?;
-    let mut current = point(first, tensors.to_vec(), roots);
+    let first_logs = logs_of(&roots);
+    let mut current = point(first, tensors.to_vec(), roots, first_logs);
     let mut report = CorrectionReport {
         basis: options.basis,
         trained_modes: problem.sampled_modes.len(),
@@ -683,12 +689,12 @@ pub fn correct(
             };
             // the regularizer first: a rejected trial needs no Jacobian
             let trial_roots: Vec<Matrix6<f64>> = trial.par_iter().map(|c| sym_fn(c, f64::sqrt)).collect();
+            let trial_logs = logs_of(&trial_roots);
             let trial_regularization = mu
-                * trial_roots
-                    .par_iter()
-                    .zip(&local_inv)
+                * trial_logs
+                    .iter()
                     .zip(&w)
-                    .map(|((r, li), wp)| wp * log_from_local(r, li).norm_squared())
+                    .map(|(l, wp)| wp * l.norm_squared())
                     .sum::<f64>();
             let tf = eval.residuals.iter().map(|r| r * r).sum::<f64>() + trial_regularization;
             if tf < f {
@@ -699,7 +705,7 @@ pub fn correct(
                 } else if gain < 0.25 {
                     damping *= 2.0;
                 }
-                accepted = Some(point(eval, trial, trial_roots));
+                accepted = Some(point(eval, trial, trial_roots, trial_logs));
                 break;
             }
             damping *= 4.0;
