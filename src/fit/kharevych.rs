@@ -29,8 +29,8 @@ pub fn harmonic_displacements(fine: &FemModel, cancelled: &dyn Fn() -> bool) -> 
     // The preconditioner of the projected CG is (K + |σ|M)⁻¹: on range(K)
     // its error shrinks by ~|σ|/λ₁ per iteration. 1e-6 of the eigenvalue
     // scale (the modal analysis' shift for free bodies, so the factor is as
-    // safe as there) needs 3-4 iterations where 1e-4 needed 8-9 (each a
-    // fine triangular solve pair: ~12 ms of bar-swing's 0.1 s per field).
+    // safe as there) needs fewer iterations than 1e-4, which took 8-9 per
+    // field on bar-swing (each a fine triangular solve pair, ~12 ms).
     let shift = -1e-6 * system.eigenvalue_scale();
     let factor = system
         .factor_shifted_cancellable(shift, cancelled)
