@@ -844,7 +844,36 @@ fn a_target_job_returns_the_planners_choice(backend: Backend) {
     assert!(chosen["freq_err_max"].as_f64().unwrap() <= 0.5);
 }
 
+/// A band that holds no mode is only known once the fine modal analysis
+/// has run (the spectrum is what the band is compared with), so it cannot
+/// be a 422 at submission: the job fails once, not retried, with
+/// `invalid_job` naming the field and the lowest mode's frequency.
+fn a_band_with_no_mode_fails_once_naming_the_field(backend: Backend) {
+    let server = Server::start(backend, |c| c.workers = 1);
+    let c = client();
+    let mut job = small_job();
+    job["method"]["max_frequency_hz"] = json!(1e-3);
+    let r = post_job(&c, &server.url("/v1/jobs"), &job);
+    assert_eq!(r.status(), 202);
+    let id = r.json::<Value>().unwrap()["id"].as_str().unwrap().to_string();
+    let done = wait_for(
+        &c,
+        &server.url(&format!("/v1/jobs/{id}")),
+        Duration::from_secs(120),
+        terminal,
+    );
+    assert_eq!(done["status"], "failed", "{done}");
+    assert_eq!(done["error"]["code"], "invalid_job", "{done}");
+    let message = done["error"]["message"].as_str().unwrap();
+    assert!(
+        message.contains("method.max_frequency_hz") && message.contains("lowest elastic mode is at"),
+        "{message}"
+    );
+    assert_eq!(done["attempts"], 1, "an input error is not retried: {done}");
+}
+
 both_backends!(
+    a_band_with_no_mode_fails_once_naming_the_field,
     a_target_job_returns_the_planners_choice,
     the_whole_lifecycle_gives_the_cli_result,
     every_v1_route_needs_the_bearer_token,
