@@ -254,6 +254,36 @@ fn baselines_give_back_a_homogeneous_material_exactly() {
     }
 }
 
+/// `method.correction.max_iterations` is a cap: a correction cut short says
+/// so in the warnings (not a silent, looser result), and the default cap
+/// lets it run to its convergence test and a lower objective.
+#[test]
+fn a_correction_cut_at_its_cap_warns_and_the_default_converges() {
+    let (mut job, _) = homogeneous_bar(MethodName::NonlinearModal, [1, 1, 3]);
+    let mut spec = job.method.correction_or_default();
+    spec.max_iterations = 1;
+    job.method.correction = Some(spec.clone());
+    let capped = run_ok(&job);
+    let cut = capped.diagnostics.correction.as_ref().expect("a correction report");
+    assert_eq!((cut.iterations, cut.stop.as_str()), (1, "iteration cap"));
+    assert!(
+        capped.warnings.iter().any(|w| w.contains("max_iterations (1)")),
+        "{:?}",
+        capped.warnings
+    );
+    spec.max_iterations = homogenizer::fit::DEFAULT_CORRECTION_ITERATIONS;
+    job.method.correction = Some(spec);
+    let full = run_ok(&job);
+    let done = full.diagnostics.correction.as_ref().unwrap();
+    assert!(done.stop.starts_with("converged"), "{}", done.stop);
+    assert!(done.iterations > 1 && done.objective_final < cut.objective_final);
+    assert!(
+        !full.warnings.iter().any(|w| w.contains("max_iterations")),
+        "{:?}",
+        full.warnings
+    );
+}
+
 /// A homogeneous bar on a coarser grid does not come back isotropic, and
 /// should not: the training modes bend the bar, the coarse linear tets lock
 /// in bending (spurious shear in the coarse strain), so the fit softens the

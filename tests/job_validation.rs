@@ -334,6 +334,20 @@ fn modes_at_least_one_and_strain_levels_in_range() {
 }
 
 #[test]
+fn correction_iterations_are_bounded_and_default_to_100() {
+    for bad in [0, 1001] {
+        assert_one_error(
+            |v| v["method"]["correction"] = json!({"kind": "spectral", "max_iterations": bad}),
+            "method.correction.max_iterations",
+            &["1..=1000", &format!("got {bad}")],
+        );
+    }
+    let mut v = base();
+    v["method"]["correction"] = json!({"kind": "spectral"});
+    assert_eq!(parse(&v).method.correction.unwrap().max_iterations, 100);
+}
+
+#[test]
 fn max_frequency_hz_must_be_a_positive_finite_band_of_a_modal_method() {
     for bad in [0.0, -1.0] {
         assert_one_error(

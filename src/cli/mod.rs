@@ -207,11 +207,15 @@ pub fn write_text(text: &str, out: Option<&Path>) -> Result<(), Failure> {
             println!("{text}");
             Ok(())
         }
-        Some(path) => {
-            let tmp = path.with_extension("tmp");
-            std::fs::write(&tmp, text)
-                .and_then(|_| std::fs::rename(&tmp, path))
-                .map_err(|e| Failure::Runtime(format!("{}: {e}", path.display())))
-        }
+        Some(path) => write_text_file(path, text),
     }
+}
+
+/// Writes `text` to `path` through a temporary file and a rename, so that a
+/// reader never sees half a file.
+pub fn write_text_file(path: &Path, text: &str) -> Result<(), Failure> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, text)
+        .and_then(|_| std::fs::rename(&tmp, path))
+        .map_err(|e| Failure::Runtime(format!("{}: {e}", path.display())))
 }

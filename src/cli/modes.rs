@@ -92,7 +92,7 @@ pub fn run(modes_args: &ModesArgs) -> Result<(), Failure> {
             values: &d.vector,
         }));
         let f = &job.fine_mesh;
-        super::export::write_text(path, &vtu::write(&f.vertices, &f.tets, &fields, &[]))?;
+        super::write_text_file(path, &vtu::write(&f.vertices, &f.tets, &fields, &[]))?;
     }
     if !quiet {
         let f = basis.frequencies_hz();

@@ -67,12 +67,19 @@ impl Default for CorrectionOptions {
             regularization: DEFAULT_REGULARIZATION,
             shape_weight: 1.0,
             static_weight: 1.0,
-            max_iterations: 30,
+            max_iterations: DEFAULT_CORRECTION_ITERATIONS,
         }
     }
 }
 
 pub const DEFAULT_REGULARIZATION: f64 = 1e-2;
+
+/// A cap, not the stopping rule (a step lowering the objective by less than
+/// CONVERGED_DECREASE ends the loop): bar-swing converges in 19 iterations,
+/// but the harder scenes were still descending at the former cap of 30
+/// (contrast-10000: freq_err max 6.5 % at 30 iterations, 2.3 % at 100;
+/// dragon-5x5x5: 5.3 % and 1.4 %).
+pub const DEFAULT_CORRECTION_ITERATIONS: usize = 100;
 
 /// Largest spectral norm of one element's log-change in one step (a trust
 /// region: exp(1) ≈ 2.7x per step at most).

@@ -254,6 +254,14 @@ pub struct CorrectionSpec {
     /// response along x, y, z); 0: none.
     #[serde(default = "default_one")]
     pub static_weight: f64,
+    /// Most Gauss-Newton iterations; the loop ends sooner once a step lowers
+    /// the objective by less than 0.1 %. Default 100.
+    #[serde(default = "default_correction_iterations")]
+    pub max_iterations: usize,
+}
+
+fn default_correction_iterations() -> usize {
+    crate::fit::DEFAULT_CORRECTION_ITERATIONS
 }
 
 fn default_correction_regularization() -> f64 {
@@ -273,6 +281,7 @@ impl Default for CorrectionSpec {
             regularization: default_correction_regularization(),
             shape_weight: 1.0,
             static_weight: 1.0,
+            max_iterations: default_correction_iterations(),
         }
     }
 }

@@ -28,6 +28,9 @@ const DEGENERATE_SIZE: f64 = 1e-9;
 const YOUNGS_MODULUS_RANGE: (f64, f64) = (1e-3, 1e15);
 /// Accepted densities (kg/m³): aerogels (~1) to beyond osmium (2.3e4).
 const DENSITY_RANGE: (f64, f64) = (1e-6, 1e6);
+/// Each correction iteration costs a few coarse eigensolves: 1000 of them
+/// on a large coarse mesh is already hours.
+const MAX_CORRECTION_ITERATIONS: usize = 1000;
 
 #[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 pub struct Problem {
@@ -426,6 +429,12 @@ fn check_method(c: &mut Collector, job: &Job) {
         }
         nonnegative(c, "method.correction.shape_weight", k.shape_weight);
         nonnegative(c, "method.correction.static_weight", k.static_weight);
+        if !(1..=MAX_CORRECTION_ITERATIONS).contains(&k.max_iterations) {
+            c.error(
+                "method.correction.max_iterations",
+                format!("must be in 1..={MAX_CORRECTION_ITERATIONS}, got {}", k.max_iterations),
+            );
+        }
         if let Some(n) = k.modes
             && !(1..=m.max_mode_count()).contains(&n)
         {

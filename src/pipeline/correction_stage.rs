@@ -75,7 +75,7 @@ pub fn run_correction(
         regularization: spec.regularization,
         shape_weight: spec.shape_weight,
         static_weight: spec.static_weight,
-        ..CorrectionOptions::default()
+        max_iterations: spec.max_iterations,
     };
     progress("correction", 0.0);
     let report = match correct(
@@ -96,6 +96,13 @@ pub fn run_correction(
         homogenized.warnings.push(format!(
             "correction: the coarse model matched {} of the {modes} fine modes (it has too few DOFs for more)",
             report.trained_modes
+        ));
+    }
+    if report.stop == "iteration cap" {
+        homogenized.warnings.push(format!(
+            "correction: stopped at method.correction.max_iterations ({}) while the objective was still falling \
+             ({:.3e} from {:.3e}); a larger cap fits the spectrum closer at more t_h",
+            options.max_iterations, report.objective_final, report.objective_initial
         ));
     }
     progress("correction", 1.0);
