@@ -120,5 +120,5 @@ pub fn query(data: &[u8]) -> bool {
         return false;
     };
     axum::extract::Query::<std::collections::HashMap<String, String>>::try_from_uri(&uri)
-        .is_ok_and(|axum::extract::Query(params)| crate::service::routes::list_params(&params).is_ok())
+        .is_ok_and(|axum::extract::Query(params)| crate::service::http::jobs::list_params(&params).is_ok())
 }

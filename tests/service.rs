@@ -7,7 +7,7 @@ use std::collections::{BTreeSet, HashSet};
 use std::process::Command;
 use std::time::Duration;
 
-use homogenizer::service::routes::ROUTES;
+use homogenizer::service::http::ROUTES;
 use serde_json::{Value, json};
 use service_common::*;
 

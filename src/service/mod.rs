@@ -11,24 +11,21 @@
 //! in the database too.
 //!
 //! - [`config`]: the documented clap configuration (flags and env vars).
-//! - [`routes`]: the API of openapi.yaml, auth and request-id middleware; [`sse`]: the event streams;
-//!   [`views`]: what both show of a job.
+//! - [`http`]: the API of openapi.yaml (router, middlewares, handlers by
+//!   resource, the views shared by the job routes and the event streams,
+//!   problem+json errors) and the HTTP server loop.
 //! - [`store`]: the job store (sqlx `Any`: SQLite or PostgreSQL, migrations/).
 //! - [`worker`]: the workers (blocking threads, one bounded rayon pool each).
-//! - [`events`], [`metrics`], [`error`]: SSE fan-out, Prometheus text, the problem+json error.
+//! - [`events`], [`metrics`]: SSE fan-out, Prometheus text.
 //!
 //! The numerics never import from here.
 
 pub mod config;
-pub mod error;
 pub mod events;
 pub mod fine_cache;
 pub mod http;
 pub mod metrics;
-pub mod routes;
-pub mod sse;
 pub mod store;
-pub mod views;
 pub mod wake;
 pub mod worker;
 
@@ -118,9 +115,9 @@ async fn run(
     let http = match listener {
         Some(listener) => {
             let app = if state.config.role.serves_http() {
-                routes::router(state.clone())
+                http::router(state.clone())
             } else {
-                routes::ops_router(state.clone())
+                http::ops_router(state.clone())
             };
             let limits = http::HttpLimits {
                 max_connections: http::connection_bound(state.config.max_connections as usize),

@@ -11,10 +11,10 @@ use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 use tracing::Instrument;
 
-use super::AppState;
+use super::super::AppState;
+use super::super::events::JobEvent;
+use super::super::store::JobRow;
 use super::error::ApiError;
-use super::events::JobEvent;
-use super::store::JobRow;
 use super::views::{JobId, JobView, find};
 
 /// How often an event stream re-reads its job's row (for jobs run on

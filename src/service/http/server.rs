@@ -9,7 +9,7 @@
 //!   descriptor, so accepting never fails on "Too many open files";
 //! - the process's open-file limit is raised to fit (to the hard limit);
 //! - graceful shutdown: idle connections close, requests in flight finish;
-//! - the request head's bounds ([`head_limits`]): a request over them is
+//! - the request head's bounds ([`super::middleware::head_limits`]): a request over them is
 //!   answered 431 / 414 with problem+json like every other 4xx. hyper's own
 //!   bounds sit well above them: only a head beyond those (or one that does
 //!   not parse as HTTP/1.1) is answered by hyper itself, with a bare status,
@@ -22,64 +22,20 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use axum::Router;
-use axum::extract::Request;
-use axum::http::StatusCode;
-use axum::middleware::Next;
-use axum::response::{IntoResponse, Response};
 use hyper_util::rt::{TokioIo, TokioTimer};
 use hyper_util::service::TowerToHyperService;
 use tokio::net::TcpListener;
 use tokio::sync::{Semaphore, watch};
 use tracing::{debug, warn};
 
-use super::error::ApiError;
-
 /// File descriptors kept free of connections: database connections, the
 /// cache directory, the listener, logs.
 const FD_RESERVE: u64 = 64;
 
-/// Header fields a request may have (as many as hyper's default bound);
-/// more: 431.
-pub const MAX_HEADER_FIELDS: usize = 100;
-/// Bytes of a request's header fields (names, values, `: ` and CRLF); more: 431.
-pub const MAX_HEADER_BYTES: usize = 64 * 1024;
-/// Bytes of a request target (path and query); longer: 414.
-pub const MAX_URI_BYTES: usize = 8 * 1024;
-/// hyper's bounds on a request head, above ours (a head beyond them gets
+/// hyper's bounds on a request head, above [`super::middleware`]'s (a head beyond them gets
 /// hyper's bare 431; at most this much is buffered per connection).
 const HYPER_MAX_HEADERS: usize = 512;
 const HYPER_MAX_HEAD_BYTES: usize = 256 * 1024;
-
-/// Refuses a request whose head is over [`MAX_HEADER_FIELDS`],
-/// [`MAX_HEADER_BYTES`] or [`MAX_URI_BYTES`], with problem+json.
-pub async fn head_limits(request: Request, next: Next) -> Response {
-    let headers = request.headers();
-    let fields = headers.len();
-    let bytes: usize = headers.iter().map(|(n, v)| n.as_str().len() + v.len() + 4).sum();
-    if fields > MAX_HEADER_FIELDS || bytes > MAX_HEADER_BYTES {
-        return ApiError::new(
-            StatusCode::REQUEST_HEADER_FIELDS_TOO_LARGE,
-            "header-fields-too-large",
-            "Request header fields too large",
-            format!(
-                "the request has {fields} header fields of {bytes} bytes; this server takes at most \
-                 {MAX_HEADER_FIELDS} fields and {MAX_HEADER_BYTES} bytes"
-            ),
-        )
-        .into_response();
-    }
-    let target = request.uri().path_and_query().map_or(0, |p| p.as_str().len());
-    if target > MAX_URI_BYTES {
-        return ApiError::new(
-            StatusCode::URI_TOO_LONG,
-            "uri-too-long",
-            "URI too long",
-            format!("the request target has {target} bytes; this server takes at most {MAX_URI_BYTES}"),
-        )
-        .into_response();
-    }
-    next.run(request).await
-}
 
 /// The connection bound and the header timeout.
 #[derive(Clone, Copy, Debug)]

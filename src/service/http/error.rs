@@ -141,3 +141,13 @@ impl IntoResponse for ApiError {
         response
     }
 }
+
+/// `s` cut to `n` characters (with `…`): a detail quotes what a client sent
+/// only so far.
+pub(super) fn truncate(s: &str, n: usize) -> String {
+    if s.chars().count() <= n {
+        s.to_string()
+    } else {
+        format!("{}…", s.chars().take(n).collect::<String>())
+    }
+}

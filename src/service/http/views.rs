@@ -1,13 +1,16 @@
-//! What the API shows of a job (the views the routes and the event stream
-//! share) and how a job route finds its job.
+//! What the API shows of a job (the views the job routes and the event
+//! stream share), how a job route finds its job, and a view as a JSON
+//! response.
 
 use axum::extract::{FromRequestParts, Path};
 use axum::http::request::Parts;
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 
-use super::AppState;
-use super::error::ApiError;
-use super::store::{JobRow, Status};
+use super::super::AppState;
+use super::super::store::{JobRow, Status};
+use super::error::{ApiError, truncate};
 use crate::job::Problem;
 
 /// An RFC 3339 UTC timestamp (millisecond precision) of unix milliseconds;
@@ -122,18 +125,47 @@ pub fn parse_id(id: &str) -> Result<String, ApiError> {
         .map_err(|_| ApiError::bad_request(format!("job id '{}' is not a UUID", truncate(id, 80))))
 }
 
-pub(super) fn truncate(s: &str, n: usize) -> String {
-    if s.chars().count() <= n {
-        s.to_string()
-    } else {
-        format!("{}…", s.chars().take(n).collect::<String>())
-    }
-}
-
 pub(super) async fn find(state: &AppState, id: &str) -> Result<JobRow, ApiError> {
     state
         .store
         .get(id)
         .await?
         .ok_or_else(|| ApiError::not_found(format!("no job with id {id}")))
+}
+
+/// A view as a JSON response.
+pub(super) fn json<T: Serialize>(status: StatusCode, value: &T) -> Response {
+    let body = serde_json::to_string(value).expect("views serialise");
+    (status, [(header::CONTENT_TYPE, "application/json")], body).into_response()
+}
+
+/// A job's view with its `Location`.
+pub(super) fn job_response(status: StatusCode, row: JobRow) -> Response {
+    let location = format!("/v1/jobs/{}", row.id);
+    let mut response = json(status, &JobView::from(row));
+    if let Ok(v) = HeaderValue::from_str(&location) {
+        response.headers_mut().insert(header::LOCATION, v);
+    }
+    response
+}
+
+#[cfg(test)]
+mod tests {
+    use super::rfc3339;
+
+    #[test]
+    fn timestamps_are_rfc3339_utc_with_milliseconds() {
+        // expected values from Python's datetime
+        for (ms, text) in [
+            (0, "1970-01-01T00:00:00.000Z"),
+            (951_782_400_123, "2000-02-29T00:00:00.123Z"),
+            (-1, "1969-12-31T23:59:59.999Z"),
+            (-2_203_891_200_000, "1900-03-01T00:00:00.000Z"),
+            (1_798_239_317_123, "2026-12-25T22:55:17.123Z"),
+            (253_402_300_799_999, "9999-12-31T23:59:59.999Z"),
+            (i64::MAX, "9999-12-31T23:59:59.999Z"),
+        ] {
+            assert_eq!(rfc3339(ms), text, "{ms} ms");
+        }
+    }
 }
