@@ -24,15 +24,8 @@ const REASON: &str = "Long function:";
 /// issue 15's work is still splitting. Listed, not failed; remove an entry
 /// once it is split (a stale entry is reported).
 const PENDING: &[&str] = &[
-    "src/fit/correction.rs",
-    "src/fit/correction.rs::correct",
-    "src/fit/correction.rs::evaluate",
-    "src/job/validate.rs::check_mesh",
     "src/modal/analysis.rs::modal_basis_cancellable",
     "src/modal/eigensolver.rs::lanczos",
-    "src/service/metrics.rs::render",
-    "src/service/routes.rs::submit",
-    "src/service/worker.rs::run_one",
 ];
 
 /// The source with comments and the insides of string and char literals

@@ -13,6 +13,22 @@ use super::{FormatError, ImportedMesh};
 
 /// Reads a `.node` text (`node_file`) and its `.ele` (`ele_file`).
 pub fn read(node_file: &str, node_text: &str, ele_file: &str, ele_text: &str) -> Result<ImportedMesh, FormatError> {
+    let nodes = read_nodes(node_file, node_text)?;
+    let (tets, groups) = read_tets(ele_file, ele_text, &nodes)?;
+    Ok(ImportedMesh::from_groups(nodes.vertices, tets, groups))
+}
+
+/// The points of a `.node` file, with the base of their numbering.
+struct Nodes {
+    vertices: Vec<[f64; 3]>,
+    /// Point number -> vertex index.
+    index: HashMap<i64, usize>,
+    base: i64,
+}
+
+/// The `.node` text: header, then the declared points, numbered
+/// consecutively from 0 or 1.
+fn read_nodes(node_file: &str, node_text: &str) -> Result<Nodes, FormatError> {
     let mut cur = Cursor::of_text(node_file, node_text, Comments::TrailingHash);
     let head = cur.expect("the header `points 3 attributes markers`")?;
     let f = head.fields();
@@ -62,6 +78,13 @@ pub fn read(node_file: &str, node_text: &str, ele_file: &str, ele_text: &str) ->
         return Err(extra.error(format!("more points than the {n} declared on line {}", head.number)));
     }
 
+    Ok(Nodes { vertices, index, base })
+}
+
+/// The `.ele` text: header, then the declared tets (their corners as
+/// vertex indices, the region attribute as group).
+fn read_tets(ele_file: &str, ele_text: &str, nodes: &Nodes) -> Result<(Vec<[usize; 4]>, Vec<i64>), FormatError> {
+    let (n, base, index) = (nodes.vertices.len(), nodes.base, &nodes.index);
     let mut cur = Cursor::of_text(ele_file, ele_text, Comments::TrailingHash);
     let head = cur.expect("the header `tets nodes-per-tet attributes`")?;
     let f = head.fields();
@@ -111,7 +134,7 @@ pub fn read(node_file: &str, node_text: &str, ele_file: &str, ele_text: &str) ->
     if let Some(extra) = cur.next_line() {
         return Err(extra.error(format!("more tets than the {m} declared on line {}", head.number)));
     }
-    Ok(ImportedMesh::from_groups(vertices, tets, groups))
+    Ok((tets, groups))
 }
 
 /// Writes (`.node`, `.ele`) texts, 1-based, the group as region attribute.

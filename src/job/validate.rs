@@ -156,8 +156,26 @@ pub fn validate(job: &Job) -> Report {
 }
 
 /// Returns whether the mesh is usable for geometric checks that follow
-/// (indices in range).
+/// (indices in range). The checks in order: counts, coordinates and
+/// indices; the tets' shapes; coincident tets; unused vertices and
+/// disconnected parts (warnings).
 fn check_mesh(c: &mut Collector, name: &str, vertices: &[[f64; 3]], tets: &[[usize; 4]]) -> bool {
+    let indices_ok = check_indices(c, name, vertices, tets);
+    if vertices.iter().any(|p| p.iter().any(|x| !x.is_finite())) {
+        return false;
+    }
+    let reported = check_shapes(c, name, vertices, tets);
+    check_coincident(c, name, vertices, tets, &reported);
+    if !indices_ok {
+        return false;
+    }
+    check_connectivity(c, name, vertices, tets);
+    true
+}
+
+/// Empty meshes, non-finite coordinates, vertex indices out of range and
+/// repeated in a tet; returns whether every index is in range.
+fn check_indices(c: &mut Collector, name: &str, vertices: &[[f64; 3]], tets: &[[usize; 4]]) -> bool {
     if vertices.is_empty() {
         c.error(format!("{name}.vertices"), "the mesh has no vertices");
     }
@@ -192,9 +210,13 @@ fn check_mesh(c: &mut Collector, name: &str, vertices: &[[f64; 3]], tets: &[[usi
             }
         }
     }
-    if vertices.iter().any(|p| p.iter().any(|x| !x.is_finite())) {
-        return false;
-    }
+    indices_ok
+}
+
+/// Degenerate and inverted tets among those whose indices are usable;
+/// returns which tets have an error already (those unusable included).
+fn check_shapes(c: &mut Collector, name: &str, vertices: &[[f64; 3]], tets: &[[usize; 4]]) -> Vec<bool> {
+    let nv = vertices.len();
     // Geometry of every tet whose indices are usable, so that one bad index
     // does not hide the inverted tets elsewhere.
     let usable = |tet: &[usize; 4]| tet.iter().all(|&v| v < nv) && (0..4).all(|a| (a + 1..4).all(|b| tet[a] != tet[b]));
@@ -228,10 +250,13 @@ fn check_mesh(c: &mut Collector, name: &str, vertices: &[[f64; 3]], tets: &[[usi
             );
         }
     }
-    check_coincident(c, name, vertices, tets, &reported);
-    if !indices_ok {
-        return false;
-    }
+    reported
+}
+
+/// Warnings of a mesh whose indices are in range: unreferenced vertices,
+/// disconnected components.
+fn check_connectivity(c: &mut Collector, name: &str, vertices: &[[f64; 3]], tets: &[[usize; 4]]) {
+    let nv = vertices.len();
     let mesh = TetMesh::new(vertices.iter().map(|p| Vector3::from(*p)).collect(), tets.to_vec());
     let used = mesh.referenced_vertices();
     let unused: Vec<usize> = (0..nv).filter(|&v| !used[v]).collect();
@@ -261,7 +286,6 @@ fn check_mesh(c: &mut Collector, name: &str, vertices: &[[f64; 3]], tets: &[[usi
             );
         }
     }
-    true
 }
 
 /// Tets with the same four vertices, or with four vertices at the same

@@ -98,98 +98,16 @@ impl Metrics {
     /// The exposition text; `counts` are jobs by status now.
     pub fn render(&self, counts: &[(Status, i64)], capacity: u32, workers: u32) -> String {
         let mut out = String::new();
-        let queued = counts.iter().find(|(s, _)| *s == Status::Queued).map_or(0, |c| c.1);
-        let _ = writeln!(out, "# HELP homogenizer_queue_depth Jobs waiting in the queue.");
-        let _ = writeln!(out, "# TYPE homogenizer_queue_depth gauge");
-        let _ = writeln!(out, "homogenizer_queue_depth {queued}");
-        let _ = writeln!(out, "# HELP homogenizer_queue_capacity Queued jobs at most.");
-        let _ = writeln!(out, "# TYPE homogenizer_queue_capacity gauge");
-        let _ = writeln!(out, "homogenizer_queue_capacity {capacity}");
-        let _ = writeln!(
-            out,
-            "# HELP homogenizer_workers Jobs this process runs concurrently at most (0: an API-only node)."
-        );
-        let _ = writeln!(out, "# TYPE homogenizer_workers gauge");
-        let _ = writeln!(out, "homogenizer_workers {workers}");
-        let _ = writeln!(out, "# HELP homogenizer_jobs Jobs in the database by status.");
-        let _ = writeln!(out, "# TYPE homogenizer_jobs gauge");
-        for (status, n) in counts {
-            let _ = writeln!(out, "homogenizer_jobs{{status=\"{}\"}} {n}", status.as_str());
-        }
+        render_gauges(&mut out, counts, capacity, workers);
         self.with(|m| {
-            let _ = writeln!(out, "# HELP homogenizer_submissions_total Jobs accepted since start.");
-            let _ = writeln!(out, "# TYPE homogenizer_submissions_total counter");
-            let _ = writeln!(out, "homogenizer_submissions_total {}", m.submissions);
-            let _ = writeln!(
-                out,
-                "# HELP homogenizer_queue_full_total Submissions refused with 429 since start."
+            render_counters(&mut out, m);
+            render_stages(&mut out, &m.stages);
+            family(
+                &mut out,
+                "homogenizer_http_requests_total",
+                "counter",
+                "HTTP requests since start, by route and status.",
             );
-            let _ = writeln!(out, "# TYPE homogenizer_queue_full_total counter");
-            let _ = writeln!(out, "homogenizer_queue_full_total {}", m.rejected_full);
-            let _ = writeln!(
-                out,
-                "# HELP homogenizer_jobs_finished_total Runs ended since start, by status."
-            );
-            let _ = writeln!(out, "# TYPE homogenizer_jobs_finished_total counter");
-            for (status, n) in &m.finished {
-                let _ = writeln!(out, "homogenizer_jobs_finished_total{{status=\"{status}\"}} {n}");
-            }
-            let _ = writeln!(
-                out,
-                "# HELP homogenizer_jobs_taken_back_total Jobs whose worker stopped (lease expired) that this process's workers took back, by what became of them."
-            );
-            let _ = writeln!(out, "# TYPE homogenizer_jobs_taken_back_total counter");
-            for outcome in ["requeued", "failed", "cancelled"] {
-                let n = m.taken_back.get(outcome).copied().unwrap_or(0);
-                let _ = writeln!(out, "homogenizer_jobs_taken_back_total{{outcome=\"{outcome}\"}} {n}");
-            }
-            let _ = writeln!(
-                out,
-                "# HELP homogenizer_lease_lost_total Runs of this process stopped because their lease was lost (nothing written)."
-            );
-            let _ = writeln!(out, "# TYPE homogenizer_lease_lost_total counter");
-            let _ = writeln!(out, "homogenizer_lease_lost_total {}", m.lease_lost);
-            let _ = writeln!(
-                out,
-                "# HELP homogenizer_job_failures_total Failed jobs since start, by error code."
-            );
-            let _ = writeln!(out, "# TYPE homogenizer_job_failures_total counter");
-            for (code, n) in &m.failures {
-                let _ = writeln!(out, "homogenizer_job_failures_total{{code=\"{code}\"}} {n}");
-            }
-            let _ = writeln!(
-                out,
-                "# HELP homogenizer_stage_duration_seconds Wall time of pipeline stages."
-            );
-            let _ = writeln!(out, "# TYPE homogenizer_stage_duration_seconds histogram");
-            for (stage, h) in &m.stages {
-                for (bound, n) in BUCKETS.iter().zip(h.counts) {
-                    let _ = writeln!(
-                        out,
-                        "homogenizer_stage_duration_seconds_bucket{{stage=\"{stage}\",le=\"{bound}\"}} {n}"
-                    );
-                }
-                let _ = writeln!(
-                    out,
-                    "homogenizer_stage_duration_seconds_bucket{{stage=\"{stage}\",le=\"+Inf\"}} {}",
-                    h.count
-                );
-                let _ = writeln!(
-                    out,
-                    "homogenizer_stage_duration_seconds_sum{{stage=\"{stage}\"}} {}",
-                    h.sum
-                );
-                let _ = writeln!(
-                    out,
-                    "homogenizer_stage_duration_seconds_count{{stage=\"{stage}\"}} {}",
-                    h.count
-                );
-            }
-            let _ = writeln!(
-                out,
-                "# HELP homogenizer_http_requests_total HTTP requests since start, by route and status."
-            );
-            let _ = writeln!(out, "# TYPE homogenizer_http_requests_total counter");
             for ((route, status), n) in &m.requests {
                 let _ = writeln!(
                     out,
@@ -198,5 +116,118 @@ impl Metrics {
             }
         });
         out
+    }
+}
+
+/// A metric family's `# HELP` and `# TYPE` lines.
+fn family(out: &mut String, name: &str, kind: &str, help: &str) {
+    let _ = writeln!(out, "# HELP {name} {help}");
+    let _ = writeln!(out, "# TYPE {name} {kind}");
+}
+
+/// The gauges: queue depth and capacity, workers, jobs by status.
+fn render_gauges(out: &mut String, counts: &[(Status, i64)], capacity: u32, workers: u32) {
+    let queued = counts.iter().find(|(s, _)| *s == Status::Queued).map_or(0, |c| c.1);
+    family(out, "homogenizer_queue_depth", "gauge", "Jobs waiting in the queue.");
+    let _ = writeln!(out, "homogenizer_queue_depth {queued}");
+    family(out, "homogenizer_queue_capacity", "gauge", "Queued jobs at most.");
+    let _ = writeln!(out, "homogenizer_queue_capacity {capacity}");
+    family(
+        out,
+        "homogenizer_workers",
+        "gauge",
+        "Jobs this process runs concurrently at most (0: an API-only node).",
+    );
+    let _ = writeln!(out, "homogenizer_workers {workers}");
+    family(out, "homogenizer_jobs", "gauge", "Jobs in the database by status.");
+    for (status, n) in counts {
+        let _ = writeln!(out, "homogenizer_jobs{{status=\"{}\"}} {n}", status.as_str());
+    }
+}
+
+/// The job counters since start: submissions, 429s, finished runs, jobs
+/// taken back, lost leases, failures by code.
+fn render_counters(out: &mut String, m: &Inner) {
+    family(
+        out,
+        "homogenizer_submissions_total",
+        "counter",
+        "Jobs accepted since start.",
+    );
+    let _ = writeln!(out, "homogenizer_submissions_total {}", m.submissions);
+    family(
+        out,
+        "homogenizer_queue_full_total",
+        "counter",
+        "Submissions refused with 429 since start.",
+    );
+    let _ = writeln!(out, "homogenizer_queue_full_total {}", m.rejected_full);
+    family(
+        out,
+        "homogenizer_jobs_finished_total",
+        "counter",
+        "Runs ended since start, by status.",
+    );
+    for (status, n) in &m.finished {
+        let _ = writeln!(out, "homogenizer_jobs_finished_total{{status=\"{status}\"}} {n}");
+    }
+    family(
+        out,
+        "homogenizer_jobs_taken_back_total",
+        "counter",
+        "Jobs whose worker stopped (lease expired) that this process's workers took back, by what became of them.",
+    );
+    for outcome in ["requeued", "failed", "cancelled"] {
+        let n = m.taken_back.get(outcome).copied().unwrap_or(0);
+        let _ = writeln!(out, "homogenizer_jobs_taken_back_total{{outcome=\"{outcome}\"}} {n}");
+    }
+    family(
+        out,
+        "homogenizer_lease_lost_total",
+        "counter",
+        "Runs of this process stopped because their lease was lost (nothing written).",
+    );
+    let _ = writeln!(out, "homogenizer_lease_lost_total {}", m.lease_lost);
+    family(
+        out,
+        "homogenizer_job_failures_total",
+        "counter",
+        "Failed jobs since start, by error code.",
+    );
+    for (code, n) in &m.failures {
+        let _ = writeln!(out, "homogenizer_job_failures_total{{code=\"{code}\"}} {n}");
+    }
+}
+
+/// The stage-duration histogram: cumulative buckets, `+Inf`, sum, count.
+fn render_stages(out: &mut String, stages: &BTreeMap<String, Histogram>) {
+    family(
+        out,
+        "homogenizer_stage_duration_seconds",
+        "histogram",
+        "Wall time of pipeline stages.",
+    );
+    for (stage, h) in stages {
+        for (bound, n) in BUCKETS.iter().zip(h.counts) {
+            let _ = writeln!(
+                out,
+                "homogenizer_stage_duration_seconds_bucket{{stage=\"{stage}\",le=\"{bound}\"}} {n}"
+            );
+        }
+        let _ = writeln!(
+            out,
+            "homogenizer_stage_duration_seconds_bucket{{stage=\"{stage}\",le=\"+Inf\"}} {}",
+            h.count
+        );
+        let _ = writeln!(
+            out,
+            "homogenizer_stage_duration_seconds_sum{{stage=\"{stage}\"}} {}",
+            h.sum
+        );
+        let _ = writeln!(
+            out,
+            "homogenizer_stage_duration_seconds_count{{stage=\"{stage}\"}} {}",
+            h.count
+        );
     }
 }

@@ -22,17 +22,18 @@
 //! the small dual space (residuals x residuals), re-pairing modes by MAC at
 //! every evaluation.
 
-use nalgebra::{DMatrix, DVector, Matrix6, SymmetricEigen, Vector6};
+use nalgebra::{DMatrix, DVector, Matrix6, SymmetricEigen};
 use serde::{Deserialize, Serialize};
 
 use rayon::prelude::*;
 
-use super::coarse_spectrum::{
-    CoarseSpectrum, CoarseSystem, canonical_cluster, element_strains, mac, pair_by_mac, stiffness_form,
-};
+use super::coarse_spectrum::CoarseSystem;
 use super::solve::vector_from_tensor;
 use crate::mesh::{ShapeGradients, TetMesh};
 use crate::modal::ModalError;
+use residuals::{Evaluation, evaluate, jacobian_transposed};
+
+mod residuals;
 
 /// What may change per element.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -157,27 +158,6 @@ pub struct SampledGravity {
     pub compliance: nalgebra::Matrix3<f64>,
 }
 
-/// A residual that is a bilinear form of two coarse fields:
-/// r = scale · aᵀ K b + const, so dr/dX_p = scale · V_p sym((S ê_a)(S ê_b)ᵀ).
-struct BilinearRow {
-    a: usize,
-    b: usize,
-    scale: f64,
-}
-
-/// One evaluation: the residuals, the objective's parts, and what the
-/// Jacobian is made of (it is built only for accepted points, [`jacobian`]).
-struct Evaluation {
-    residuals: Vec<f64>,
-    /// Full-DOF coarse fields the rows refer to.
-    fields: Vec<Vec<f64>>,
-    rows: Vec<BilinearRow>,
-    frequency_error: Vec<f64>,
-    mac: Vec<f64>,
-    shape_error: Vec<f64>,
-    compliance_error: Vec<f64>,
-}
-
 fn unknowns(basis: CorrectionBasis) -> usize {
     match basis {
         CorrectionBasis::Tensor => 21,
@@ -207,306 +187,6 @@ fn sym_fn(m: &Matrix6<f64>, f: impl Fn(f64) -> f64) -> Matrix6<f64> {
     let e = SymmetricEigen::new((m + m.transpose()) * 0.5);
     let d = Matrix6::from_diagonal(&e.eigenvalues.map(f));
     e.eigenvectors * d * e.eigenvectors.transpose()
-}
-
-/// The coarse spectrum at `tensors` with the fine modes MAC-paired to it:
-/// the spectrum, the targets (fine cluster means), the sampled fine modes in
-/// canonical form with their M-products, and per fine mode its partner and MAC.
-struct Paired {
-    spectrum: CoarseSpectrum,
-    target: Vec<f64>,
-    sampled: Vec<Vec<f64>>,
-    sampled_mass: Vec<Vec<f64>>,
-    pairs: Vec<(usize, f64)>,
-}
-
-fn paired_spectrum(
-    problem: &CorrectionProblem,
-    system: &CoarseSystem,
-    tensors: &[Matrix6<f64>],
-    count: usize,
-    tol: f64,
-) -> Result<Paired, CorrectionError> {
-    let n_train = problem.sampled_modes.len();
-    let spectrum = system.spectrum(tensors, count, tol)?;
-    if spectrum.eigenvalues.len() < n_train {
-        return Err(CorrectionError::Invalid(format!(
-            "the coarse model has {} modes, fewer than the {n_train} to match",
-            spectrum.eigenvalues.len()
-        )));
-    }
-    let tets = &problem.mesh.tets;
-    // Fine targets: cluster means, and the sampled modes in canonical form.
-    let mut target = problem.fine_eigenvalues.to_vec();
-    let mut sampled = Vec::with_capacity(n_train);
-    for range in crate::modal::cluster_ranges(problem.fine_eigenvalues) {
-        let mean = problem.fine_eigenvalues[range.clone()].iter().sum::<f64>() / range.len() as f64;
-        target[range.clone()].iter_mut().for_each(|t| *t = mean);
-        let admissible: Vec<Vec<f64>> = problem.sampled_modes[range]
-            .iter()
-            .map(|u| spectrum.admissible(u))
-            .collect();
-        sampled.extend(canonical_cluster(&spectrum, problem.shape, tets, tensors, &admissible));
-    }
-    let sampled_mass: Vec<Vec<f64>> = sampled.iter().map(|u| spectrum.mass_times(u)).collect();
-    let coarse_mass: Vec<Vec<f64>> = spectrum.modes.iter().map(|u| spectrum.mass_times(u)).collect();
-    let macs: Vec<Vec<f64>> = (0..n_train)
-        .map(|i| {
-            (0..spectrum.modes.len())
-                .map(|j| {
-                    mac(
-                        &spectrum,
-                        &sampled[i],
-                        &sampled_mass[i],
-                        &spectrum.modes[j],
-                        &coarse_mass[j],
-                    )
-                })
-                .collect()
-        })
-        .collect();
-    let pairs = pair_by_mac(&macs);
-    Ok(Paired {
-        spectrum,
-        target,
-        sampled,
-        sampled_mass,
-        pairs,
-    })
-}
-
-/// Coarse modes the report's evaluations pair against: the fine modes may
-/// pair with coarse modes far above their index before the correction.
-fn report_count(n_train: usize) -> usize {
-    2 * n_train + 4
-}
-
-/// ... and the trial evaluations first (the Lanczos run's cost grows with
-/// the count): enough once the pairing is near the diagonal, and redone
-/// with `report_count` when a fine mode pairs with one of the two highest
-/// or under MAC 0.5.
-fn trial_count(n_train: usize) -> usize {
-    n_train + 6
-}
-
-fn evaluate(
-    problem: &CorrectionProblem,
-    system: &CoarseSystem,
-    tensors: &[Matrix6<f64>],
-    options: &CorrectionOptions,
-    trial: bool,
-) -> Result<Evaluation, CorrectionError> {
-    let n_train = problem.sampled_modes.len();
-    let tets = &problem.mesh.tets;
-    let mut paired = if trial {
-        paired_spectrum(problem, system, tensors, trial_count(n_train), TRIAL_TOL)?
-    } else {
-        paired_spectrum(problem, system, tensors, report_count(n_train), REPORT_TOL)?
-    };
-    let computed = paired.spectrum.modes.len();
-    let unreliable = paired
-        .pairs
-        .iter()
-        .any(|&(j, m)| j.saturating_add(2) >= computed || m < 0.5);
-    if trial && unreliable {
-        paired = paired_spectrum(problem, system, tensors, report_count(n_train), TRIAL_TOL)?;
-    }
-    let Paired {
-        spectrum,
-        target,
-        sampled,
-        sampled_mass,
-        pairs,
-    } = paired;
-
-    let gravity = problem
-        .gravity
-        .filter(|_| options.static_weight > 0.0 && spectrum.rigid.is_empty());
-    let mut fields: Vec<Vec<f64>> = Vec::new();
-    let mut rows: Vec<BilinearRow> = Vec::new();
-    let mut residuals = Vec::new();
-    let add_field = |fields: &mut Vec<Vec<f64>>, u: &[f64]| {
-        fields.push(u.to_vec());
-        fields.len() - 1
-    };
-    let mut frequency_error = Vec::with_capacity(n_train);
-    let mut mac_after = Vec::with_capacity(n_train);
-    for (i, &(j, m)) in pairs.iter().enumerate() {
-        let lambda = spectrum.eigenvalues[j];
-        residuals.push(lambda / target[i] - 1.0);
-        let a = add_field(&mut fields, &spectrum.modes[j]);
-        rows.push(BilinearRow {
-            a,
-            b: a,
-            scale: 1.0 / target[i],
-        });
-        frequency_error.push(((lambda / target[i]).max(0.0).sqrt() - 1.0).abs());
-        mac_after.push(m);
-    }
-    let sampled_strains: Vec<Vec<Vector6<f64>>> = sampled
-        .par_iter()
-        .map(|u| element_strains(problem.shape, tets, u))
-        .collect();
-    let mut shape_error = Vec::with_capacity(n_train);
-    for i in 0..n_train {
-        let mm = super::coarse_spectrum::dot(&spectrum.system.dofs.restrict(&sampled[i]), &sampled_mass[i]);
-        let rq = stiffness_form(problem.shape, tensors, &sampled_strains[i]) / mm;
-        shape_error.push((rq / target[i] - 1.0).abs());
-        if options.shape_weight > 0.0 {
-            let w = options.shape_weight.sqrt();
-            residuals.push(w * (rq / target[i] - 1.0));
-            let a = add_field(&mut fields, &sampled[i]);
-            rows.push(BilinearRow {
-                a,
-                b: a,
-                scale: w / (mm * target[i]),
-            });
-        }
-    }
-    // Unit gravity in every direction, frame-independently: with the fine
-    // compliance G_f and W = G_f^-½, the coarse compliance W G_c W (G_c =
-    // Fᵀ K⁻¹ F, dG_c = −Uᵀ dK U) and the energy W Ũᵀ K Ũ W of the sampled
-    // fine responses must both be I; they are when the coarse response is
-    // the fine one. Residuals: the 6 coordinates of each symmetric matrix
-    // minus I (off-diagonals times √2), so their norm does not depend on
-    // the axes.
-    let mut compliance_error = Vec::new();
-    if let Some(gravity) = gravity {
-        let solved;
-        let factor = match &spectrum.stiffness_factor {
-            Some(f) => f,
-            None => {
-                solved = spectrum
-                    .system
-                    .factor_shifted(0.0)
-                    .map_err(|e| CorrectionError::Invalid(format!("coarse stiffness is not positive definite: {e}")))?;
-                &solved
-            }
-        };
-        let w_root = options.static_weight.sqrt();
-        let gf = (gravity.compliance + gravity.compliance.transpose()) * 0.5;
-        let eig = nalgebra::SymmetricEigen::new(gf);
-        if eig.eigenvalues.min() <= 0.0 {
-            return Err(CorrectionError::Invalid(
-                "fine gravity compliance is not positive definite".into(),
-            ));
-        }
-        let w = eig.eigenvectors
-            * nalgebra::Matrix3::from_diagonal(&eig.eigenvalues.map(|l| 1.0 / l.sqrt()))
-            * eig.eigenvectors.transpose();
-        let n_free = spectrum.system.dofs.num_free();
-        let combine = |fields: &[Vec<f64>]| -> Vec<Vec<f64>> {
-            (0..3)
-                .map(|i| {
-                    let mut v = vec![0.0; fields[0].len()];
-                    for (a, f) in fields.iter().enumerate() {
-                        v.iter_mut().zip(f).for_each(|(vi, fi)| *vi += w[(i, a)] * fi);
-                    }
-                    v
-                })
-                .collect()
-        };
-        // coarse responses to the combined loads W-combinations of M g_a
-        let loads: Vec<Vec<f64>> = (0..3)
-            .map(|a| {
-                let mut g = vec![0.0; spectrum.system.model.num_dofs()];
-                g.iter_mut().skip(a).step_by(3).for_each(|x| *x = 1.0);
-                spectrum.mass_times(&g)
-            })
-            .collect();
-        let mut block: Vec<f64> = loads.iter().flatten().copied().collect();
-        factor.solve_block_in_place(&mut block, 3);
-        let responses: Vec<Vec<f64>> = block.chunks(n_free).map(|u| spectrum.system.dofs.extend(u)).collect();
-        let gc = nalgebra::Matrix3::from_fn(|a, b| {
-            super::coarse_spectrum::dot(&loads[a], &spectrum.system.dofs.restrict(&responses[b]))
-        });
-        let ubar = combine(&responses);
-        let sampled: Vec<Vec<f64>> = gravity
-            .sampled
-            .iter()
-            .map(|u| spectrum.system.dofs.extend(&spectrum.system.dofs.restrict(u)))
-            .collect();
-        let sbar = combine(&sampled);
-        let strains: Vec<Vec<Vector6<f64>>> = sbar.iter().map(|u| element_strains(problem.shape, tets, u)).collect();
-        let energy = nalgebra::Matrix3::from_fn(|i, j| {
-            problem
-                .shape
-                .iter()
-                .zip(tensors)
-                .enumerate()
-                .map(|(p, (sg, c))| sg.volume * strains[i][p].dot(&(c * strains[j][p])))
-                .sum::<f64>()
-        });
-        let relative = w * gc * w;
-        let ubar_at: Vec<usize> = ubar.iter().map(|u| add_field(&mut fields, u)).collect();
-        let sbar_at: Vec<usize> = sbar.iter().map(|u| add_field(&mut fields, u)).collect();
-        for (matrix, at, sign) in [(relative, &ubar_at, -1.0), (energy, &sbar_at, 1.0)] {
-            for i in 0..3 {
-                for j in i..3 {
-                    let f = if i == j { 1.0 } else { std::f64::consts::SQRT_2 };
-                    let target = if i == j { 1.0 } else { 0.0 };
-                    residuals.push(w_root * f * (matrix[(i, j)] - target));
-                    rows.push(BilinearRow {
-                        a: at[i],
-                        b: at[j],
-                        scale: sign * w_root * f,
-                    });
-                }
-            }
-        }
-        // reported: |gᵀG_c g / gᵀG_f g − 1| along x, y, z
-        compliance_error = (0..3).map(|a| (gc[(a, a)] / gf[(a, a)] - 1.0).abs()).collect();
-    }
-    Ok(Evaluation {
-        residuals,
-        fields,
-        rows,
-        frequency_error,
-        mac: mac_after,
-        shape_error,
-        compliance_error,
-    })
-}
-
-/// The transposed Jacobian of `eval`'s residuals (rows: element-major
-/// unknowns, columns: residuals) at the tensors with square roots `roots`.
-fn jacobian_transposed(
-    problem: &CorrectionProblem,
-    eval: &Evaluation,
-    roots: &[Matrix6<f64>],
-    basis: CorrectionBasis,
-) -> DMatrix<f64> {
-    let k = unknowns(basis);
-    let ne = roots.len();
-    // S ê of every field in every element
-    let rooted: Vec<Vec<Vector6<f64>>> = eval
-        .fields
-        .par_iter()
-        .map(|u| {
-            element_strains(problem.shape, &problem.mesh.tets, u)
-                .into_iter()
-                .zip(roots)
-                .map(|(e, s)| s * e)
-                .collect()
-        })
-        .collect();
-    let columns: Vec<Vec<f64>> = eval
-        .rows
-        .par_iter()
-        .map(|row| {
-            let mut column = vec![0.0; ne * k];
-            for p in 0..ne {
-                let (ga, gb) = (rooted[row.a][p], rooted[row.b][p]);
-                let c = coords(basis, &((ga * gb.transpose() + gb * ga.transpose()) * 0.5));
-                let scale = problem.shape[p].volume * row.scale;
-                for (i, v) in c.into_iter().enumerate() {
-                    column[p * k + i] = v * scale;
-                }
-            }
-            column
-        })
-        .collect();
-    DMatrix::from_iterator(ne * k, eval.rows.len(), columns.into_iter().flatten())
 }
 
 /// Volume weights of the pull (sum 1).
@@ -548,72 +228,24 @@ pub fn correct(
     if problem.shape.len() != ne || problem.sampled_modes.len() != problem.fine_eigenvalues.len() {
         return Err(CorrectionError::Invalid("inconsistent problem sizes".into()));
     }
-    // A coarse model with few DOFs cannot hold every fine mode: match the
-    // lowest it can (the report says how many).
-    let free = crate::fem::DofMap::with_fixed_vertices(problem.mesh.num_vertices(), problem.fixed).num_free();
-    let n_use = problem.sampled_modes.len().min(free.saturating_sub(7));
-    if n_use == 0 {
-        return Err(CorrectionError::NotApplicable(format!(
-            "the coarse model has {free} free DOFs, too few for a spectral correction"
-        )));
-    }
-    let problem = &CorrectionProblem {
-        fine_eigenvalues: &problem.fine_eigenvalues[..n_use],
-        sampled_modes: &problem.sampled_modes[..n_use],
-        ..*problem
+    let problem = matchable(problem)?;
+    let lm = Lm {
+        w: weights(problem.shape),
+        system: CoarseSystem::new(problem.mesh, tensors, problem.densities, problem.fixed)?,
+        problem,
+        options,
+        k: unknowns(options.basis),
+        ne,
+        local_inv: tensors.par_iter().map(|c| sym_fn(c, |x| 1.0 / x)).collect(),
+        mu: options.regularization,
     };
-    let system = CoarseSystem::new(problem.mesh, tensors, problem.densities, problem.fixed)?;
-    let k = unknowns(options.basis);
-    let w = weights(problem.shape);
-    let local_inv: Vec<Matrix6<f64>> = tensors.par_iter().map(|c| sym_fn(c, |x| 1.0 / x)).collect();
-    let mu = options.regularization;
-
-    let logs_of = |roots: &[Matrix6<f64>]| -> Vec<Matrix6<f64>> {
-        roots
-            .par_iter()
-            .zip(&local_inv)
-            .map(|(r, li)| log_from_local(r, li))
-            .collect()
-    };
-    // `logs`: log(S Ĉ_loc⁻¹ S) of every element, which the trial's
-    // regularizer already computed (one 6x6 eigen-decomposition each)
-    let point =
-        |eval: Evaluation, tensors: Vec<Matrix6<f64>>, roots: Vec<Matrix6<f64>>, logs: Vec<Matrix6<f64>>| -> Point {
-            let mut log_local = vec![0.0; ne * k];
-            let mut total = 0.0;
-            for (p, lp) in logs.iter().enumerate() {
-                total += w[p] * lp.norm_squared();
-                log_local[p * k..(p + 1) * k].copy_from_slice(&coords(options.basis, lp));
-            }
-            let regularization = mu * total;
-            let objective = eval.residuals.iter().map(|r| r * r).sum::<f64>() + regularization;
-            let jt = jacobian_transposed(problem, &eval, &roots, options.basis);
-            let mut scaled = jt.clone();
-            for (n, mut row) in scaled.row_iter_mut().enumerate() {
-                row.scale_mut(1.0 / w[n / k].sqrt());
-            }
-            let gram = scaled.transpose() * &scaled;
-            let jl = jt.transpose() * DVector::from_column_slice(&log_local);
-            Point {
-                eval,
-                tensors,
-                roots,
-                log_local,
-                regularization,
-                objective,
-                jt,
-                gram,
-                jl,
-            }
-        };
-
     let roots: Vec<Matrix6<f64>> = tensors.par_iter().map(|c| sym_fn(c, f64::sqrt)).collect();
-    let first = evaluate(problem, &system, tensors, options, false)?;
-    let first_logs = logs_of(&roots);
-    let mut current = point(first, tensors.to_vec(), roots, first_logs);
+    let first = evaluate(&lm.problem, &lm.system, tensors, options, false)?;
+    let first_logs = lm.logs_of(&roots);
+    let mut current = lm.point(first, tensors.to_vec(), roots, first_logs);
     let mut report = CorrectionReport {
         basis: options.basis,
-        trained_modes: problem.sampled_modes.len(),
+        trained_modes: lm.problem.sampled_modes.len(),
         objective_initial: current.objective,
         frequency_error_before: current.eval.frequency_error.clone(),
         shape_error_before: current.eval.shape_error.clone(),
@@ -621,7 +253,7 @@ pub fn correct(
         evaluations: 1,
         ..CorrectionReport::default()
     };
-    let mut damping = mu.max(1e-6);
+    let mut damping = lm.mu.max(1e-6);
     let mut stop = "iteration cap".to_string();
     for it in 0..options.max_iterations {
         if cancelled() {
@@ -633,84 +265,7 @@ pub fn correct(
             stop = "converged (objective at roundoff)".into();
             break;
         }
-        let mut accepted = None;
-        while damping < 1e8 {
-            // minimise ‖r + J x‖² + μ‖x + l‖²_w + λ‖x‖²_w in the dual:
-            // with ν = μ+λ and l' = μ l / ν, x = −W⁻¹ Jᵀ y − l' where
-            // (J W⁻¹ Jᵀ + ν I) y = r − J l'.
-            let nu = mu + damping;
-            let r = DVector::from_column_slice(&current.eval.residuals);
-            let rhs = &r - &current.jl * (mu / nu);
-            let gram = &current.gram + DMatrix::identity(r.len(), r.len()) * nu;
-            let Some(chol) = gram.cholesky() else {
-                damping *= 4.0;
-                continue;
-            };
-            let jty = &current.jt * chol.solve(&rhs);
-            let mut x: Vec<f64> = (0..ne * k)
-                .map(|n| -jty[n] / w[n / k] - mu / nu * current.log_local[n])
-                .collect();
-            // trust region on each element's log-change
-            let largest = x
-                .par_chunks(k)
-                .map(|xp| {
-                    SymmetricEigen::new(tensor_of(options.basis, xp))
-                        .eigenvalues
-                        .abs()
-                        .max()
-                })
-                .reduce(|| 0.0, f64::max);
-            if largest > MAX_STEP_LOG {
-                let s = MAX_STEP_LOG / largest;
-                x.iter_mut().for_each(|v| *v *= s);
-            }
-            // the objective the linear model predicts at x
-            let jx = current.jt.transpose() * DVector::from_column_slice(&x);
-            let predicted = (&r + jx).norm_squared()
-                + mu * (0..ne * k)
-                    .map(|n| w[n / k] * (x[n] + current.log_local[n]).powi(2))
-                    .sum::<f64>();
-            let trial: Vec<Matrix6<f64>> = x
-                .par_chunks(k)
-                .zip(&current.roots)
-                .map(|(xp, root)| {
-                    let c = root * sym_fn(&tensor_of(options.basis, xp), f64::exp) * root;
-                    (c + c.transpose()) * 0.5
-                })
-                .collect();
-            report.evaluations += 1;
-            let eval = match evaluate(problem, &system, &trial, options, true) {
-                Ok(e) => e,
-                Err(CorrectionError::Modal(_)) => {
-                    damping *= 4.0;
-                    continue;
-                }
-                Err(e) => return Err(e),
-            };
-            // the regularizer first: a rejected trial needs no Jacobian
-            let trial_roots: Vec<Matrix6<f64>> = trial.par_iter().map(|c| sym_fn(c, f64::sqrt)).collect();
-            let trial_logs = logs_of(&trial_roots);
-            let trial_regularization = mu
-                * trial_logs
-                    .iter()
-                    .zip(&w)
-                    .map(|(l, wp)| wp * l.norm_squared())
-                    .sum::<f64>();
-            let tf = eval.residuals.iter().map(|r| r * r).sum::<f64>() + trial_regularization;
-            if tf < f {
-                // gain ratio: how well the linear model predicted the decrease
-                let gain = (f - tf) / (f - predicted).max(f64::MIN_POSITIVE);
-                if gain > 0.75 {
-                    damping = (damping / 3.0).max(1e-9);
-                } else if gain < 0.25 {
-                    damping *= 2.0;
-                }
-                accepted = Some(point(eval, trial, trial_roots, trial_logs));
-                break;
-            }
-            damping *= 4.0;
-        }
-        let Some(next) = accepted else {
+        let Some(next) = lm.next_point(&current, &mut damping, &mut report.evaluations)? else {
             stop = "no further decrease".into();
             break;
         };
@@ -722,26 +277,216 @@ pub fn correct(
             break;
         }
     }
-    // The report's numbers at the report's tolerance and mode count.
-    let last = if report.iterations > 0 {
-        report.evaluations += 1;
-        evaluate(problem, &system, &current.tensors, options, false)?
-    } else {
-        current.eval
-    };
-    tensors.copy_from_slice(&current.tensors);
-    let mut distances: Vec<f64> = (0..ne)
-        .map(|p| log_from_local(&current.roots[p], &local_inv[p]).norm())
-        .collect();
-    report.log_change_max = distances.iter().copied().fold(0.0, f64::max);
-    report.log_change_median = crate::mesh::median(&mut distances).unwrap_or(0.0);
-    report.objective_final = last.residuals.iter().map(|r| r * r).sum::<f64>() + current.regularization;
-    report.frequency_error_after = last.frequency_error;
-    report.mac_after = last.mac;
-    report.shape_error_after = last.shape_error;
-    report.compliance_error_after = last.compliance_error;
-    report.stop = stop;
+    let (report, corrected) = lm.finish(report, current, stop)?;
+    tensors.copy_from_slice(&corrected);
     Ok(report)
+}
+
+/// The problem restricted to the fine modes the coarse model can hold: a
+/// coarse model with few DOFs cannot hold every fine mode, so the lowest it
+/// can are matched (the report says how many).
+fn matchable<'a>(problem: &CorrectionProblem<'a>) -> Result<CorrectionProblem<'a>, CorrectionError> {
+    let free = crate::fem::DofMap::with_fixed_vertices(problem.mesh.num_vertices(), problem.fixed).num_free();
+    let n_use = problem.sampled_modes.len().min(free.saturating_sub(7));
+    if n_use == 0 {
+        return Err(CorrectionError::NotApplicable(format!(
+            "the coarse model has {free} free DOFs, too few for a spectral correction"
+        )));
+    }
+    Ok(CorrectionProblem {
+        fine_eigenvalues: &problem.fine_eigenvalues[..n_use],
+        sampled_modes: &problem.sampled_modes[..n_use],
+        ..*problem
+    })
+}
+
+/// The Levenberg–Marquardt iteration's fixed parts: the problem, the
+/// coarse system, the unknowns per element (`k`), the pull's volume
+/// weights `w`, its weight μ and the local fits' inverses.
+struct Lm<'a> {
+    problem: CorrectionProblem<'a>,
+    system: CoarseSystem,
+    options: &'a CorrectionOptions,
+    k: usize,
+    ne: usize,
+    w: Vec<f64>,
+    local_inv: Vec<Matrix6<f64>>,
+    mu: f64,
+}
+
+impl Lm<'_> {
+    /// log(S Ĉ_loc⁻¹ S) of every element.
+    fn logs_of(&self, roots: &[Matrix6<f64>]) -> Vec<Matrix6<f64>> {
+        roots
+            .par_iter()
+            .zip(&self.local_inv)
+            .map(|(r, li)| log_from_local(r, li))
+            .collect()
+    }
+
+    /// An accepted point: its regularizer and objective, Jᵀ, J W⁻¹ Jᵀ, J l.
+    /// `logs`: log(S Ĉ_loc⁻¹ S) of every element, which the trial's
+    /// regularizer already computed (one 6x6 eigen-decomposition each).
+    fn point(
+        &self,
+        eval: Evaluation,
+        tensors: Vec<Matrix6<f64>>,
+        roots: Vec<Matrix6<f64>>,
+        logs: Vec<Matrix6<f64>>,
+    ) -> Point {
+        let (k, w) = (self.k, &self.w);
+        let mut log_local = vec![0.0; self.ne * k];
+        let mut total = 0.0;
+        for (p, lp) in logs.iter().enumerate() {
+            total += w[p] * lp.norm_squared();
+            log_local[p * k..(p + 1) * k].copy_from_slice(&coords(self.options.basis, lp));
+        }
+        let regularization = self.mu * total;
+        let objective = eval.residuals.iter().map(|r| r * r).sum::<f64>() + regularization;
+        let jt = jacobian_transposed(&self.problem, &eval, &roots, self.options.basis);
+        let mut scaled = jt.clone();
+        for (n, mut row) in scaled.row_iter_mut().enumerate() {
+            row.scale_mut(1.0 / w[n / k].sqrt());
+        }
+        let gram = scaled.transpose() * &scaled;
+        let jl = jt.transpose() * DVector::from_column_slice(&log_local);
+        Point {
+            eval,
+            tensors,
+            roots,
+            log_local,
+            regularization,
+            objective,
+            jt,
+            gram,
+            jl,
+        }
+    }
+
+    /// The next accepted point from `current`: trial steps with growing
+    /// damping until one lowers the objective (the damping then adapts to
+    /// the gain ratio); None when the damping runs out first.
+    fn next_point(
+        &self,
+        current: &Point,
+        damping: &mut f64,
+        evaluations: &mut usize,
+    ) -> Result<Option<Point>, CorrectionError> {
+        let (mu, f) = (self.mu, current.objective);
+        while *damping < 1e8 {
+            let Some((x, predicted)) = self.step(current, *damping) else {
+                *damping *= 4.0;
+                continue;
+            };
+            let trial: Vec<Matrix6<f64>> = x
+                .par_chunks(self.k)
+                .zip(&current.roots)
+                .map(|(xp, root)| {
+                    let c = root * sym_fn(&tensor_of(self.options.basis, xp), f64::exp) * root;
+                    (c + c.transpose()) * 0.5
+                })
+                .collect();
+            *evaluations += 1;
+            let eval = match evaluate(&self.problem, &self.system, &trial, self.options, true) {
+                Ok(e) => e,
+                Err(CorrectionError::Modal(_)) => {
+                    *damping *= 4.0;
+                    continue;
+                }
+                Err(e) => return Err(e),
+            };
+            // the regularizer first: a rejected trial needs no Jacobian
+            let trial_roots: Vec<Matrix6<f64>> = trial.par_iter().map(|c| sym_fn(c, f64::sqrt)).collect();
+            let trial_logs = self.logs_of(&trial_roots);
+            let trial_regularization = mu
+                * trial_logs
+                    .iter()
+                    .zip(&self.w)
+                    .map(|(l, wp)| wp * l.norm_squared())
+                    .sum::<f64>();
+            let tf = eval.residuals.iter().map(|r| r * r).sum::<f64>() + trial_regularization;
+            if tf < f {
+                // gain ratio: how well the linear model predicted the decrease
+                let gain = (f - tf) / (f - predicted).max(f64::MIN_POSITIVE);
+                if gain > 0.75 {
+                    *damping = (*damping / 3.0).max(1e-9);
+                } else if gain < 0.25 {
+                    *damping *= 2.0;
+                }
+                return Ok(Some(self.point(eval, trial, trial_roots, trial_logs)));
+            }
+            *damping *= 4.0;
+        }
+        Ok(None)
+    }
+
+    /// The damped step x from `current` (within the trust region) and the
+    /// objective the linear model predicts at it; None where the dual
+    /// system is not positive definite.
+    fn step(&self, current: &Point, damping: f64) -> Option<(Vec<f64>, f64)> {
+        let (mu, k, w) = (self.mu, self.k, &self.w);
+        // minimise ‖r + J x‖² + μ‖x + l‖²_w + λ‖x‖²_w in the dual:
+        // with ν = μ+λ and l' = μ l / ν, x = −W⁻¹ Jᵀ y − l' where
+        // (J W⁻¹ Jᵀ + ν I) y = r − J l'.
+        let nu = mu + damping;
+        let r = DVector::from_column_slice(&current.eval.residuals);
+        let rhs = &r - &current.jl * (mu / nu);
+        let gram = &current.gram + DMatrix::identity(r.len(), r.len()) * nu;
+        let chol = gram.cholesky()?;
+        let jty = &current.jt * chol.solve(&rhs);
+        let mut x: Vec<f64> = (0..self.ne * k)
+            .map(|n| -jty[n] / w[n / k] - mu / nu * current.log_local[n])
+            .collect();
+        // trust region on each element's log-change
+        let largest = x
+            .par_chunks(k)
+            .map(|xp| {
+                SymmetricEigen::new(tensor_of(self.options.basis, xp))
+                    .eigenvalues
+                    .abs()
+                    .max()
+            })
+            .reduce(|| 0.0, f64::max);
+        if largest > MAX_STEP_LOG {
+            let s = MAX_STEP_LOG / largest;
+            x.iter_mut().for_each(|v| *v *= s);
+        }
+        // the objective the linear model predicts at x
+        let jx = current.jt.transpose() * DVector::from_column_slice(&x);
+        let predicted = (&r + jx).norm_squared()
+            + mu * (0..self.ne * k)
+                .map(|n| w[n / k] * (x[n] + current.log_local[n]).powi(2))
+                .sum::<f64>();
+        Some((x, predicted))
+    }
+
+    /// The report's numbers at the report's tolerance and mode count, and
+    /// the corrected tensors.
+    fn finish(
+        &self,
+        mut report: CorrectionReport,
+        current: Point,
+        stop: String,
+    ) -> Result<(CorrectionReport, Vec<Matrix6<f64>>), CorrectionError> {
+        let last = if report.iterations > 0 {
+            report.evaluations += 1;
+            evaluate(&self.problem, &self.system, &current.tensors, self.options, false)?
+        } else {
+            current.eval
+        };
+        let mut distances: Vec<f64> = (0..self.ne)
+            .map(|p| log_from_local(&current.roots[p], &self.local_inv[p]).norm())
+            .collect();
+        report.log_change_max = distances.iter().copied().fold(0.0, f64::max);
+        report.log_change_median = crate::mesh::median(&mut distances).unwrap_or(0.0);
+        report.objective_final = last.residuals.iter().map(|r| r * r).sum::<f64>() + current.regularization;
+        report.frequency_error_after = last.frequency_error;
+        report.mac_after = last.mac;
+        report.shape_error_after = last.shape_error;
+        report.compliance_error_after = last.compliance_error;
+        report.stop = stop;
+        Ok((report, current.tensors))
+    }
 }
 
 #[cfg(test)]

@@ -1,0 +1,382 @@
+//! The correction's residuals and their Jacobian: the coarse spectrum
+//! MAC-paired to the fine modes, the eigenvalue and Rayleigh-quotient rows,
+//! the unit-gravity rows; each row a bilinear form of two coarse fields, so
+//! its derivative is one per element.
+
+use nalgebra::{DMatrix, Matrix6, Vector6};
+use rayon::prelude::*;
+
+use super::super::coarse_spectrum::{
+    CoarseSpectrum, CoarseSystem, canonical_cluster, element_strains, mac, pair_by_mac, stiffness_form,
+};
+use super::{
+    CorrectionBasis, CorrectionError, CorrectionOptions, CorrectionProblem, REPORT_TOL, SampledGravity, TRIAL_TOL,
+    coords, unknowns,
+};
+
+/// A residual that is a bilinear form of two coarse fields:
+/// r = scale · aᵀ K b + const, so dr/dX_p = scale · V_p sym((S ê_a)(S ê_b)ᵀ).
+pub(super) struct BilinearRow {
+    pub(super) a: usize,
+    pub(super) b: usize,
+    pub(super) scale: f64,
+}
+
+/// One evaluation: the residuals, the objective's parts, and what the
+/// Jacobian is made of (it is built only for accepted points, [`jacobian_transposed`]).
+pub(super) struct Evaluation {
+    pub(super) residuals: Vec<f64>,
+    /// Full-DOF coarse fields the rows refer to.
+    pub(super) fields: Vec<Vec<f64>>,
+    pub(super) rows: Vec<BilinearRow>,
+    pub(super) frequency_error: Vec<f64>,
+    pub(super) mac: Vec<f64>,
+    pub(super) shape_error: Vec<f64>,
+    pub(super) compliance_error: Vec<f64>,
+}
+
+/// The residuals being built, with the fields their rows refer to.
+#[derive(Default)]
+struct Rows {
+    residuals: Vec<f64>,
+    fields: Vec<Vec<f64>>,
+    rows: Vec<BilinearRow>,
+}
+
+impl Rows {
+    /// Adds a field; returns its index.
+    fn field(&mut self, u: &[f64]) -> usize {
+        self.fields.push(u.to_vec());
+        self.fields.len() - 1
+    }
+}
+
+/// The coarse spectrum at `tensors` with the fine modes MAC-paired to it:
+/// the spectrum, the targets (fine cluster means), the sampled fine modes in
+/// canonical form with their M-products, and per fine mode its partner and MAC.
+struct Paired {
+    spectrum: CoarseSpectrum,
+    target: Vec<f64>,
+    sampled: Vec<Vec<f64>>,
+    sampled_mass: Vec<Vec<f64>>,
+    pairs: Vec<(usize, f64)>,
+}
+
+fn paired_spectrum(
+    problem: &CorrectionProblem,
+    system: &CoarseSystem,
+    tensors: &[Matrix6<f64>],
+    count: usize,
+    tol: f64,
+) -> Result<Paired, CorrectionError> {
+    let n_train = problem.sampled_modes.len();
+    let spectrum = system.spectrum(tensors, count, tol)?;
+    if spectrum.eigenvalues.len() < n_train {
+        return Err(CorrectionError::Invalid(format!(
+            "the coarse model has {} modes, fewer than the {n_train} to match",
+            spectrum.eigenvalues.len()
+        )));
+    }
+    let tets = &problem.mesh.tets;
+    // Fine targets: cluster means, and the sampled modes in canonical form.
+    let mut target = problem.fine_eigenvalues.to_vec();
+    let mut sampled = Vec::with_capacity(n_train);
+    for range in crate::modal::cluster_ranges(problem.fine_eigenvalues) {
+        let mean = problem.fine_eigenvalues[range.clone()].iter().sum::<f64>() / range.len() as f64;
+        target[range.clone()].iter_mut().for_each(|t| *t = mean);
+        let admissible: Vec<Vec<f64>> = problem.sampled_modes[range]
+            .iter()
+            .map(|u| spectrum.admissible(u))
+            .collect();
+        sampled.extend(canonical_cluster(&spectrum, problem.shape, tets, tensors, &admissible));
+    }
+    let sampled_mass: Vec<Vec<f64>> = sampled.iter().map(|u| spectrum.mass_times(u)).collect();
+    let coarse_mass: Vec<Vec<f64>> = spectrum.modes.iter().map(|u| spectrum.mass_times(u)).collect();
+    let macs: Vec<Vec<f64>> = (0..n_train)
+        .map(|i| {
+            (0..spectrum.modes.len())
+                .map(|j| {
+                    mac(
+                        &spectrum,
+                        &sampled[i],
+                        &sampled_mass[i],
+                        &spectrum.modes[j],
+                        &coarse_mass[j],
+                    )
+                })
+                .collect()
+        })
+        .collect();
+    let pairs = pair_by_mac(&macs);
+    Ok(Paired {
+        spectrum,
+        target,
+        sampled,
+        sampled_mass,
+        pairs,
+    })
+}
+
+/// Coarse modes the report's evaluations pair against: the fine modes may
+/// pair with coarse modes far above their index before the correction.
+fn report_count(n_train: usize) -> usize {
+    2 * n_train + 4
+}
+
+/// ... and the trial evaluations first (the Lanczos run's cost grows with
+/// the count): enough once the pairing is near the diagonal, and redone
+/// with `report_count` when a fine mode pairs with one of the two highest
+/// or under MAC 0.5.
+fn trial_count(n_train: usize) -> usize {
+    n_train + 6
+}
+
+/// The residuals at `tensors` and what their Jacobian is made of: the
+/// coarse spectrum MAC-paired to the fine modes (at the trial or the
+/// report's tolerance and mode count), the spectral rows, the gravity rows.
+pub(super) fn evaluate(
+    problem: &CorrectionProblem,
+    system: &CoarseSystem,
+    tensors: &[Matrix6<f64>],
+    options: &CorrectionOptions,
+    trial: bool,
+) -> Result<Evaluation, CorrectionError> {
+    let n_train = problem.sampled_modes.len();
+    let mut paired = if trial {
+        paired_spectrum(problem, system, tensors, trial_count(n_train), TRIAL_TOL)?
+    } else {
+        paired_spectrum(problem, system, tensors, report_count(n_train), REPORT_TOL)?
+    };
+    let computed = paired.spectrum.modes.len();
+    let unreliable = paired
+        .pairs
+        .iter()
+        .any(|&(j, m)| j.saturating_add(2) >= computed || m < 0.5);
+    if trial && unreliable {
+        paired = paired_spectrum(problem, system, tensors, report_count(n_train), TRIAL_TOL)?;
+    }
+    let gravity = problem
+        .gravity
+        .filter(|_| options.static_weight > 0.0 && paired.spectrum.rigid.is_empty());
+    let mut out = Rows::default();
+    let (frequency_error, mac, shape_error) = spectral_rows(problem, &paired, tensors, options.shape_weight, &mut out);
+    let compliance_error = match gravity {
+        Some(gravity) => gravity_rows(
+            problem,
+            &paired.spectrum,
+            tensors,
+            gravity,
+            options.static_weight,
+            &mut out,
+        )?,
+        None => Vec::new(),
+    };
+    Ok(Evaluation {
+        residuals: out.residuals,
+        fields: out.fields,
+        rows: out.rows,
+        frequency_error,
+        mac,
+        shape_error,
+        compliance_error,
+    })
+}
+
+/// The eigenvalue rows (λ_c/λ_f − 1 of each fine mode's MAC partner) and,
+/// with a shape weight, the Rayleigh-quotient rows of the sampled fine
+/// modes; returns the frequency errors, MACs and shape errors reported.
+fn spectral_rows(
+    problem: &CorrectionProblem,
+    paired: &Paired,
+    tensors: &[Matrix6<f64>],
+    shape_weight: f64,
+    out: &mut Rows,
+) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let n_train = problem.sampled_modes.len();
+    let tets = &problem.mesh.tets;
+    let Paired {
+        spectrum,
+        target,
+        sampled,
+        sampled_mass,
+        pairs,
+    } = paired;
+    let mut frequency_error = Vec::with_capacity(n_train);
+    let mut mac_after = Vec::with_capacity(n_train);
+    for (i, &(j, m)) in pairs.iter().enumerate() {
+        let lambda = spectrum.eigenvalues[j];
+        out.residuals.push(lambda / target[i] - 1.0);
+        let a = out.field(&spectrum.modes[j]);
+        out.rows.push(BilinearRow {
+            a,
+            b: a,
+            scale: 1.0 / target[i],
+        });
+        frequency_error.push(((lambda / target[i]).max(0.0).sqrt() - 1.0).abs());
+        mac_after.push(m);
+    }
+    let sampled_strains: Vec<Vec<Vector6<f64>>> = sampled
+        .par_iter()
+        .map(|u| element_strains(problem.shape, tets, u))
+        .collect();
+    let mut shape_error = Vec::with_capacity(n_train);
+    for i in 0..n_train {
+        let mm = super::super::coarse_spectrum::dot(&spectrum.system.dofs.restrict(&sampled[i]), &sampled_mass[i]);
+        let rq = stiffness_form(problem.shape, tensors, &sampled_strains[i]) / mm;
+        shape_error.push((rq / target[i] - 1.0).abs());
+        if shape_weight > 0.0 {
+            let w = shape_weight.sqrt();
+            out.residuals.push(w * (rq / target[i] - 1.0));
+            let a = out.field(&sampled[i]);
+            out.rows.push(BilinearRow {
+                a,
+                b: a,
+                scale: w / (mm * target[i]),
+            });
+        }
+    }
+    (frequency_error, mac_after, shape_error)
+}
+
+/// Unit gravity in every direction, frame-independently: with the fine
+/// compliance G_f and W = G_f^-½, the coarse compliance W G_c W (G_c =
+/// Fᵀ K⁻¹ F, dG_c = −Uᵀ dK U) and the energy W Ũᵀ K Ũ W of the sampled
+/// fine responses must both be I; they are when the coarse response is
+/// the fine one. Residuals: the 6 coordinates of each symmetric matrix
+/// minus I (off-diagonals times √2), so their norm does not depend on
+/// the axes.
+fn gravity_rows(
+    problem: &CorrectionProblem,
+    spectrum: &CoarseSpectrum,
+    tensors: &[Matrix6<f64>],
+    gravity: &SampledGravity,
+    static_weight: f64,
+    out: &mut Rows,
+) -> Result<Vec<f64>, CorrectionError> {
+    let tets = &problem.mesh.tets;
+    let solved;
+    let factor = match &spectrum.stiffness_factor {
+        Some(f) => f,
+        None => {
+            solved = spectrum
+                .system
+                .factor_shifted(0.0)
+                .map_err(|e| CorrectionError::Invalid(format!("coarse stiffness is not positive definite: {e}")))?;
+            &solved
+        }
+    };
+    let w_root = static_weight.sqrt();
+    let gf = (gravity.compliance + gravity.compliance.transpose()) * 0.5;
+    let eig = nalgebra::SymmetricEigen::new(gf);
+    if eig.eigenvalues.min() <= 0.0 {
+        return Err(CorrectionError::Invalid(
+            "fine gravity compliance is not positive definite".into(),
+        ));
+    }
+    let w = eig.eigenvectors
+        * nalgebra::Matrix3::from_diagonal(&eig.eigenvalues.map(|l| 1.0 / l.sqrt()))
+        * eig.eigenvectors.transpose();
+    let n_free = spectrum.system.dofs.num_free();
+    let combine = |fields: &[Vec<f64>]| -> Vec<Vec<f64>> {
+        (0..3)
+            .map(|i| {
+                let mut v = vec![0.0; fields[0].len()];
+                for (a, f) in fields.iter().enumerate() {
+                    v.iter_mut().zip(f).for_each(|(vi, fi)| *vi += w[(i, a)] * fi);
+                }
+                v
+            })
+            .collect()
+    };
+    // coarse responses to the combined loads W-combinations of M g_a
+    let loads: Vec<Vec<f64>> = (0..3)
+        .map(|a| {
+            let mut g = vec![0.0; spectrum.system.model.num_dofs()];
+            g.iter_mut().skip(a).step_by(3).for_each(|x| *x = 1.0);
+            spectrum.mass_times(&g)
+        })
+        .collect();
+    let mut block: Vec<f64> = loads.iter().flatten().copied().collect();
+    factor.solve_block_in_place(&mut block, 3);
+    let responses: Vec<Vec<f64>> = block.chunks(n_free).map(|u| spectrum.system.dofs.extend(u)).collect();
+    let gc = nalgebra::Matrix3::from_fn(|a, b| {
+        super::super::coarse_spectrum::dot(&loads[a], &spectrum.system.dofs.restrict(&responses[b]))
+    });
+    let ubar = combine(&responses);
+    let sampled: Vec<Vec<f64>> = gravity
+        .sampled
+        .iter()
+        .map(|u| spectrum.system.dofs.extend(&spectrum.system.dofs.restrict(u)))
+        .collect();
+    let sbar = combine(&sampled);
+    let strains: Vec<Vec<Vector6<f64>>> = sbar.iter().map(|u| element_strains(problem.shape, tets, u)).collect();
+    let energy = nalgebra::Matrix3::from_fn(|i, j| {
+        problem
+            .shape
+            .iter()
+            .zip(tensors)
+            .enumerate()
+            .map(|(p, (sg, c))| sg.volume * strains[i][p].dot(&(c * strains[j][p])))
+            .sum::<f64>()
+    });
+    let relative = w * gc * w;
+    let ubar_at: Vec<usize> = ubar.iter().map(|u| out.field(u)).collect();
+    let sbar_at: Vec<usize> = sbar.iter().map(|u| out.field(u)).collect();
+    for (matrix, at, sign) in [(relative, &ubar_at, -1.0), (energy, &sbar_at, 1.0)] {
+        for i in 0..3 {
+            for j in i..3 {
+                let f = if i == j { 1.0 } else { std::f64::consts::SQRT_2 };
+                let target = if i == j { 1.0 } else { 0.0 };
+                out.residuals.push(w_root * f * (matrix[(i, j)] - target));
+                out.rows.push(BilinearRow {
+                    a: at[i],
+                    b: at[j],
+                    scale: sign * w_root * f,
+                });
+            }
+        }
+    }
+    // reported: |gᵀG_c g / gᵀG_f g − 1| along x, y, z
+    Ok((0..3).map(|a| (gc[(a, a)] / gf[(a, a)] - 1.0).abs()).collect())
+}
+
+/// The transposed Jacobian of `eval`'s residuals (rows: element-major
+/// unknowns, columns: residuals) at the tensors with square roots `roots`.
+pub(super) fn jacobian_transposed(
+    problem: &CorrectionProblem,
+    eval: &Evaluation,
+    roots: &[Matrix6<f64>],
+    basis: CorrectionBasis,
+) -> DMatrix<f64> {
+    let k = unknowns(basis);
+    let ne = roots.len();
+    // S ê of every field in every element
+    let rooted: Vec<Vec<Vector6<f64>>> = eval
+        .fields
+        .par_iter()
+        .map(|u| {
+            element_strains(problem.shape, &problem.mesh.tets, u)
+                .into_iter()
+                .zip(roots)
+                .map(|(e, s)| s * e)
+                .collect()
+        })
+        .collect();
+    let columns: Vec<Vec<f64>> = eval
+        .rows
+        .par_iter()
+        .map(|row| {
+            let mut column = vec![0.0; ne * k];
+            for p in 0..ne {
+                let (ga, gb) = (rooted[row.a][p], rooted[row.b][p]);
+                let c = coords(basis, &((ga * gb.transpose() + gb * ga.transpose()) * 0.5));
+                let scale = problem.shape[p].volume * row.scale;
+                for (i, v) in c.into_iter().enumerate() {
+                    column[p * k + i] = v * scale;
+                }
+            }
+            column
+        })
+        .collect();
+    DMatrix::from_iterator(ne * k, eval.rows.len(), columns.into_iter().flatten())
+}
