@@ -855,3 +855,101 @@ both_backends!(
     the_routes_and_openapi_yaml_agree,
     submit_status_and_fetch_commands_talk_to_the_server,
 );
+
+/// The TLS-only test PostgreSQL server's URL (`.ci/postgres --tls`:
+/// `sslmode=verify-full&sslrootcert=<its CA>`); `None` (with a note) when
+/// none is configured and none is required.
+fn postgres_tls_server() -> Option<String> {
+    match std::env::var("HOMOGENIZER_TEST_POSTGRES_TLS") {
+        Ok(url) if !url.is_empty() => Some(url),
+        _ => {
+            assert!(
+                std::env::var("HOMOGENIZER_REQUIRE_POSTGRES_TLS").as_deref() != Ok("1"),
+                "HOMOGENIZER_REQUIRE_POSTGRES_TLS=1 but HOMOGENIZER_TEST_POSTGRES_TLS is not set (start one: .ci/postgres --tls)"
+            );
+            eprintln!(
+                "skipped: no TLS PostgreSQL (set HOMOGENIZER_TEST_POSTGRES_TLS=$(.ci/postgres --tls) to run this test)"
+            );
+            None
+        }
+    }
+}
+
+/// TLS to PostgreSQL (issue 17): a server that takes TLS connections only,
+/// its certificate signed by a test CA, is reached with
+/// `sslmode=verify-full` and that CA as `--database-ca-file`, and a job runs
+/// end to end. A plain connection is refused (so the service's was TLS), and
+/// so is verify-full against the public roots (so the certificate is checked).
+#[test]
+fn postgres_over_tls_with_verify_full_runs_a_job() {
+    use homogenizer::service::store::Store;
+    let Some(tls) = postgres_tls_server() else { return };
+    let mut url = url::Url::parse(&tls).unwrap();
+    let pairs: Vec<(String, String)> = url.query_pairs().into_owned().collect();
+    let ca = pairs
+        .iter()
+        .find(|(k, _)| k == "sslrootcert")
+        .map(|(_, v)| v.clone())
+        .expect("HOMOGENIZER_TEST_POSTGRES_TLS names its CA as sslrootcert");
+    url.set_path(&format!("/hz_tls_{}", uuid::Uuid::new_v4().simple()));
+    let with_ca = url.to_string();
+    let set_query = |url: &mut url::Url, keep: &dyn Fn(&str) -> bool, extra: &[(&str, &str)]| {
+        let kept: Vec<&(String, String)> = pairs.iter().filter(|(k, _)| keep(k)).collect();
+        let mut q = url.query_pairs_mut();
+        q.clear();
+        for (k, v) in kept {
+            q.append_pair(k, v);
+        }
+        for (k, v) in extra {
+            q.append_pair(k, v);
+        }
+    };
+    let mut without_ca = url.clone();
+    set_query(&mut without_ca, &|k| k != "sslrootcert", &[]);
+    let mut plain = url.clone();
+    set_query(
+        &mut plain,
+        &|k| k != "sslrootcert" && k != "sslmode",
+        &[("sslmode", "disable")],
+    );
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    runtime.block_on(async {
+        use sqlx::migrate::MigrateDatabase;
+        sqlx::any::install_default_drivers();
+        sqlx::Any::create_database(&with_ca).await.unwrap();
+    });
+    for (what, refused) in [
+        ("a plain connection", plain.as_str()),
+        ("verify-full against the public roots", without_ca.as_str()),
+    ] {
+        if let Ok(store) = runtime.block_on(Store::open(refused)) {
+            runtime.block_on(store.close());
+            panic!("{what} to the TLS-only test server was accepted: {refused}");
+        }
+    }
+
+    let server = Server::start_on(TempDir::new("tls"), without_ca.as_str(), |c| {
+        c.database_ca_file = Some(ca.clone().into());
+        c.workers = 1;
+        c.threads = Some(2);
+    });
+    let c = client();
+    let r = post_job(&c, &server.url("/v1/jobs"), &small_job());
+    assert_eq!(r.status(), 202);
+    let id = r.json::<Value>().unwrap()["id"].as_str().unwrap().to_string();
+    let done = wait_for(
+        &c,
+        &server.url(&format!("/v1/jobs/{id}")),
+        Duration::from_secs(120),
+        terminal,
+    );
+    assert_eq!(done["status"], "succeeded", "{done}");
+    let result = c.get(server.url(&format!("/v1/jobs/{id}/result"))).send().unwrap();
+    assert_eq!(result.status(), 200);
+    let result: Value = result.json().unwrap();
+    assert!(!result["elements"].as_array().unwrap().is_empty());
+    server.stop().unwrap();
+}

@@ -5,6 +5,9 @@
 #   kubectl create secret generic homogenizer-api-token --from-literal=token="$(openssl rand -hex 32)"
 # The URL reaches the processes as HOMOGENIZER_DATABASE (an environment
 # variable from the Secret: in no command line, not in the pod spec).
+# A managed database over TLS: add ?sslmode=verify-full to the URL and mount
+# the provider's CA bundle, named by HOMOGENIZER_DATABASE_CA_FILE (README,
+# "TLS to PostgreSQL").
 apiVersion: v1
 kind: Secret
 metadata:

@@ -26,7 +26,10 @@ fn resolved(config: &ServeConfig) -> Result<ServeConfig, Failure> {
 /// migration step, before the new nodes start; they would also apply them).
 pub fn run_migrate(config: &ServeConfig) -> Result<(), Failure> {
     init_logging(config.log_json);
-    let config = resolved(config)?;
+    let mut config = resolved(config)?;
+    config
+        .apply_database_ca_file()
+        .map_err(|e| Failure::Input(format!("{e:#}")))?;
     runtime()?.block_on(async {
         let store = service::store::Store::open_with(&config.database, 1)
             .await

@@ -20,6 +20,13 @@ pub struct ServeConfig {
     /// so that a PostgreSQL password is in no command line and no environment.
     #[arg(long, env = "HOMOGENIZER_DATABASE_FILE", conflicts_with = "database")]
     pub database_file: Option<PathBuf>,
+    /// PEM file of the certificate authorities that sign the PostgreSQL server's certificate
+    /// (a managed database's CA bundle). It becomes the URL's `sslrootcert`, and a URL without an
+    /// `sslmode` gets `sslmode=verify-full` (TLS, the certificate checked against this CA and the
+    /// host name). Without it, `sslmode=verify-full` checks against the public web PKI roots and
+    /// `sslmode=require` encrypts without checking the certificate.
+    #[arg(long, env = "HOMOGENIZER_DATABASE_CA_FILE")]
+    pub database_ca_file: Option<PathBuf>,
     /// Most database connections this process opens (on demand). On PostgreSQL the sum over all
     /// nodes, plus one LISTEN connection per worker node, must stay under the server's max_connections.
     #[arg(long, env = "HOMOGENIZER_DATABASE_CONNECTIONS", default_value_t = 8, value_parser = clap::value_parser!(u32).range(1..=1000))]
@@ -274,6 +281,47 @@ impl ServeConfig {
         Ok(())
     }
 
+    /// Adds `--database-ca-file` to a PostgreSQL `database` URL as its
+    /// `sslrootcert` (and `sslmode=verify-full` where the URL sets no
+    /// `sslmode`). Refused on SQLite, or where the URL names another
+    /// `sslrootcert`; a no-op without the option (and when already applied).
+    pub fn apply_database_ca_file(&mut self) -> anyhow::Result<()> {
+        let Some(ca) = &self.database_ca_file else {
+            return Ok(());
+        };
+        anyhow::ensure!(
+            super::store::Backend::of(&self.database) == super::store::Backend::Postgres,
+            "--database-ca-file {}: the database is not a PostgreSQL URL (SQLite has no TLS)",
+            ca.display()
+        );
+        let ca_text = ca.to_string_lossy().into_owned();
+        std::fs::metadata(ca).map_err(|e| anyhow::anyhow!("--database-ca-file {}: {e}", ca.display()))?;
+        let mut url = url::Url::parse(&self.database).map_err(|e| anyhow::anyhow!("not a PostgreSQL URL: {e}"))?;
+        let is = |k: &str, names: &[&str]| names.contains(&k);
+        let pairs: Vec<(String, String)> = url.query_pairs().into_owned().collect();
+        let root = pairs
+            .iter()
+            .find(|(k, _)| is(k, &["sslrootcert", "ssl-root-cert", "ssl-ca"]));
+        match root {
+            Some((_, v)) if *v == ca_text => return Ok(()),
+            Some((k, v)) => anyhow::bail!(
+                "--database-ca-file {} and the database URL's {k}={v}: give the CA one way",
+                ca.display()
+            ),
+            None => {}
+        }
+        let has_mode = pairs.iter().any(|(k, _)| is(k, &["sslmode", "ssl-mode"]));
+        {
+            let mut query = url.query_pairs_mut();
+            if !has_mode {
+                query.append_pair("sslmode", "verify-full");
+            }
+            query.append_pair("sslrootcert", &ca_text);
+        }
+        self.database = url.to_string();
+        Ok(())
+    }
+
     /// The configured token, read from the file when given that way.
     pub fn token(&self) -> anyhow::Result<Option<String>> {
         if let Some(token) = &self.api_token {
@@ -293,5 +341,48 @@ impl ServeConfig {
                 Ok(Some(token.to_string()))
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ServeConfig;
+
+    #[test]
+    fn the_ca_file_becomes_the_urls_root_certificate() {
+        let ca = std::env::temp_dir().join(format!("homogenizer-ca-{}.pem", std::process::id()));
+        std::fs::write(&ca, "not read here").unwrap();
+        let with = |database: &str| {
+            let mut c = ServeConfig::with_database(database);
+            c.database_ca_file = Some(ca.clone());
+            c.apply_database_ca_file().map(|()| c.database)
+        };
+        let url = with("postgres://u@db.example:5432/jobs").unwrap();
+        let parsed = url::Url::parse(&url).unwrap();
+        let pairs: Vec<(String, String)> = parsed.query_pairs().into_owned().collect();
+        assert_eq!(
+            pairs,
+            [
+                ("sslmode".to_string(), "verify-full".to_string()),
+                ("sslrootcert".to_string(), ca.to_string_lossy().into_owned()),
+            ]
+        );
+        // the URL's sslmode is kept; applying twice changes nothing
+        let url = with("postgres://u@db.example/jobs?sslmode=verify-ca").unwrap();
+        assert!(
+            url.contains("sslmode=verify-ca") && !url.contains("verify-full"),
+            "{url}"
+        );
+        let mut c = ServeConfig::with_database(&url);
+        c.database_ca_file = Some(ca.clone());
+        c.apply_database_ca_file().unwrap();
+        assert_eq!(c.database, url);
+        // refused: another CA in the URL, SQLite, a missing file
+        assert!(with("postgres://u@db/jobs?sslrootcert=/other.pem").is_err());
+        assert!(with("jobs.db").is_err());
+        let mut c = ServeConfig::with_database("postgres://u@db/jobs");
+        c.database_ca_file = Some(ca.with_extension("missing"));
+        assert!(c.apply_database_ca_file().is_err());
+        std::fs::remove_file(&ca).unwrap();
     }
 }

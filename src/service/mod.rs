@@ -86,9 +86,10 @@ pub async fn run_workers(
 
 async fn run(
     listener: Option<TcpListener>,
-    config: ServeConfig,
+    mut config: ServeConfig,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
+    config.apply_database_ca_file()?;
     use sha2::Digest;
     let token_digest = config.token()?.map(|t| sha2::Sha256::digest(t.as_bytes()).into());
     if let CacheConfig::Dir(dir) = &config.cache {
