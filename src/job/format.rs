@@ -254,8 +254,8 @@ pub struct CorrectionSpec {
     /// response along x, y, z); 0: none.
     #[serde(default = "default_one")]
     pub static_weight: f64,
-    /// Most Gauss-Newton iterations; the loop ends sooner once a step lowers
-    /// the objective by less than 0.1 %. Default 100.
+    /// Most Gauss-Newton iterations; the loop ends sooner once two steps in a
+    /// row lower the objective by less than 0.1 % each. Default 100.
     #[serde(default = "default_correction_iterations")]
     pub max_iterations: usize,
 }

@@ -7,7 +7,7 @@ use std::fmt;
 use nalgebra::Vector3;
 use serde::Serialize;
 
-use super::format::{Job, MeshSpec, MethodName};
+use super::format::{CorrectionSpec, Job, MeshSpec, Method, MethodName};
 use crate::material::IsotropicMaterial;
 use crate::mesh::{TetMesh, signed_volume, tet_edge_lengths};
 
@@ -435,46 +435,52 @@ fn check_fixed(c: &mut Collector, job: &Job, fine_ok: bool) {
     }
 }
 
+fn nonnegative(c: &mut Collector, field: &str, v: f64) {
+    if !(v.is_finite() && v >= 0.0) {
+        c.error(field, format!("must be finite and >= 0, got {v}"));
+    }
+}
+
+/// `method.correction`'s numbers (the spec exists: given, or the method's default).
+fn check_correction(c: &mut Collector, m: &Method, k: &CorrectionSpec) {
+    if !(k.regularization.is_finite() && k.regularization > 0.0) {
+        c.error(
+            "method.correction.regularization",
+            format!("must be finite and > 0, got {}", k.regularization),
+        );
+    }
+    nonnegative(c, "method.correction.shape_weight", k.shape_weight);
+    nonnegative(c, "method.correction.static_weight", k.static_weight);
+    if !(1..=MAX_CORRECTION_ITERATIONS).contains(&k.max_iterations) {
+        c.error(
+            "method.correction.max_iterations",
+            format!("must be in 1..={MAX_CORRECTION_ITERATIONS}, got {}", k.max_iterations),
+        );
+    }
+    if let Some(n) = k.modes
+        && !(1..=m.max_mode_count()).contains(&n)
+    {
+        c.error(
+            "method.correction.modes",
+            format!(
+                "must be in 1..={} ({}), got {n}",
+                m.max_mode_count(),
+                if m.max_frequency_hz.is_some() {
+                    "the most modes a band may hold"
+                } else {
+                    "method.modes"
+                }
+            ),
+        );
+    }
+}
+
 fn check_method(c: &mut Collector, job: &Job) {
     let m = &job.method;
-    let nonnegative = |c: &mut Collector, field: &str, v: f64| {
-        if !(v.is_finite() && v >= 0.0) {
-            c.error(field, format!("must be finite and >= 0, got {v}"));
-        }
-    };
     nonnegative(c, "method.tikhonov", m.tikhonov);
     nonnegative(c, "method.harmonic_weight", m.harmonic_weight);
     if let Some(k) = &m.correction {
-        if !(k.regularization.is_finite() && k.regularization > 0.0) {
-            c.error(
-                "method.correction.regularization",
-                format!("must be finite and > 0, got {}", k.regularization),
-            );
-        }
-        nonnegative(c, "method.correction.shape_weight", k.shape_weight);
-        nonnegative(c, "method.correction.static_weight", k.static_weight);
-        if !(1..=MAX_CORRECTION_ITERATIONS).contains(&k.max_iterations) {
-            c.error(
-                "method.correction.max_iterations",
-                format!("must be in 1..={MAX_CORRECTION_ITERATIONS}, got {}", k.max_iterations),
-            );
-        }
-        if let Some(n) = k.modes
-            && !(1..=m.max_mode_count()).contains(&n)
-        {
-            c.error(
-                "method.correction.modes",
-                format!(
-                    "must be in 1..={} ({}), got {n}",
-                    m.max_mode_count(),
-                    if m.max_frequency_hz.is_some() {
-                        "the most modes a band may hold"
-                    } else {
-                        "method.modes"
-                    }
-                ),
-            );
-        }
+        check_correction(c, m, k);
     }
     if let Some(hz) = m.max_frequency_hz
         && !(hz.is_finite() && hz > 0.0)

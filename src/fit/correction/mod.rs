@@ -75,8 +75,8 @@ impl Default for CorrectionOptions {
 
 pub const DEFAULT_REGULARIZATION: f64 = 1e-2;
 
-/// A cap, not the stopping rule (a step lowering the objective by less than
-/// CONVERGED_DECREASE ends the loop): bar-swing converges in 19 iterations,
+/// A cap, not the stopping rule (CONVERGED_STEPS steps in a row lowering the
+/// objective by less than CONVERGED_DECREASE end the loop): bar-swing converges in 20 iterations,
 /// but the harder scenes were still descending at the former cap of 30
 /// (contrast-10000: freq_err max 6.5 % at 30 iterations, 2.3 % at 100;
 /// dragon-5x5x5: 5.3 % and 1.4 %).
@@ -102,6 +102,13 @@ const TRIAL_TOL: f64 = 1e-4;
 /// at iteration 7, then 31 % at the next), and 1e-2 stopped there with the
 /// frequency errors twice as large (0.64 % mean instead of 0.29 %).
 const CONVERGED_DECREASE: f64 = 1e-3;
+
+/// ... twice in a row: one small step is a plateau as often as the end.
+/// Measured on 14 scenes: contrast-1000 stopped on one at iteration 19
+/// (objective 0.43, freq_err max 6.9 %, a mode paired at MAC 0.46) and
+/// goes on to 55 (0.066, 1.7 %, every MAC above 0.96); bar-swing takes one
+/// iteration more (20), the others move by at most 0.1 points.
+const CONVERGED_STEPS: usize = 2;
 
 /// What the correction did (result diagnostics).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -262,6 +269,7 @@ pub fn correct(
     };
     let mut damping = lm.mu.max(1e-6);
     let mut stop = "iteration cap".to_string();
+    let mut small_steps = 0;
     for it in 0..options.max_iterations {
         if cancelled() {
             return Err(CorrectionError::Cancelled);
@@ -279,8 +287,13 @@ pub fn correct(
         let decrease = (f - next.objective) / f;
         current = next;
         report.iterations = it + 1;
-        if decrease < CONVERGED_DECREASE {
-            stop = format!("converged (relative decrease < {CONVERGED_DECREASE:e})");
+        small_steps = if decrease < CONVERGED_DECREASE {
+            small_steps + 1
+        } else {
+            0
+        };
+        if small_steps == CONVERGED_STEPS {
+            stop = format!("converged (relative decrease < {CONVERGED_DECREASE:e}, {CONVERGED_STEPS} steps in a row)");
             break;
         }
     }
