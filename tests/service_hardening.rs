@@ -581,6 +581,75 @@ fn submit_wait_survives_a_server_restart(backend: Backend) {
     assert_schema("Result", &result);
 }
 
+/// Item 8, the submission's own race (what made
+/// `submit_wait_survives_a_server_restart` fail about once in 8 runs on
+/// PostgreSQL): the server stores the job, wakes a worker and is killed
+/// before its 202 reaches the client, so the job runs while `submit` sees
+/// only a connection error. `submit` now sends the job again, with the same
+/// idempotency key (made up when none is given), and gets the job the
+/// server stored. A fake server here drops the first request unanswered.
+#[test]
+fn submit_sends_a_lost_submission_again_with_the_same_idempotency_key() {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let base = format!("http://{}", listener.local_addr().unwrap());
+    let fake = std::thread::spawn(move || {
+        let mut keys = Vec::new();
+        for answer in [false, true] {
+            let (mut s, _) = listener.accept().unwrap();
+            s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+            // the whole request: its head, then Content-Length bytes of body
+            let mut got = Vec::new();
+            let mut buf = [0u8; 4096];
+            let head_end = loop {
+                let n = s.read(&mut buf).unwrap();
+                assert!(n > 0, "the request ended early");
+                got.extend_from_slice(&buf[..n]);
+                if let Some(i) = got.windows(4).position(|w| w == b"\r\n\r\n") {
+                    break i + 4;
+                }
+            };
+            let head = String::from_utf8_lossy(&got[..head_end]).to_ascii_lowercase();
+            let header = |name: &str| {
+                head.lines()
+                    .find_map(|l| l.strip_prefix(&format!("{name}:")).map(|v| v.trim().to_string()))
+            };
+            let length: usize = header("content-length").unwrap().parse().unwrap();
+            while got.len() < head_end + length {
+                let n = s.read(&mut buf).unwrap();
+                assert!(n > 0, "the body ended early");
+                got.extend_from_slice(&buf[..n]);
+            }
+            keys.push(header("idempotency-key"));
+            if answer {
+                let body = r#"{"id":"00000000-0000-4000-8000-000000000001","status":"queued"}"#;
+                write!(
+                    s,
+                    "HTTP/1.1 202 Accepted\r\ncontent-type: application/json\r\ncontent-length: {}\r\nconnection: close\r\n\r\n{body}",
+                    body.len()
+                )
+                .unwrap();
+            }
+            // else: dropped unanswered, as by a server killed after its commit
+        }
+        keys
+    });
+    let dir = TempDir::new("lost-submission");
+    let job = dir.path().join("job.json");
+    std::fs::write(&job, small_job().to_string()).unwrap();
+    let run = Command::new(env!("CARGO_BIN_EXE_homogenizer"))
+        .args(["submit", job.to_str().unwrap(), "--server", &base, "--retry-for", "20"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{stderr}");
+    assert!(stderr.contains("trying again"), "{stderr}");
+    let printed: Value = serde_json::from_slice(&run.stdout).unwrap();
+    assert_eq!(printed["id"], "00000000-0000-4000-8000-000000000001");
+    let keys = fake.join().unwrap();
+    assert!(keys[0].as_deref().is_some_and(|k| !k.is_empty()), "{keys:?}");
+    assert_eq!(keys[0], keys[1], "the second submission must repeat the first's key");
+}
+
 /// Item 9 / "results are streamed": a result is stored in chunks of
 /// `RESULT_CHUNK_BYTES` and the download streams them, byte for byte, with
 /// its Content-Length (multibyte characters across the cuts); a result

@@ -31,15 +31,18 @@ pub struct SubmitArgs {
     /// Write the result here (atomically); implies --wait.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Idempotency-Key header: resubmitting with the same key returns the same job.
+    /// Idempotency-Key header: resubmitting with the same key returns the same job. Without
+    /// it, submit makes one up (a random UUID) so that it can send the job again when the
+    /// submission's answer is lost (a restart) without creating a second job.
     #[arg(long)]
     pub idempotency_key: Option<String>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
-    /// With --wait: seconds to keep retrying while the server cannot be reached or answers 5xx
-    /// (a restart, a load balancer between nodes); then give up (exit 1). The job itself is safe
-    /// in the server's database meanwhile.
+    /// Seconds to keep retrying while the server cannot be reached or answers 5xx (a restart, a
+    /// load balancer between nodes): the submission itself (with its idempotency key) and, with
+    /// --wait, following the job and fetching its result; then give up (exit 1). The job itself
+    /// is safe in the server's database meanwhile.
     #[arg(long, default_value_t = 300.0)]
     pub retry_for: f64,
 }
@@ -81,10 +84,6 @@ impl Api {
         }
     }
 
-    fn send(&self, request: RequestBuilder) -> Result<Response, Failure> {
-        self.try_send(request).map_err(Attempt::into_failure)
-    }
-
     /// One request; a failure says whether trying again may help.
     fn try_send(&self, request: RequestBuilder) -> Result<Response, Attempt> {
         let response = self.auth(request).send().map_err(|e| Attempt {
@@ -112,17 +111,28 @@ impl Api {
         retry_for: Duration,
         read: impl Fn(Response) -> Result<T, String>,
     ) -> Result<T, Failure> {
+        self.with_retry(|| self.client.get(format!("{}{path}", self.base)), retry_for, read)
+    }
+
+    /// The request `build` makes, sent again with backoff (0.2 s doubling to
+    /// 5 s) while failures are transient, for up to `retry_for` since the
+    /// first failure; `read` turns the body into the answer. Only for
+    /// requests that are safe to repeat (GETs, a POST with an idempotency key).
+    fn with_retry<T>(
+        &self,
+        build: impl Fn() -> RequestBuilder,
+        retry_for: Duration,
+        read: impl Fn(Response) -> Result<T, String>,
+    ) -> Result<T, Failure> {
         let mut failing_since: Option<Instant> = None;
         let mut backoff = Duration::from_millis(200);
         loop {
-            let attempt = self
-                .try_send(self.client.get(format!("{}{path}", self.base)))
-                .and_then(|r| {
-                    read(r).map_err(|e| Attempt {
-                        transient: true,
-                        failure: Failure::Runtime(e),
-                    })
-                });
+            let attempt = self.try_send(build()).and_then(|r| {
+                read(r).map_err(|e| Attempt {
+                    transient: true,
+                    failure: Failure::Runtime(e),
+                })
+            });
             match attempt {
                 Ok(value) => return Ok(value),
                 Err(a) if a.transient && failing_since.is_none_or(|t| t.elapsed() < retry_for) => {
@@ -215,12 +225,6 @@ struct Attempt {
     failure: Failure,
 }
 
-impl Attempt {
-    fn into_failure(self) -> Failure {
-        self.failure
-    }
-}
-
 /// Reads server-sent events (`event:` and `data:` lines, a blank line ends
 /// one) until a `job` event of a finished job, which it returns; progress
 /// goes to `bar`; `seen` is called at every event. An error: the stream
@@ -282,18 +286,26 @@ pub fn submit(args: &SubmitArgs) -> Result<(), Failure> {
     let text =
         std::fs::read_to_string(&args.job).map_err(|e| Failure::Input(format!("{}: {e}", args.job.display())))?;
     let api = Api::new(&args.server)?;
-    let mut request = api
-        .client
-        .post(format!("{}/v1/jobs", api.base))
-        .header("content-type", "application/json")
-        .body(text);
-    if let Some(key) = &args.idempotency_key {
-        request = request.header("idempotency-key", key);
-    }
-    let accepted: Value = api
-        .send(request)?
-        .json()
-        .map_err(|e| Failure::Runtime(format!("bad submit answer: {e}")))?;
+    // The server may store the job and then go away before its answer
+    // arrives (a restart: the job may even be running already). Sent again
+    // with the same key, the submission returns that job (200) instead of
+    // creating a second one, so it is retried like the GETs.
+    let key = args
+        .idempotency_key
+        .clone()
+        .unwrap_or_else(|| uuid::Uuid::new_v4().to_string());
+    let retry_for = Duration::from_secs_f64(args.retry_for.max(0.0));
+    let accepted: Value = api.with_retry(
+        || {
+            api.client
+                .post(format!("{}/v1/jobs", api.base))
+                .header("content-type", "application/json")
+                .header("idempotency-key", &key)
+                .body(text.clone())
+        },
+        retry_for,
+        |r| r.json().map_err(|e| format!("bad submit answer: {e}")),
+    )?;
     let id = accepted["id"].as_str().unwrap_or_default().to_string();
     if !(args.wait || args.out.is_some()) {
         println!("{accepted}");
@@ -302,7 +314,6 @@ pub fn submit(args: &SubmitArgs) -> Result<(), Failure> {
     if !args.quiet {
         eprintln!("job {id} accepted");
     }
-    let retry_for = Duration::from_secs_f64(args.retry_for.max(0.0));
     let bar = StageBar::new(args.quiet);
     let status = api.follow(&id, retry_for, &bar)?;
     bar.finish();
