@@ -14,16 +14,30 @@ use service_common::*;
 
 /// The long stages and a sleep per poll that makes each last several
 /// seconds on the small job (fem polls a handful of times, a Lanczos run
-/// of 4 modes some tens, the fit once per field and element).
+/// of 4 modes some tens, the fit once per field and element). Polls of the
+/// small job (`every_long_stage_polls_the_cancel_flag_inside`, 2026-12-18):
+/// fem 5, modes 97, derivatives 12, fit 716, correction 30, so the stages
+/// last 3.0, 19, 4.8, 72 and 9 s here: a stage that saw the cancel only at
+/// its end would take at least 2.7 s after the request (fem, the shortest),
+/// more than `WITHIN`. The sleep itself is not interruptible: a stop waits
+/// for the poll under way, up to one sleep, which is why none is over
+/// 600 ms (fem's was 1000 ms: 0.77 s of its DELETE's 0.78 s on a loaded VM).
 const STAGES: [(&str, u64); 5] = [
-    ("fem", 1000),
+    ("fem", 600),
     ("modes", 200),
     ("derivatives", 400),
     ("fit", 100),
-    ("correction", 500),
+    ("correction", 300),
 ];
 
-/// How long a stop may take once asked (issue 14: within 2 s).
+/// How long a stop may take once asked (issue 14: within 2 s). The margin
+/// for a loaded CI machine, measured on the 2-core dev VM at load 8-12
+/// (three other sessions' builds, three afl-fuzz and the 104k-tet cancel
+/// bench beside it, 2026-12-18), both backends: a DELETE took 0.07-0.32 s
+/// and a SIGTERM with its 0.5 s grace period 0.54-0.94 s to exit (with
+/// fem's former 1000 ms per poll: up to 0.77 and 1.06 s). The bounds, 2 s
+/// and 2.5 s, are over twice the worst seen, and still below the 2.7 s
+/// that the shortest slowed stage would run on after the request.
 const WITHIN: Duration = Duration::from_secs(2);
 
 /// The numerics poll inside each long stage, not once at its end: the
