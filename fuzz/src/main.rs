@@ -8,5 +8,7 @@ fn main() {
         eprintln!("usage: fuzz <target>, one of {names:?}");
         std::process::exit(2);
     };
-    afl::fuzz!(|data: &[u8]| target(data));
+    afl::fuzz!(|data: &[u8]| {
+        target(data);
+    });
 }
