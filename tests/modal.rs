@@ -424,3 +424,52 @@ fn a_frequency_band_holds_every_mode_below_its_top() {
     assert!(matches!(err, ModalError::EmptyBand { .. }) && err.is_input(), "{err}");
     assert!(err.to_string().starts_with("method.max_frequency_hz:"), "{err}");
 }
+
+/// The nested-dissection ordering of the factor changes nothing but the
+/// rounding: modes and derivatives equal AMD's, clamped and free-floating.
+#[test]
+fn nested_dissection_and_amd_orderings_give_the_same_modes_and_derivatives() {
+    use homogenizer::fem::FillOrdering;
+    for (seed, clamped) in [(21, true), (22, false)] {
+        let mut rng = Rng::new(seed);
+        let cells = [5, 4, 14];
+        let mesh = jittered_grid(cells, [0.25, 0.2, 1.0], 0.15, &mut rng);
+        let fixed = if clamped { bottom_layer(cells) } else { Vec::new() };
+        let model = random_isotropic_model(mesh, &mut rng);
+        let solve = |ordering: FillOrdering| {
+            let system = FineSystem::new_ordered(model.clone(), &fixed, ordering, &|| false).unwrap();
+            assert_eq!(system.symbolic.profile().ordering, ordering.name());
+            let (basis, factor) = modal_basis(
+                &system,
+                &ModalOptions {
+                    modes: 6,
+                    ..Default::default()
+                },
+            )
+            .unwrap();
+            let pairs = [(0, 0), (0, 1), (2, 5), (4, 4)];
+            let derivs = modal_derivatives(&system, &basis, &factor, &pairs).unwrap();
+            (basis, derivs, system.symbolic.profile().nnz_l)
+        };
+        let (amd, amd_d, amd_nnz) = solve(FillOrdering::Amd);
+        let (nd, nd_d, nd_nnz) = solve(FillOrdering::NestedDissection);
+        assert!(amd_nnz > 0 && nd_nnz > 0);
+        for (a, b) in amd.eigenvalues.iter().zip(&nd.eigenvalues) {
+            assert!(
+                (a - b).abs() <= 1e-10 * a.abs(),
+                "clamped {clamped}: eigenvalue {a} vs {b}"
+            );
+        }
+        for (a, b) in amd.modes.iter().zip(&nd.modes) {
+            assert!(
+                relative_error(b, a) <= 1e-8,
+                "clamped {clamped}: mode off by {:e}",
+                relative_error(b, a)
+            );
+        }
+        for (a, b) in amd_d.iter().zip(&nd_d) {
+            let e = relative_error(&b.vector, &a.vector);
+            assert!(e <= 1e-8, "clamped {clamped}: derivative {:?} off by {e:e}", a.pair);
+        }
+    }
+}

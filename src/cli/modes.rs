@@ -15,7 +15,7 @@ struct Derivative<'a> {
 }
 
 #[derive(Serialize)]
-struct Diagnostics {
+struct Diagnostics<'a> {
     eigen_residuals: Vec<f64>,
     derivative_residuals: Vec<f64>,
     rigid_modes_skipped: usize,
@@ -23,6 +23,8 @@ struct Diagnostics {
     /// Of the modes stage: the factorisation of K0 − σM and the Lanczos iteration.
     factorization_s: f64,
     iteration_s: f64,
+    /// The modal analysis step by step (ordering, factorisation, Lanczos).
+    profile: &'a crate::modal::ModalProfile,
     timings_s: FineTimings,
 }
 
@@ -32,7 +34,7 @@ struct Basis<'a> {
     frequencies_hz: Vec<f64>,
     modes: &'a [Vec<f64>],
     modal_derivatives: Vec<Derivative<'a>>,
-    diagnostics: Diagnostics,
+    diagnostics: Diagnostics<'a>,
 }
 
 pub fn run(modes_args: &ModesArgs) -> Result<(), Failure> {
@@ -73,6 +75,7 @@ pub fn run(modes_args: &ModesArgs) -> Result<(), Failure> {
             shift: basis.shift,
             factorization_s: basis.factorization_s,
             iteration_s: basis.iteration_s,
+            profile: &basis.profile,
             timings_s: stage.data.timings.clone(),
         },
     };

@@ -1,13 +1,28 @@
 //! Sparse Cholesky (LLᵀ) of a symmetric positive-definite matrix on a
 //! `SparsePattern`, with the symbolic analysis done once and reused for
-//! every refactorisation of the same pattern (faer).
+//! every refactorisation of the same pattern (faer's low-level API, so the
+//! fill-reducing ordering can be ours: [`super::ordering`]).
+//!
+//! Every analysis and factorisation keeps what it cost ([`SymbolicProfile`],
+//! [`SparseCholesky::numeric_s`], [`SparseCholesky::solve_stats`]); with the
+//! environment variable `HOMOGENIZER_PROFILE` set, each factorisation prints
+//! its line to stderr when it is dropped.
 
-use faer::linalg::solvers::Solve;
-use faer::sparse::linalg::LltError;
-use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
-use faer::{ColMut, MatMut, Side};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering as Atomic};
+use std::time::Instant;
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::solvers::LltError;
+use faer::perm::PermRef;
+use faer::sparse::linalg::cholesky::{
+    CholeskySymbolicParams, LltRef, SymbolicCholesky, SymbolicCholeskyRaw, SymmetricOrdering,
+    factorize_symbolic_cholesky,
+};
+use faer::{ColMut, Conj, MatMut, Side};
 
 use super::SymmetricSparse;
+use super::ordering::{FillOrdering, nested_dissection};
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum CholeskyError {
@@ -17,37 +32,185 @@ pub enum CholeskyError {
     Other(String),
 }
 
+/// What a symbolic analysis cost and how large its factor is.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SymbolicProfile {
+    pub dim: usize,
+    /// `"amd"` or `"nd"`.
+    pub ordering: String,
+    /// Our ordering's time (nested dissection); 0 for AMD, which faer
+    /// computes inside `symbolic_s`.
+    pub ordering_s: f64,
+    pub symbolic_s: f64,
+    /// Stored values of L (the supernodes' dense blocks when supernodal).
+    pub nnz_l: usize,
+    pub supernodal: bool,
+}
+
 /// Symbolic analysis of a pattern (fill-reducing ordering, elimination tree).
 #[derive(Clone, Debug)]
-pub struct CholeskySymbolic(SymbolicLlt<usize>);
+pub struct CholeskySymbolic {
+    inner: Arc<SymbolicCholesky<usize>>,
+    profile: SymbolicProfile,
+}
 
 impl CholeskySymbolic {
+    /// With faer's AMD ordering.
     pub fn analyse(a: &SymmetricSparse) -> Result<Self, CholeskyError> {
-        SymbolicLlt::try_new(a.symbolic(), Side::Lower)
-            .map(Self)
-            .map_err(|e| CholeskyError::Other(format!("{e:?}")))
+        Self::analyse_ordered(a, FillOrdering::Amd, &[])
+    }
+
+    /// With `ordering`; `coords` are the nodes' positions (the unknowns are
+    /// `a.nrows() / coords.len()` consecutive DOFs per node), needed by
+    /// nested dissection: without them (empty) it falls back to AMD.
+    pub fn analyse_ordered(
+        a: &SymmetricSparse,
+        ordering: FillOrdering,
+        coords: &[[f64; 3]],
+    ) -> Result<Self, CholeskyError> {
+        let n = a.nrows();
+        let mut ordering = ordering.resolve(n);
+        if ordering == FillOrdering::NestedDissection && (coords.is_empty() || n % coords.len() != 0) {
+            ordering = FillOrdering::Amd;
+        }
+        let fail = |e: faer::sparse::FaerError| CholeskyError::Other(format!("{e:?}"));
+        let params = CholeskySymbolicParams::default();
+        let (inner, ordering_s, symbolic_s) = if ordering == FillOrdering::NestedDissection {
+            let t = Instant::now();
+            let fwd = nested_dissection(a.symbolic(), coords);
+            let mut inv = vec![0usize; n];
+            for (i, &p) in fwd.iter().enumerate() {
+                inv[p] = i;
+            }
+            let ordering_s = t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let perm = PermRef::new_checked(&fwd, &inv, n);
+            let inner = factorize_symbolic_cholesky(a.symbolic(), Side::Lower, SymmetricOrdering::Custom(perm), params)
+                .map_err(fail)?;
+            (inner, ordering_s, t.elapsed().as_secs_f64())
+        } else {
+            let t = Instant::now();
+            let inner =
+                factorize_symbolic_cholesky(a.symbolic(), Side::Lower, SymmetricOrdering::Amd, params).map_err(fail)?;
+            (inner, 0.0, t.elapsed().as_secs_f64())
+        };
+        let profile = SymbolicProfile {
+            dim: n,
+            ordering: ordering.name().into(),
+            ordering_s,
+            symbolic_s,
+            nnz_l: inner.len_val(),
+            supernodal: matches!(inner.raw(), SymbolicCholeskyRaw::Supernodal(_)),
+        };
+        Ok(Self {
+            inner: Arc::new(inner),
+            profile,
+        })
+    }
+
+    pub fn profile(&self) -> &SymbolicProfile {
+        &self.profile
     }
 }
 
+/// Triangular solves done with one factor: right-hand sides, calls, seconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SolveStats {
+    pub rhs: usize,
+    pub calls: usize,
+    pub seconds: f64,
+}
+
+#[derive(Debug, Default)]
+struct SolveCounters {
+    rhs: AtomicUsize,
+    calls: AtomicUsize,
+    nanos: AtomicU64,
+}
+
 /// A numeric factorisation, ready to solve.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub struct SparseCholesky {
-    llt: Llt<usize, f64>,
+    symbolic: CholeskySymbolic,
+    values: Vec<f64>,
     dim: usize,
+    numeric_s: f64,
+    counters: SolveCounters,
+}
+
+impl Clone for SparseCholesky {
+    fn clone(&self) -> Self {
+        let s = self.solve_stats();
+        Self {
+            symbolic: self.symbolic.clone(),
+            values: self.values.clone(),
+            dim: self.dim,
+            numeric_s: self.numeric_s,
+            counters: SolveCounters {
+                rhs: AtomicUsize::new(s.rhs),
+                calls: AtomicUsize::new(s.calls),
+                nanos: AtomicU64::new((s.seconds * 1e9) as u64),
+            },
+        }
+    }
+}
+
+impl Drop for SparseCholesky {
+    fn drop(&mut self) {
+        if std::env::var_os("HOMOGENIZER_PROFILE").is_some() {
+            let (p, s) = (&self.symbolic.profile, self.solve_stats());
+            eprintln!(
+                "cholesky: n {} ordering {} nnz(L) {} ({}) ordering {:.3} s symbolic {:.3} s numeric {:.3} s; {} solves in {} calls {:.3} s",
+                p.dim,
+                p.ordering,
+                p.nnz_l,
+                if p.supernodal { "supernodal" } else { "simplicial" },
+                p.ordering_s,
+                p.symbolic_s,
+                self.numeric_s,
+                s.rhs,
+                s.calls,
+                s.seconds
+            );
+        }
+    }
 }
 
 impl SparseCholesky {
     /// Factors `a` (lower triangle read) with a symbolic analysis of its pattern.
     pub fn factor(symbolic: &CholeskySymbolic, a: &SymmetricSparse) -> Result<Self, CholeskyError> {
+        let t = Instant::now();
         let dim = a.nrows();
-        Llt::try_new_with_symbolic(symbolic.0.clone(), a.as_ref(), Side::Lower)
-            .map(|llt| Self { llt, dim })
+        let inner = &symbolic.inner;
+        let len = inner.len_val();
+        let mut values = Vec::new();
+        values
+            .try_reserve_exact(len)
+            .map_err(|_| CholeskyError::Other(format!("out of memory for a factor of {len} values")))?;
+        values.resize(len, 0.0);
+        let par = faer::get_global_parallelism();
+        let mut mem = MemBuffer::try_new(inner.factorize_numeric_llt_scratch::<f64>(par, Default::default()))
+            .map_err(|_| CholeskyError::Other("out of memory for the factorisation's workspace".into()))?;
+        inner
+            .factorize_numeric_llt::<f64>(
+                &mut values,
+                a.as_ref(),
+                Side::Lower,
+                Default::default(),
+                par,
+                MemStack::new(&mut mem),
+                Default::default(),
+            )
             .map_err(|e| match e {
-                LltError::Numeric(faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index }) => {
-                    CholeskyError::NotPositiveDefinite { pivot: index, dim }
-                }
-                other => CholeskyError::Other(format!("{other:?}")),
-            })
+                LltError::NonPositivePivot { index } => CholeskyError::NotPositiveDefinite { pivot: index, dim },
+            })?;
+        Ok(Self {
+            symbolic: symbolic.clone(),
+            values,
+            dim,
+            numeric_s: t.elapsed().as_secs_f64(),
+            counters: SolveCounters::default(),
+        })
     }
 
     /// [`SparseCholesky::factor`] on a thread of its own (with a rayon pool
@@ -92,16 +255,48 @@ impl SparseCholesky {
         self.dim
     }
 
+    /// The symbolic analysis' profile (ordering, nnz(L)).
+    pub fn symbolic_profile(&self) -> &SymbolicProfile {
+        &self.symbolic.profile
+    }
+
+    /// Seconds of the numeric factorisation.
+    pub fn numeric_s(&self) -> f64 {
+        self.numeric_s
+    }
+
+    /// The solves done with this factor so far.
+    pub fn solve_stats(&self) -> SolveStats {
+        SolveStats {
+            rhs: self.counters.rhs.load(Atomic::Relaxed),
+            calls: self.counters.calls.load(Atomic::Relaxed),
+            seconds: self.counters.nanos.load(Atomic::Relaxed) as f64 * 1e-9,
+        }
+    }
+
+    fn solve(&self, rhs: MatMut<'_, f64>) {
+        let t = Instant::now();
+        let ncols = rhs.ncols();
+        let par = faer::get_global_parallelism();
+        let inner = &*self.symbolic.inner;
+        let mut mem = MemBuffer::new(inner.solve_in_place_scratch::<f64>(ncols, par));
+        LltRef::new(inner, &self.values).solve_in_place_with_conj(Conj::No, rhs, par, MemStack::new(&mut mem));
+        self.counters.rhs.fetch_add(ncols, Atomic::Relaxed);
+        self.counters.calls.fetch_add(1, Atomic::Relaxed);
+        self.counters
+            .nanos
+            .fetch_add(t.elapsed().as_nanos() as u64, Atomic::Relaxed);
+    }
+
     /// x <- A⁻¹ x.
     pub fn solve_in_place(&self, x: &mut [f64]) {
         assert_eq!(x.len(), self.dim);
-        self.llt.solve_in_place(ColMut::from_slice_mut(x).as_mat_mut());
+        self.solve(ColMut::from_slice_mut(x).as_mat_mut());
     }
 
     /// Solves for several right-hand sides at once (columns of a column-major block).
     pub fn solve_block_in_place(&self, block: &mut [f64], ncols: usize) {
         assert_eq!(block.len(), self.dim * ncols);
-        self.llt
-            .solve_in_place(MatMut::from_column_major_slice_mut(block, self.dim, ncols));
+        self.solve(MatMut::from_column_major_slice_mut(block, self.dim, ncols));
     }
 }

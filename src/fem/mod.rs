@@ -13,8 +13,10 @@ mod cholesky;
 mod dofs;
 pub mod element;
 mod model;
+pub mod ordering;
 
 pub use assembly::{PatternMismatch, SparsePattern, SymmetricSparse, sym_matvec};
-pub use cholesky::{CholeskyError, CholeskySymbolic, SparseCholesky};
+pub use cholesky::{CholeskyError, CholeskySymbolic, SolveStats, SparseCholesky, SymbolicProfile};
 pub use dofs::DofMap;
 pub use model::{FemError, FemModel, deformed_positions};
+pub use ordering::FillOrdering;

@@ -1,8 +1,12 @@
 use std::time::Instant;
 
+use super::eigensolver::LanczosProfile;
 use super::eigensolver::{EigenError, EigenOptions, lowest_eigenpairs_cancellable};
 use super::rigid::expected_rigid_modes;
-use crate::fem::{CholeskyError, CholeskySymbolic, DofMap, FemModel, SparseCholesky, SparsePattern, SymmetricSparse};
+use crate::fem::{
+    CholeskyError, CholeskySymbolic, DofMap, FemModel, FillOrdering, SolveStats, SparseCholesky, SparsePattern,
+    SymbolicProfile, SymmetricSparse,
+};
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ModalError {
@@ -92,6 +96,17 @@ impl FineSystem {
         fixed_vertices: &[usize],
         cancelled: &dyn Fn() -> bool,
     ) -> Result<Self, ModalError> {
+        Self::new_ordered(model, fixed_vertices, FillOrdering::Auto, cancelled)
+    }
+
+    /// [`FineSystem::new_cancellable`] with the factor's fill-reducing
+    /// ordering given (`Auto`: nested dissection on large meshes).
+    pub fn new_ordered(
+        model: FemModel,
+        fixed_vertices: &[usize],
+        ordering: FillOrdering,
+        cancelled: &dyn Fn() -> bool,
+    ) -> Result<Self, ModalError> {
         let poll = || {
             if cancelled() {
                 Err(ModalError::Cancelled)
@@ -113,10 +128,19 @@ impl FineSystem {
         poll()?;
         let mass = model.mass_matrix(&pattern);
         poll()?;
-        let symbolic = CholeskySymbolic::analyse(&stiffness).map_err(|e| ModalError::Factorization {
-            stage: "modal analysis",
-            shift: 0.0,
-            reason: e.to_string(),
+        // the free vertices' positions, in free-DOF order (3 DOFs per vertex)
+        let coords: Vec<[f64; 3]> = (0..dofs.num_free() / 3)
+            .map(|k| {
+                let v = &model.mesh.vertices[dofs.full_index(3 * k) / 3];
+                [v.x, v.y, v.z]
+            })
+            .collect();
+        let symbolic = CholeskySymbolic::analyse_ordered(&stiffness, ordering, &coords).map_err(|e| {
+            ModalError::Factorization {
+                stage: "modal analysis",
+                shift: 0.0,
+                reason: e.to_string(),
+            }
         })?;
         Ok(Self {
             model,
@@ -209,6 +233,24 @@ pub struct ModalBasis {
     pub shift: f64,
     pub factorization_s: f64,
     pub iteration_s: f64,
+    /// Where the time went (absent from data cached before it existed).
+    #[serde(default)]
+    pub profile: ModalProfile,
+}
+
+/// The modal analysis' cost, step by step.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ModalProfile {
+    /// The symbolic analysis of K0 (done when the `FineSystem` is built).
+    pub symbolic: SymbolicProfile,
+    /// Numeric factorisations of K0 − σM (a second one after a failed σ = 0).
+    pub factorizations: usize,
+    pub numeric_s: f64,
+    /// Lanczos runs (a stalled run redone at a looser tolerance, more modes requested).
+    pub runs: usize,
+    pub lanczos: LanczosProfile,
+    /// The factor's triangular solves during the modal analysis.
+    pub solves: SolveStats,
 }
 
 impl ModalBasis {
@@ -286,6 +328,12 @@ pub fn modal_basis_cancellable(
         }
     };
     let factorization_s = t0.elapsed().as_secs_f64();
+    let mut profile = ModalProfile {
+        symbolic: system.symbolic.profile().clone(),
+        factorizations: if shift == 0.0 || expected_rigid > 0 { 1 } else { 2 },
+        numeric_s: factorization_s,
+        ..ModalProfile::default()
+    };
     let t1 = Instant::now();
     let mut request = (options.modes + expected_rigid + 2).min(n.saturating_sub(1)).max(1);
     loop {
@@ -315,10 +363,12 @@ pub fn modal_basis_cancellable(
         // sits above 1e-8. A stalled run whose residuals all reached
         // `STALLED_TOL` is redone at that tolerance (eigenvalues are still
         // exact to ~its square) rather than failing the job.
+        profile.runs += 1;
         let pairs = match solve(&opts) {
             Err(EigenError::NotConverged { residuals, .. })
                 if options.tol < STALLED_TOL && residuals.iter().all(|&r| r <= STALLED_TOL) =>
             {
+                profile.runs += 1;
                 solve(&EigenOptions {
                     tol: STALLED_TOL,
                     ..opts.clone()
@@ -326,6 +376,7 @@ pub fn modal_basis_cancellable(
             }
             r => r?,
         };
+        profile.lanczos.add(&pairs.profile);
         let top = pairs.values.iter().fold(0.0f64, |m, &l| m.max(l.abs()));
         let is_rigid = |l: f64| l.abs() <= RIGID_RELATIVE * top.max(f64::MIN_POSITIVE);
         let elastic: Vec<usize> = (0..pairs.values.len())
@@ -360,6 +411,10 @@ pub fn modal_basis_cancellable(
             shift,
             factorization_s,
             iteration_s: t1.elapsed().as_secs_f64(),
+            profile: ModalProfile {
+                solves: factor.solve_stats(),
+                ..profile
+            },
         };
         return Ok((basis, factor));
     }

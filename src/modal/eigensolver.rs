@@ -63,6 +63,39 @@ pub struct EigenPairs {
     pub factorization_s: f64,
     /// Wall time of everything after the factorisation.
     pub iteration_s: f64,
+    /// Where the iteration's time went.
+    pub profile: LanczosProfile,
+}
+
+/// The Lanczos iteration's cost by step (seconds unless said otherwise).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LanczosProfile {
+    /// Lanczos steps (one shifted solve each).
+    pub steps: usize,
+    /// Thick restarts, of them verification restarts.
+    pub restarts: usize,
+    pub verification_restarts: usize,
+    /// The shifted solves (the operator's applications).
+    pub solve_s: f64,
+    /// Full reorthogonalisation (classical Gram-Schmidt twice) and the M-products.
+    pub orthogonalize_s: f64,
+    /// The projected eigenproblem, Ritz vectors and restart bases.
+    pub rayleigh_ritz_s: f64,
+    /// True residuals of the Ritz pairs (products with K and M).
+    pub residual_s: f64,
+}
+
+impl LanczosProfile {
+    /// Adds another run's counts and times.
+    pub fn add(&mut self, other: &Self) {
+        self.steps += other.steps;
+        self.restarts += other.restarts;
+        self.verification_restarts += other.verification_restarts;
+        self.solve_s += other.solve_s;
+        self.orthogonalize_s += other.orthogonalize_s;
+        self.rayleigh_ritz_s += other.rayleigh_ritz_s;
+        self.residual_s += other.residual_s;
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -155,6 +188,7 @@ pub fn lowest_eigenpairs_cancellable(
 
     // Tiny systems: dense solve (see `dense_lowest`); the factorisation is unused.
     let dense = n <= DENSE_MAX.max(2 * count + 2);
+    let mut profile = LanczosProfile::default();
     let (values, vectors, restarts) = if dense {
         let (values, vectors) = dense_lowest(k, m, count)?;
         (values, vectors, 0)
@@ -164,7 +198,7 @@ pub fn lowest_eigenpairs_cancellable(
             .subspace
             .unwrap_or((2 * count + 20).max(40))
             .clamp(count + 2, n - 1);
-        let ((thetas, vectors), restarts) = lanczos(&op, opts, dim, sigma, lambda_scale)?;
+        let ((thetas, vectors), restarts) = lanczos(&op, opts, dim, sigma, lambda_scale, &mut profile)?;
         let values = thetas.iter().map(|t| sigma + 1.0 / t).collect();
         (values, vectors, restarts)
     };
@@ -177,6 +211,7 @@ pub fn lowest_eigenpairs_cancellable(
         restarts,
         factorization_s: 0.0,
         iteration_s: start.elapsed().as_secs_f64(),
+        profile,
     })
 }
 
@@ -412,6 +447,7 @@ fn lanczos(
     dim: usize,
     sigma: f64,
     lambda_scale: f64,
+    profile: &mut LanczosProfile,
 ) -> Result<(Modes, usize), EigenError> {
     let (count, tol) = (opts.count, opts.tol);
     let mut rng = Lcg(SEED);
@@ -433,13 +469,18 @@ fn lanczos(
                 return Err(EigenError::Cancelled { steps });
             }
             steps += 1;
+            profile.steps += 1;
+            let clock = Instant::now();
             let mut x = op.solve(&basis.mv[p]);
+            profile.solve_s += clock.elapsed().as_secs_f64();
+            let clock = Instant::now();
             let h = basis.orthogonalize(&mut x);
             for (i, &hi) in h.iter().enumerate() {
                 t[(i, p)] = hi;
                 t[(p, i)] = hi;
             }
             let mx = matvec(op.m, &x);
+            profile.orthogonalize_s += clock.elapsed().as_secs_f64();
             let beta2 = dot(&x, &mx);
             let before = (beta2.max(0.0) + dot(&h, &h)).sqrt();
             if !before.is_finite() {
@@ -459,6 +500,7 @@ fn lanczos(
             p += 1;
         }
 
+        let clock = Instant::now();
         let eig = SymmetricEigen::new(t.view((0, 0), (dim, dim)).clone_owned());
         let mut order: Vec<usize> = (0..dim).collect();
         order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
@@ -477,14 +519,19 @@ fn lanczos(
         let converged =
             (0..count).all(|i| (beta * eig.eigenvectors[(dim - 1, order[i])]).abs() <= ritz_tol * theta(i).abs());
         let ritz: Vec<(Vec<f64>, Vec<f64>)> = (0..count).map(|i| basis.combine(&coef(i)[..dim])).collect();
+        profile.rayleigh_ritz_s += clock.elapsed().as_secs_f64();
+        let clock = Instant::now();
         let lambda = |i: usize| sigma + 1.0 / theta(i);
         let residuals: Vec<f64> = (ritz.iter().enumerate())
             .map(|(i, (x, mx))| true_residual(op.k, lambda(i), x, mx, lambda_scale))
             .collect();
+        profile.residual_s += clock.elapsed().as_secs_f64();
         if converged {
             if residuals.iter().all(|&r| r <= tol) {
                 // Verification restart: converged vectors plus a fresh random vector.
                 restarts += 1;
+                profile.restarts += 1;
+                profile.verification_restarts += 1;
                 (basis.v, basis.mv) = ritz.into_iter().unzip();
                 candidate = Some(((0..count).map(theta).collect(), basis.v.clone()));
                 t.fill(0.0);
@@ -505,6 +552,8 @@ fn lanczos(
 
         // Thick restart: keep the best `keep` Ritz vectors plus the residual vector.
         restarts += 1;
+        profile.restarts += 1;
+        let clock = Instant::now();
         let keep = count + (dim - count) / 2;
         let mut next = Basis::default();
         t.fill(0.0);
@@ -524,6 +573,7 @@ fn lanczos(
         next.mv.push(mv);
         basis = next;
         p = keep;
+        profile.rayleigh_ritz_s += clock.elapsed().as_secs_f64();
     }
 }
 

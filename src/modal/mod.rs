@@ -17,7 +17,7 @@ mod scene;
 mod static_responses;
 
 pub use analysis::{
-    DEFAULT_MODES, FineSystem, ModalBasis, ModalError, ModalOptions, modal_basis, modal_basis_cancellable,
+    DEFAULT_MODES, FineSystem, ModalBasis, ModalError, ModalOptions, ModalProfile, modal_basis, modal_basis_cancellable,
 };
 pub use band::{MAX_BAND_MODES, eigenvalue_of_hz, modal_basis_in_band};
 pub use canonical::{DEGENERATE_RELATIVE, canonicalize_clusters, degenerate_clusters};
