@@ -211,6 +211,46 @@ pub fn lines_svg(series: &[(String, Vec<f64>)], dt: f64, title: &str, ylabel: &s
     svg
 }
 
+/// Named series of (x, y) points on log-log axes, joined by lines and
+/// marked (the scaling bench: stage time against fine tets).
+pub fn loglog_svg(series: &[(String, Vec<(f64, f64)>)], title: &str, xlabel: &str, ylabel: &str) -> String {
+    let x = Axis::of(series.iter().flat_map(|s| s.1.iter().map(|p| p.0)), true);
+    let y = Axis::of(series.iter().flat_map(|s| s.1.iter().map(|p| p.1)), true);
+    let mut svg = String::new();
+    frame(&mut svg, &x, &y, title, xlabel, ylabel);
+    for (k, (_, points)) in series.iter().enumerate() {
+        let color = COLORS[k % COLORS.len()];
+        let pts: Vec<(f64, f64)> = points
+            .iter()
+            .filter(|p| p.0 > 0.0 && p.1 > 0.0)
+            .map(|&(a, b)| to_px(&x, &y, a, b))
+            .collect();
+        let path: Vec<String> = pts.iter().map(|(a, b)| format!("{a:.1},{b:.1}")).collect();
+        let _ = write!(
+            svg,
+            r#"<polyline points="{}" fill="none" stroke="{color}" stroke-width="1.5"/>"#,
+            path.join(" ")
+        );
+        for (a, b) in pts {
+            let _ = write!(svg, r#"<circle cx="{a:.1}" cy="{b:.1}" r="3" fill="{color}"/>"#);
+        }
+    }
+    let entries: Vec<(String, String)> = series
+        .iter()
+        .enumerate()
+        .map(|(k, (name, _))| {
+            let color = COLORS[k % COLORS.len()];
+            (
+                format!(r#"<line x1="0" y1="0" x2="14" y2="0" stroke="{color}" stroke-width="2"/>"#),
+                name.clone(),
+            )
+        })
+        .collect();
+    legend(&mut svg, &entries);
+    svg.push_str("</svg>\n");
+    svg
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

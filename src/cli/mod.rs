@@ -11,6 +11,7 @@ mod modes;
 mod plan;
 mod progress;
 mod run;
+mod scaling;
 #[cfg(feature = "service")]
 mod serve;
 #[cfg(feature = "service")]
@@ -64,6 +65,8 @@ pub enum Command {
     Sweep(sweep::SweepArgs),
     /// Frequencies and untrained static loads of every scene and method variant, one table.
     Fidelity(fidelity::FidelityArgs),
+    /// Stage times, peak memory and growth exponents of bar-swing refined to 13k..1M fine tets (CSV, SVG).
+    Scaling(scaling::ScalingArgs),
     #[cfg(feature = "service")]
     /// Run the HTTP job service (see README.md, openapi.yaml); `--role api` serves HTTP only.
     Serve(crate::service::ServeConfig),
@@ -153,6 +156,7 @@ pub fn main() -> i32 {
         Command::Bench(args) => bench::run(&args),
         Command::Sweep(args) => sweep::run(&args),
         Command::Fidelity(args) => fidelity::run(&args),
+        Command::Scaling(args) => scaling::run_scaling(&args),
         Command::Job(args) => job::run(&args),
         Command::Export(args) => export::run(&args),
         #[cfg(feature = "service")]
