@@ -70,7 +70,7 @@ impl CholeskySymbolic {
     ) -> Result<Self, CholeskyError> {
         let n = a.nrows();
         let mut ordering = ordering.resolve(n);
-        if ordering == FillOrdering::NestedDissection && (coords.is_empty() || n % coords.len() != 0) {
+        if ordering == FillOrdering::NestedDissection && (coords.is_empty() || !n.is_multiple_of(coords.len())) {
             ordering = FillOrdering::Amd;
         }
         let fail = |e: faer::sparse::FaerError| CholeskyError::Other(format!("{e:?}"));
