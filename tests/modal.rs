@@ -473,3 +473,33 @@ fn nested_dissection_and_amd_orderings_give_the_same_modes_and_derivatives() {
         }
     }
 }
+
+/// nnz(L) of K0 on a bar-swing scaling mesh under both orderings (the
+/// factor holds 8 bytes a value): `HOMOGENIZER_FILL_CELLS=34x34x144 cargo
+/// test --release --test modal -- --ignored --nocapture fill_of` (default
+/// 16x16x68). Symbolic analyses only: seconds where the factorisations take minutes.
+#[test]
+#[ignore]
+fn fill_of_a_scaling_mesh_under_both_orderings() {
+    use homogenizer::fem::FillOrdering;
+    use homogenizer::scenes::Scene;
+    let spec = std::env::var("HOMOGENIZER_FILL_CELLS").unwrap_or_else(|_| "16x16x68".into());
+    let cells: Vec<usize> = spec.split('x').map(|s| s.parse().expect("NXxNYxNZ")).collect();
+    let job = Scene::BarSwing.job_with_fine_cells([cells[0], cells[1], cells[2]]);
+    let model = homogenizer::job::fine_model(&job).unwrap();
+    let fixed = homogenizer::job::fixed_vertices(&job);
+    for ordering in [FillOrdering::NestedDissection, FillOrdering::Amd] {
+        let system = FineSystem::new_ordered(model.clone(), &fixed, ordering, &|| false).unwrap();
+        let p = system.symbolic.profile();
+        eprintln!(
+            "{spec}: {} tets, {} free DOFs, {}: nnz(L) {} ({:.2} GiB), ordering {:.2} s, symbolic {:.2} s",
+            model.mesh.num_tets(),
+            p.dim,
+            p.ordering,
+            p.nnz_l,
+            p.nnz_l as f64 * 8.0 / (1u64 << 30) as f64,
+            p.ordering_s,
+            p.symbolic_s
+        );
+    }
+}
