@@ -492,12 +492,13 @@ fn fill_of_a_scaling_mesh_under_both_orderings() {
         let system = FineSystem::new_ordered(model.clone(), &fixed, ordering, &|| false).unwrap();
         let p = system.symbolic.profile();
         eprintln!(
-            "{spec}: {} tets, {} free DOFs, {}: nnz(L) {} ({:.2} GiB), ordering {:.2} s, symbolic {:.2} s",
+            "{spec}: {} tets, {} free DOFs, {}: nnz(L) {} ({:.2} GiB), {:.3e} multiply-adds, ordering {:.2} s, symbolic {:.2} s",
             model.mesh.num_tets(),
             p.dim,
             p.ordering,
             p.nnz_l,
             p.nnz_l as f64 * 8.0 / (1u64 << 30) as f64,
+            p.flops,
             p.ordering_s,
             p.symbolic_s
         );

@@ -45,6 +45,11 @@ pub struct SymbolicProfile {
     /// Stored values of L (the supernodes' dense blocks when supernodal).
     pub nnz_l: usize,
     pub supernodal: bool,
+    /// Multiply-adds of the numeric factorisation, Σ_j c_j (c_j + 1) / 2
+    /// over the columns' counts c_j (the diagonal included): its cost,
+    /// independent of the machine's load.
+    #[serde(default)]
+    pub flops: f64,
 }
 
 /// Symbolic analysis of a pattern (fill-reducing ordering, elimination tree).
@@ -95,6 +100,7 @@ impl CholeskySymbolic {
             (inner, 0.0, t.elapsed().as_secs_f64())
         };
         let profile = SymbolicProfile {
+            flops: factor_flops(&inner),
             dim: n,
             ordering: ordering.name().into(),
             ordering_s,
@@ -110,6 +116,23 @@ impl CholeskySymbolic {
 
     pub fn profile(&self) -> &SymbolicProfile {
         &self.profile
+    }
+}
+
+/// Σ_j c_j (c_j + 1) / 2 over the factor's column counts.
+fn factor_flops(inner: &SymbolicCholesky<usize>) -> f64 {
+    let sum = |c: usize| (c as f64) * (c as f64 + 1.0) / 2.0;
+    match inner.raw() {
+        SymbolicCholeskyRaw::Supernodal(s) => {
+            let (begin, end, ptr) = (s.supernode_begin(), s.supernode_end(), s.col_ptr_for_row_idx());
+            (0..begin.len())
+                .map(|k| {
+                    let (w, below) = (end[k] - begin[k], ptr[k + 1] - ptr[k]);
+                    (0..w).map(|j| sum(w - j + below)).sum::<f64>()
+                })
+                .sum()
+        }
+        SymbolicCholeskyRaw::Simplicial(s) => s.col_ptr().windows(2).map(|w| sum(w[1] - w[0])).sum(),
     }
 }
 
