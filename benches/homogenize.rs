@@ -4,6 +4,10 @@
 //!
 //! cargo bench --bench homogenize            bar-swing (5 runs) + 16x16x68
 //! cargo bench --bench homogenize -- all     also 24x24x102 (352 512 tets)
+//!
+//! `homogenizer scaling --sizes 13k,104k,352k,1m` measures the same meshes
+//! one process per size, with per-stage peak memory, the modes stage's
+//! profile and growth exponents (CSV and SVG).
 
 use homogenizer::job::ValidJob;
 use homogenizer::pipeline::{RunOptions, run};
