@@ -23,10 +23,7 @@ const REASON: &str = "Long function:";
 /// Files (`file`) and functions (`file::function`) over the limit that
 /// issue 15's work is still splitting. Listed, not failed; remove an entry
 /// once it is split (a stale entry is reported).
-const PENDING: &[&str] = &[
-    "src/modal/analysis.rs::modal_basis_cancellable",
-    "src/modal/eigensolver.rs::lanczos",
-];
+const PENDING: &[&str] = &[];
 
 /// The source with comments and the insides of string and char literals
 /// replaced by spaces, newlines kept (so line numbers stay those of the

@@ -286,6 +286,42 @@ pub fn modal_basis(system: &FineSystem, options: &ModalOptions) -> Result<(Modal
     modal_basis_cancellable(system, options, &|| false)
 }
 
+/// The factor of K0 − σM the Lanczos run inverts, and σ: 0 on a clamped
+/// body, a small negative shift on a free one (K0 is singular there), and
+/// `RIGID_SHIFT` when K0 turns out singular although the topology said it
+/// is clamped (a mechanism).
+fn shifted_factor(
+    system: &FineSystem,
+    expected_rigid: usize,
+    scale: f64,
+    cancelled: &dyn Fn() -> bool,
+) -> Result<(f64, SparseCholesky), ModalError> {
+    let factor_shifted = |shift: f64| match system.factor_shifted_cancellable(shift, cancelled) {
+        Ok(Some(f)) => Ok(Ok(f)),
+        Ok(None) => Err(ModalError::Cancelled),
+        Err(e) => Ok(Err(e)),
+    };
+    let first = if expected_rigid == 0 { 0.0 } else { -1e-6 * scale };
+    match factor_shifted(first)? {
+        Ok(f) => Ok((first, f)),
+        // K0 singular although the topology said otherwise (a mechanism): shift.
+        Err(_) if first == 0.0 => {
+            let s = RIGID_SHIFT * scale;
+            let f = factor_shifted(s)?.map_err(|e| ModalError::Factorization {
+                stage: "modal analysis",
+                shift: s,
+                reason: e.to_string(),
+            })?;
+            Ok((s, f))
+        }
+        Err(e) => Err(ModalError::Factorization {
+            stage: "modal analysis",
+            shift: first,
+            reason: e.to_string(),
+        }),
+    }
+}
+
 /// [`modal_basis`], polling `cancelled` at every Lanczos step
 /// (`ModalError::Cancelled`).
 pub fn modal_basis_cancellable(
@@ -297,36 +333,7 @@ pub fn modal_basis_cancellable(
     let expected_rigid = expected_rigid_modes(&system.model.mesh, &system.dofs);
     let scale = system.eigenvalue_scale();
     let t0 = Instant::now();
-    let factor_shifted = |shift: f64| match system.factor_shifted_cancellable(shift, cancelled) {
-        Ok(Some(f)) => Ok(Ok(f)),
-        Ok(None) => Err(ModalError::Cancelled),
-        Err(e) => Ok(Err(e)),
-    };
-    let (shift, factor) = {
-        let first = if expected_rigid == 0 { 0.0 } else { -1e-6 * scale };
-        match factor_shifted(first)? {
-            Ok(f) => (first, f),
-            // K0 singular although the topology said otherwise (a mechanism): shift.
-            Err(_) if first == 0.0 => {
-                let s = RIGID_SHIFT * scale;
-                (
-                    s,
-                    factor_shifted(s)?.map_err(|e| ModalError::Factorization {
-                        stage: "modal analysis",
-                        shift: s,
-                        reason: e.to_string(),
-                    })?,
-                )
-            }
-            Err(e) => {
-                return Err(ModalError::Factorization {
-                    stage: "modal analysis",
-                    shift: first,
-                    reason: e.to_string(),
-                });
-            }
-        }
-    };
+    let (shift, factor) = shifted_factor(system, expected_rigid, scale, cancelled)?;
     let factorization_s = t0.elapsed().as_secs_f64();
     let mut profile = ModalProfile {
         symbolic: system.symbolic.profile().clone(),

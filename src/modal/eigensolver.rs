@@ -430,6 +430,57 @@ fn true_residual(k: SparseColMatRef<'_, usize, f64>, lambda: f64, x: &[f64], mx:
     if denom > 0.0 { norm(&r) / denom } else { 0.0 }
 }
 
+/// Lanczos steps `steps.start..steps.end`: the basis grows to `steps.end`
+/// vectors and `t` gets their recurrence coefficients. `Err(None)`: a
+/// breakdown the random restart vector could not get past.
+#[allow(clippy::too_many_arguments)]
+fn expand(
+    op: &Operator<'_>,
+    basis: &mut Basis,
+    t: &mut DMatrix<f64>,
+    steps: std::ops::Range<usize>,
+    sigma: f64,
+    rng: &mut Lcg,
+    profile: &mut LanczosProfile,
+    taken: &mut usize,
+) -> Result<(), Option<EigenError>> {
+    for p in steps {
+        if (op.cancelled)() {
+            return Err(Some(EigenError::Cancelled { steps: *taken }));
+        }
+        *taken += 1;
+        profile.steps += 1;
+        let clock = Instant::now();
+        let mut x = op.solve(&basis.mv[p]);
+        profile.solve_s += clock.elapsed().as_secs_f64();
+        let clock = Instant::now();
+        let h = basis.orthogonalize(&mut x);
+        for (i, &hi) in h.iter().enumerate() {
+            t[(i, p)] = hi;
+            t[(p, i)] = hi;
+        }
+        let mx = matvec(op.m, &x);
+        profile.orthogonalize_s += clock.elapsed().as_secs_f64();
+        let beta2 = dot(&x, &mx);
+        let before = (beta2.max(0.0) + dot(&h, &h)).sqrt();
+        if !before.is_finite() {
+            return Err(Some(EigenError::Factorization {
+                shift: sigma,
+                reason: "the shifted solve produced non-finite values".into(),
+            }));
+        }
+        if beta2 > (BREAKDOWN * before).powi(2) {
+            let beta = beta2.sqrt();
+            basis.push(x, mx, beta);
+            t[(p + 1, p)] = beta;
+            t[(p, p + 1)] = beta;
+        } else if !basis.push_random(op, rng) {
+            return Err(None);
+        }
+    }
+    Ok(())
+}
+
 /// Thick-restart Lanczos on `S`; returns the `count` largest thetas (descending),
 /// their vectors and the number of restarts.
 ///
@@ -464,41 +515,8 @@ fn lanczos(
     let mut p = 0;
     let mut steps = 0;
     loop {
-        while p < dim {
-            if (op.cancelled)() {
-                return Err(EigenError::Cancelled { steps });
-            }
-            steps += 1;
-            profile.steps += 1;
-            let clock = Instant::now();
-            let mut x = op.solve(&basis.mv[p]);
-            profile.solve_s += clock.elapsed().as_secs_f64();
-            let clock = Instant::now();
-            let h = basis.orthogonalize(&mut x);
-            for (i, &hi) in h.iter().enumerate() {
-                t[(i, p)] = hi;
-                t[(p, i)] = hi;
-            }
-            let mx = matvec(op.m, &x);
-            profile.orthogonalize_s += clock.elapsed().as_secs_f64();
-            let beta2 = dot(&x, &mx);
-            let before = (beta2.max(0.0) + dot(&h, &h)).sqrt();
-            if !before.is_finite() {
-                return Err(EigenError::Factorization {
-                    shift: sigma,
-                    reason: "the shifted solve produced non-finite values".into(),
-                });
-            }
-            if beta2 > (BREAKDOWN * before).powi(2) {
-                let beta = beta2.sqrt();
-                basis.push(x, mx, beta);
-                t[(p + 1, p)] = beta;
-                t[(p, p + 1)] = beta;
-            } else if !basis.push_random(op, &mut rng) {
-                return Err(stuck(restarts, Vec::new()));
-            }
-            p += 1;
-        }
+        expand(op, &mut basis, &mut t, p..dim, sigma, &mut rng, profile, &mut steps)
+            .map_err(|e| e.unwrap_or_else(|| stuck(restarts, Vec::new())))?;
 
         let clock = Instant::now();
         let eig = SymmetricEigen::new(t.view((0, 0), (dim, dim)).clone_owned());
