@@ -822,15 +822,7 @@ fn a_target_job_returns_the_planners_choice(backend: Backend) {
     let c = client();
     let mut job = small_job();
     job["method"]["target"] = json!({"freq_err": 0.5});
-    let r = post_job(&c, &server.url("/v1/jobs"), &job);
-    assert_eq!(r.status(), 202);
-    let id = r.json::<Value>().unwrap()["id"].as_str().unwrap().to_string();
-    let done = wait_for(
-        &c,
-        &server.url(&format!("/v1/jobs/{id}")),
-        Duration::from_secs(120),
-        terminal,
-    );
+    let (id, done) = submit_and_wait(&c, |p| server.url(p), &job, Duration::from_secs(120));
     assert_eq!(done["status"], "succeeded", "{done}");
     let result = get_json(&c, &server.url(&format!("/v1/jobs/{id}/result")));
     assert_schema("Result", &result);
@@ -853,15 +845,7 @@ fn a_band_with_no_mode_fails_once_naming_the_field(backend: Backend) {
     let c = client();
     let mut job = small_job();
     job["method"]["max_frequency_hz"] = json!(1e-3);
-    let r = post_job(&c, &server.url("/v1/jobs"), &job);
-    assert_eq!(r.status(), 202);
-    let id = r.json::<Value>().unwrap()["id"].as_str().unwrap().to_string();
-    let done = wait_for(
-        &c,
-        &server.url(&format!("/v1/jobs/{id}")),
-        Duration::from_secs(120),
-        terminal,
-    );
+    let (_, done) = submit_and_wait(&c, |p| server.url(p), &job, Duration::from_secs(120));
     assert_eq!(done["status"], "failed", "{done}");
     assert_eq!(done["error"]["code"], "invalid_job", "{done}");
     let message = done["error"]["message"].as_str().unwrap();
@@ -966,15 +950,7 @@ fn postgres_over_tls_with_verify_full_runs_a_job() {
         c.threads = Some(2);
     });
     let c = client();
-    let r = post_job(&c, &server.url("/v1/jobs"), &small_job());
-    assert_eq!(r.status(), 202);
-    let id = r.json::<Value>().unwrap()["id"].as_str().unwrap().to_string();
-    let done = wait_for(
-        &c,
-        &server.url(&format!("/v1/jobs/{id}")),
-        Duration::from_secs(120),
-        terminal,
-    );
+    let (id, done) = submit_and_wait(&c, |p| server.url(p), &small_job(), Duration::from_secs(120));
     assert_eq!(done["status"], "succeeded", "{done}");
     let result = c.get(server.url(&format!("/v1/jobs/{id}/result"))).send().unwrap();
     assert_eq!(result.status(), 200);

@@ -359,6 +359,16 @@ pub fn wait_for(c: &Client, url: &str, timeout: Duration, done: impl Fn(&Value) 
     }
 }
 
+/// Posts `job` (202 expected) and polls it until it ends: its id and final
+/// view. `url` makes a server's URL from a path.
+pub fn submit_and_wait(c: &Client, url: impl Fn(&str) -> String, job: &Value, timeout: Duration) -> (String, Value) {
+    let r = post_job(c, &url("/v1/jobs"), job);
+    assert_eq!(r.status(), 202);
+    let id = r.json::<Value>().unwrap()["id"].as_str().unwrap().to_string();
+    let done = wait_for(c, &url(&format!("/v1/jobs/{id}")), timeout, terminal);
+    (id, done)
+}
+
 pub fn terminal(job: &Value) -> bool {
     matches!(job["status"].as_str(), Some("succeeded" | "failed" | "cancelled"))
 }
