@@ -14,16 +14,6 @@ use homogenizer::pipeline::{RunOptions, run};
 use homogenizer::result::Timings;
 use homogenizer::scenes::Scene;
 
-fn peak_rss_mib() -> f64 {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    status
-        .lines()
-        .find(|l| l.starts_with("VmHWM:"))
-        .and_then(|l| l.split_whitespace().nth(1))
-        .and_then(|kb| kb.parse::<f64>().ok())
-        .map_or(f64::NAN, |kb| kb / 1024.0)
-}
-
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -59,7 +49,7 @@ fn main() {
             m(|t| t.overlaps),
             m(|t| t.fit),
             m(|t| t.total),
-            peak_rss_mib()
+            homogenizer::cli::peak_rss_mib()
         );
     }
 }

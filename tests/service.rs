@@ -925,15 +925,11 @@ fn postgres_over_tls_with_verify_full_runs_a_job() {
         &|k| k != "sslrootcert" && k != "sslmode",
         &[("sslmode", "disable")],
     );
+    create_database(&with_ca);
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .unwrap();
-    runtime.block_on(async {
-        use sqlx::migrate::MigrateDatabase;
-        sqlx::any::install_default_drivers();
-        sqlx::Any::create_database(&with_ca).await.unwrap();
-    });
     for (what, refused) in [
         ("a plain connection", plain.as_str()),
         ("verify-full against the public roots", without_ca.as_str()),

@@ -195,10 +195,16 @@ pub fn lines_svg(series: &[(String, Vec<f64>)], dt: f64, title: &str, ylabel: &s
             pts.join(" ")
         );
     }
-    let entries: Vec<(String, String)> = series
-        .iter()
+    line_legend(&mut svg, series.iter().map(|s| &s.0));
+    svg.push_str("</svg>\n");
+    svg
+}
+
+/// A legend of line series, coloured in series order.
+fn line_legend<'a>(svg: &mut String, names: impl Iterator<Item = &'a String>) {
+    let entries: Vec<(String, String)> = names
         .enumerate()
-        .map(|(k, (name, _))| {
+        .map(|(k, name)| {
             let color = COLORS[k % COLORS.len()];
             (
                 format!(r#"<line x1="0" y1="0" x2="14" y2="0" stroke="{color}" stroke-width="2"/>"#),
@@ -206,9 +212,7 @@ pub fn lines_svg(series: &[(String, Vec<f64>)], dt: f64, title: &str, ylabel: &s
             )
         })
         .collect();
-    legend(&mut svg, &entries);
-    svg.push_str("</svg>\n");
-    svg
+    legend(svg, &entries);
 }
 
 /// Named series of (x, y) points on log-log axes, joined by lines and
@@ -235,18 +239,7 @@ pub fn loglog_svg(series: &[(String, Vec<(f64, f64)>)], title: &str, xlabel: &st
             let _ = write!(svg, r#"<circle cx="{a:.1}" cy="{b:.1}" r="3" fill="{color}"/>"#);
         }
     }
-    let entries: Vec<(String, String)> = series
-        .iter()
-        .enumerate()
-        .map(|(k, (name, _))| {
-            let color = COLORS[k % COLORS.len()];
-            (
-                format!(r#"<line x1="0" y1="0" x2="14" y2="0" stroke="{color}" stroke-width="2"/>"#),
-                name.clone(),
-            )
-        })
-        .collect();
-    legend(&mut svg, &entries);
+    line_legend(&mut svg, series.iter().map(|s| &s.0));
     svg.push_str("</svg>\n");
     svg
 }

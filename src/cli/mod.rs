@@ -215,6 +215,18 @@ pub fn write_text(text: &str, out: Option<&Path>) -> Result<(), Failure> {
     }
 }
 
+/// This process's peak resident memory so far (VmHWM, Linux), MiB; NaN
+/// where /proc does not tell. The scaling command and the bench report it.
+pub fn peak_rss_mib() -> f64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status
+        .lines()
+        .find(|l| l.starts_with("VmHWM:"))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|kb| kb.parse::<f64>().ok())
+        .map_or(f64::NAN, |kb| kb / 1024.0)
+}
+
 /// Writes `text` to `path` through a temporary file and a rename, so that a
 /// reader never sees half a file.
 pub fn write_text_file(path: &Path, text: &str) -> Result<(), Failure> {

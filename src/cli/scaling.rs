@@ -87,16 +87,6 @@ impl Measurement {
     }
 }
 
-fn vm_hwm_mib() -> f64 {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    status
-        .lines()
-        .find(|l| l.starts_with("VmHWM:"))
-        .and_then(|l| l.split_whitespace().nth(1))
-        .and_then(|kb| kb.parse::<f64>().ok())
-        .map_or(f64::NAN, |kb| kb / 1024.0)
-}
-
 /// Keeps the modal profile of the fine stage's data; never a hit.
 struct Capture(Mutex<Option<(ModalProfile, f64)>>);
 
@@ -124,7 +114,7 @@ fn measure(cells: [usize; 3]) -> Result<Measurement, Failure> {
         let Ok(mut s) = state.lock() else { return };
         if s.0 != Some(k) {
             if let Some(prev) = s.0 {
-                s.1[prev] = s.1[prev].max(vm_hwm_mib()).max(0.0);
+                s.1[prev] = s.1[prev].max(super::peak_rss_mib()).max(0.0);
             }
             let _ = std::fs::write("/proc/self/clear_refs", "5");
             s.0 = Some(k);
@@ -139,7 +129,7 @@ fn measure(cells: [usize; 3]) -> Result<Measurement, Failure> {
     let mut stage_peak_mib = {
         let mut s = state.lock().map_err(|_| Failure::Runtime("poisoned".into()))?;
         if let Some(prev) = s.0 {
-            s.1[prev] = s.1[prev].max(vm_hwm_mib()).max(0.0);
+            s.1[prev] = s.1[prev].max(super::peak_rss_mib()).max(0.0);
         }
         s.1.clone()
     };
@@ -150,7 +140,7 @@ fn measure(cells: [usize; 3]) -> Result<Measurement, Failure> {
         .ok()
         .flatten()
         .ok_or_else(|| Failure::Runtime("the fine stage stored no data".into()))?;
-    let peak_mib = stage_peak_mib.iter().copied().fold(vm_hwm_mib(), f64::max);
+    let peak_mib = stage_peak_mib.iter().copied().fold(super::peak_rss_mib(), f64::max);
     Ok(Measurement {
         cells,
         tets: 6 * cells.iter().product::<usize>(),

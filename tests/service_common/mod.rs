@@ -96,15 +96,7 @@ pub fn fresh_database(backend: Backend, dir: &Path) -> String {
             let mut url = url::Url::parse(&server).unwrap();
             url.set_path(&format!("/{name}"));
             let url = url.to_string();
-            let runtime = tokio::runtime::Builder::new_current_thread()
-                .enable_all()
-                .build()
-                .unwrap();
-            runtime.block_on(async {
-                use sqlx::migrate::MigrateDatabase;
-                sqlx::any::install_default_drivers();
-                sqlx::Any::create_database(&url).await.unwrap();
-            });
+            create_database(&url);
             url
         }
     }
@@ -334,6 +326,19 @@ impl Drop for Process {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+/// Creates the (PostgreSQL) database a URL names.
+pub fn create_database(url: &str) {
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    runtime.block_on(async {
+        use sqlx::migrate::MigrateDatabase;
+        sqlx::any::install_default_drivers();
+        sqlx::Any::create_database(url).await.unwrap();
+    });
 }
 
 pub fn post_job(c: &Client, url: &str, job: &Value) -> Response {
