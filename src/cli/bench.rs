@@ -12,7 +12,8 @@ use crate::scenes::scene_job;
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
-    /// A built-in scene: bar-swing, bar-twist, bar-sag, oblique-layers, inclusions, contrast-10 ... (see README).
+    /// A built-in scene: bar-swing, bar-twist, bar-sag, oblique-layers, inclusions, contrast-10 ...,
+    /// or one with parameters (`inclusions/seed=7/contrast=1000`; see README).
     #[arg(long)]
     pub scene: String,
     /// Method variants, comma separated (default: the four methods).

@@ -9,7 +9,8 @@ use crate::scenes::{SCENE_NAMES, scene_job};
 
 #[derive(clap::Args, Debug)]
 pub struct FidelityArgs {
-    /// Scenes, comma separated (default: every built-in scene).
+    /// Scenes, comma separated (default: every built-in scene); names may
+    /// carry parameters (`oblique-layers/normal=3:-1:2/contrast=3000`, see README).
     #[arg(long, value_delimiter = ',')]
     pub scenes: Vec<String>,
     /// Method variants, comma separated (default: the four methods).

@@ -85,7 +85,8 @@ pub enum Command {
     #[cfg(feature = "service")]
     /// Download a service job's result JSON.
     Fetch(submit::JobIdArgs),
-    /// Print a built-in scene as a complete job (`bar-swing`, `oblique-layers`, `turtle-3x3x3`, ...).
+    /// Print a built-in scene as a complete job (`bar-swing`, `oblique-layers`, `turtle-3x3x3`, ...;
+    /// with parameters: `oblique-layers/normal=3:-1:2/contrast=3000/coarse=4x4x17`, see README).
     Example {
         scene: String,
         /// Fine grid NXxNYxNZ (default 8x8x34; the scaling scenes use 16x16x68 and 24x24x102).
@@ -110,21 +111,7 @@ pub struct PipelineArgs {
 }
 
 /// Parses "NXxNYxNZ" (each >= 1).
-pub fn parse_cells(text: &str) -> Result<[usize; 3], String> {
-    let parts: Vec<&str> = text.split(['x', 'X']).collect();
-    let bad = || format!("expected NXxNYxNZ with positive integers, got {text:?}");
-    if parts.len() != 3 {
-        return Err(bad());
-    }
-    let mut cells = [0; 3];
-    for (c, p) in cells.iter_mut().zip(parts) {
-        *c = p.trim().parse().map_err(|_| bad())?;
-        if *c == 0 {
-            return Err(bad());
-        }
-    }
-    Ok(cells)
-}
+pub use crate::scenes::parse_cells;
 
 /// `modes`: the pipeline arguments plus an optional viewer file.
 #[derive(clap::Args, Debug)]

@@ -9,7 +9,9 @@ pub mod catalog;
 pub mod inclusions;
 pub mod layered;
 pub mod probes;
+pub mod spec;
 pub mod vega;
 
 pub use bars::*;
-pub use catalog::{SCENE_NAMES, UnknownScene, scene_job};
+pub use catalog::SCENE_NAMES;
+pub use spec::{SceneError, parse_cells, scene_job};
