@@ -514,6 +514,7 @@ components:
               type: object
               additionalProperties: false
               required: [box]
+              description: "the fine vertices inside box (inclusive) are held at the prescribed displacement for the initial state; on the coarse mesh, the coarse vertices inside box nearest to a held fine vertex (every one inside where the coarse mesh follows the fine boundary; an embedded grid is held where the body is, not across the empty rest of its face)"
               properties:
                 box:
                   type: object

@@ -7,7 +7,7 @@ use homogenizer::accuracy::fidelity::fidelity;
 use homogenizer::accuracy::generalisation::{TWIST_DEG, frame, generalisation_loads};
 use homogenizer::accuracy::metrics::{main_deflection, off_axis_response};
 use homogenizer::accuracy::variants::{DEFAULT_VARIANTS, variant, variants};
-use homogenizer::job::{CoarseGrid, MeshSpec};
+use homogenizer::job::{CoarseGrid, HeldSet, MeshSpec};
 use homogenizer::scenes::vega::{VegaMesh, VegaScene};
 use homogenizer::scenes::{Scene, scene_job};
 use nalgebra::Vector3;
@@ -66,6 +66,71 @@ fn the_frame_follows_the_fixed_region() {
     assert!(frame(&free).is_none() && generalisation_loads(&free).is_empty());
 }
 
+/// The coarse model of a load case is held where the fine one is: on a
+/// coarse mesh that follows the fine boundary that is every coarse vertex
+/// in the hold's box (the bars), on an embedded grid only the grid vertices
+/// nearest the held fine vertices, not the empty rest of the grid's face.
+#[test]
+fn a_coarse_mesh_is_held_where_the_fine_body_is() {
+    let held_sets = |job: &homogenizer::job::Job| {
+        let fine = homogenizer::job::fine_mesh(job);
+        let fixed = homogenizer::job::fixed_vertices(job);
+        let coarse = homogenizer::job::coarse_mesh(job, &fine.bounding_box());
+        let coarse_fixed = homogenizer::job::coarse_fixed_vertices(job, &coarse);
+        let twist = generalisation_loads(job).pop().unwrap();
+        assert_eq!(twist.label, "twist");
+        let points = twist.case.held_points(&fine.vertices, &fixed);
+        let (in_box, _) = twist
+            .case
+            .held_displacements(&coarse.vertices, &coarse_fixed, HeldSet::InBox);
+        let (near, d) = twist
+            .case
+            .held_displacements(&coarse.vertices, &coarse_fixed, HeldSet::NearestTo(&points));
+        assert_eq!(near.len(), d.len());
+        (points, coarse, in_box, near)
+    };
+    // bar: fine 4x4x12 and coarse 3x3x13 share the end face; every coarse
+    // vertex on it is held either way
+    let bar = Scene::BarTwist.job_with_fine_cells([4, 4, 12]);
+    let (points, _, in_box, near) = held_sets(&bar);
+    assert_eq!(points.len(), 25);
+    assert_eq!(in_box.len(), 16);
+    assert_eq!(near, in_box);
+    // dragon under a 5x5x5 grid: the 2 % slab at the free end holds a few
+    // fine vertices of its tip; the grid's face there has 36 vertices, of
+    // which only those nearest the tip are held, each within one grid cell
+    let dragon = VegaScene {
+        mesh: VegaMesh::Dragon,
+        coarse_cells: [5, 5, 5],
+    }
+    .job();
+    let (points, coarse, in_box, near) = held_sets(&dragon);
+    assert_eq!(in_box.len(), 36);
+    assert!(
+        !near.is_empty() && near.len() < in_box.len() / 2,
+        "{} of {}",
+        near.len(),
+        in_box.len()
+    );
+    let cell = coarse.bounding_box().diagonal() / 5.0;
+    for v in &near {
+        let x = coarse.vertices[*v];
+        let d = points.iter().map(|p| (p - x).norm()).fold(f64::INFINITY, f64::min);
+        assert!(d < cell, "held grid vertex {v} is {d} m from the fine body");
+    }
+    // no fine point to be near: the box rule (a hold never vanishes)
+    let mut case = generalisation_loads(&dragon).pop().unwrap().case;
+    let (all, _) = case.held_displacements(&coarse.vertices, &[], HeldSet::InBox);
+    let (fallback, _) = case.held_displacements(&coarse.vertices, &[], HeldSet::NearestTo(&[]));
+    assert_eq!((all.len(), &all), (36, &fallback));
+    case.hold = None;
+    assert!(
+        case.held_displacements(&coarse.vertices, &[], HeldSet::NearestTo(&points))
+            .0
+            .is_empty()
+    );
+}
+
 #[test]
 fn off_axis_response_on_known_cases() {
     let dirs = [[1.0, 0.0, 0.0]; 2];
@@ -108,7 +173,10 @@ fn statics_match_exactly_on_an_identity_coarse_mesh_and_differ_on_a_coarse_grid(
     let row = &same.rows[0];
     assert!(row.error.is_none(), "{:?}", row.error);
     assert!(row.freq_err_max.unwrap() < 1e-6 && row.unreliable_pairs == Some(0));
-    assert_eq!(row.loads.len(), 5);
+    // the five loads and the torque: the twist's hold let go, its reactions
+    // applied instead (the identity coarse model must find the twist again)
+    let labels: Vec<&str> = row.loads.iter().map(|l| l.label.as_str()).collect();
+    assert_eq!(labels, ["g+x", "g-x", "g+z", "g-z", "twist", "torque"]);
     for l in &row.loads {
         assert!(l.error.is_none(), "{}: {:?}", l.label, l.error);
         assert!(

@@ -1,6 +1,7 @@
 //! The paper's Table 1 on this machine, with accuracy columns: one scene,
 //! the fine model and every method side by side in one run.
 
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use super::frequencies::{FREQUENCY_MODES, FrequencyReport, fine_reference, frequency_report};
@@ -9,7 +10,7 @@ use super::metrics::displacement_error;
 use super::simulation::{Recorded, simulate_case};
 use super::variants::Variant;
 use crate::fem::FemModel;
-use crate::job::{self, Job, JobError, LoadCase, MethodName, ValidJob};
+use crate::job::{self, HeldSet, Job, JobError, LoadCase, MethodName, ValidJob};
 use crate::modal::ModalBasis;
 use crate::pipeline::{self, PipelineError, RunOptions};
 use crate::result::HomogenizationResult;
@@ -86,6 +87,9 @@ pub struct FineSide {
     pub basis: ModalBasis,
     pub run: Recorded,
     pub case: LoadCase,
+    /// Rest positions of the vertices the case's hold takes on the fine
+    /// mesh: where a coarse model is held (`HeldSet::NearestTo`).
+    pub held_points: Vec<Vector3<f64>>,
 }
 
 impl FineSide {
@@ -93,12 +97,14 @@ impl FineSide {
         let case = job.validation.clone().ok_or(BenchError::NoLoadCase)?;
         let (model, basis) = fine_reference(job, FREQUENCY_MODES)?;
         let fixed = job::fixed_vertices(job);
-        let run = on_one_thread(|| simulate_case(&model, &fixed, &case))?;
+        let run = on_one_thread(|| simulate_case(&model, &fixed, &case, HeldSet::InBox))?;
+        let held_points = case.held_points(&model.mesh.vertices, &fixed);
         Ok(Self {
             model,
             basis,
             run,
             case,
+            held_points,
         })
     }
 
@@ -160,7 +166,9 @@ pub fn compare(
 ) -> Result<Evaluation, BenchError> {
     let frequencies = frequency_report(job, &fine.model, &fine.basis, coarse)?;
     let coarse_fixed = job::coarse_fixed_vertices(job, &coarse.mesh);
-    let coarse_run = on_one_thread(|| simulate_case(coarse, &coarse_fixed, &fine.case)).map_err(|e| e.to_string());
+    let coarse_run =
+        on_one_thread(|| simulate_case(coarse, &coarse_fixed, &fine.case, HeldSet::NearestTo(&fine.held_points)))
+            .map_err(|e| e.to_string());
     let (static_err, traj_err) = match &coarse_run {
         Ok(run) => load_case_errors(&fine.run, run, fine.case.is_dynamic()),
         Err(_) => (None, None),

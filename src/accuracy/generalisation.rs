@@ -16,11 +16,13 @@ use nalgebra::{Unit, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::metrics::{displacement_error, main_deflection, off_axis_response};
-use super::simulation::{Recorded, simulate_case};
+use super::simulation::{Recorded, simulate_loaded};
+use crate::fem::DofMap;
 use crate::fem::FemModel;
-use crate::job::{self, FixedBox, Hold, HoldRotation, Job, LoadCase, Rayleigh};
+use crate::job::{self, FixedBox, HeldSet, Hold, HoldRotation, Job, LoadCase, Rayleigh};
 use crate::mesh::BoundingBox;
 use crate::scenes::probes::far_vertices;
+use crate::transfer::TransferMap;
 
 /// The twist of the free end (degrees).
 pub const TWIST_DEG: f64 = 5.0;
@@ -190,17 +192,93 @@ pub fn generalisation_loads(job: &Job) -> Vec<GeneralisationLoad> {
 pub struct FineStatics {
     pub loads: Vec<GeneralisationLoad>,
     pub runs: Vec<Result<Recorded, String>>,
+    /// Per load, the rest positions of the fine vertices its hold takes.
+    pub held_points: Vec<Vec<Vector3<f64>>>,
+    /// Per load, forces at points (rest position, N) on top of its case:
+    /// the torque's.
+    pub point_forces: Vec<Vec<(Vector3<f64>, Vector3<f64>)>>,
+}
+
+/// The torque: the twist's held slab let go and loaded instead by the
+/// forces the hold exerted on it in the fine twist (the fine model's
+/// reactions there). The fine equilibrium under those forces is the twist's
+/// own, so its answer is the twist's; a coarse model gets the same forces,
+/// carried to its vertices by the transpose of its interpolation at the
+/// slab's fine vertices (the same virtual work). A load controlled by force
+/// where the twist is controlled by displacement: it tests the torsional
+/// stiffness itself, and asks nothing of where the coarse mesh's vertices
+/// are, so an embedded grid is loaded exactly as the body is.
+fn torque_from_twist(
+    fine: &FemModel,
+    fixed: &[usize],
+    twist: &GeneralisationLoad,
+    u: &[f64],
+) -> (GeneralisationLoad, Vec<(Vector3<f64>, Vector3<f64>)>) {
+    let (held, _) = twist
+        .case
+        .held_displacements(&fine.mesh.vertices, fixed, HeldSet::InBox);
+    let forces = fine.internal_forces(&fine.pattern(&DofMap::all_free(fine.mesh.num_vertices())), u);
+    let point_forces = held
+        .iter()
+        .map(|&v| {
+            (
+                fine.mesh.vertices[v],
+                Vector3::new(forces[3 * v], forces[3 * v + 1], forces[3 * v + 2]),
+            )
+        })
+        .collect();
+    let mut torque = twist.clone();
+    torque.label = "torque".to_string();
+    torque.case.hold = None;
+    (torque, point_forces)
+}
+
+/// Forces at points carried to a mesh's vertices: F_v = Σ_p w_v(p) F_p,
+/// with w the mesh's interpolation weights at p (full DOF vector).
+fn forces_on_vertices(mesh: &crate::mesh::TetMesh, point_forces: &[(Vector3<f64>, Vector3<f64>)]) -> Vec<f64> {
+    let points: Vec<Vector3<f64>> = point_forces.iter().map(|(p, _)| *p).collect();
+    let map = TransferMap::new(mesh, &points);
+    let mut f = vec![0.0; 3 * mesh.num_vertices()];
+    for (i, (_, force)) in point_forces.iter().enumerate() {
+        for (&v, w) in mesh.tets[map.tet(i)].iter().zip(map.weights(i)) {
+            for k in 0..3 {
+                f[3 * v + k] += w * force[k];
+            }
+        }
+    }
+    f
 }
 
 impl FineStatics {
     pub fn new(job: &Job, fine: &FemModel) -> Self {
-        let loads = generalisation_loads(job);
+        let mut loads = generalisation_loads(job);
         let fixed = job::fixed_vertices(job);
-        let runs = loads
+        let mut runs = Vec::new();
+        let mut torque = None;
+        for l in &loads {
+            let run = simulate_loaded(fine, &fixed, &l.case, HeldSet::InBox, None);
+            if let (Ok((u, _)), true) = (&run, l.label == "twist") {
+                torque = Some(torque_from_twist(fine, &fixed, l, u));
+            }
+            runs.push(run.map(|(_, r)| r).map_err(|e| e.to_string()));
+        }
+        let mut held_points: Vec<_> = loads
             .iter()
-            .map(|l| simulate_case(fine, &fixed, &l.case).map_err(|e| e.to_string()))
+            .map(|l| l.case.held_points(&fine.mesh.vertices, &fixed))
             .collect();
-        Self { loads, runs }
+        let mut point_forces = vec![Vec::new(); loads.len()];
+        if let Some((load, forces)) = torque {
+            runs.push(runs.last().cloned().expect("the twist ran"));
+            loads.push(load);
+            held_points.push(Vec::new());
+            point_forces.push(forces);
+        }
+        Self {
+            loads,
+            runs,
+            held_points,
+            point_forces,
+        }
     }
 
     /// No loads (a frequencies-only table).
@@ -208,6 +286,8 @@ impl FineStatics {
         Self {
             loads: Vec::new(),
             runs: Vec::new(),
+            held_points: Vec::new(),
+            point_forces: Vec::new(),
         }
     }
 
@@ -261,7 +341,9 @@ pub fn compare(job: &Job, fine: &FineStatics, coarse: &FemModel) -> Vec<LoadResu
     fine.loads
         .iter()
         .zip(&fine.runs)
-        .map(|(l, f)| {
+        .zip(&fine.held_points)
+        .zip(&fine.point_forces)
+        .map(|(((l, f), points), forces)| {
             let failed = |why: String| LoadResult {
                 label: l.label.clone(),
                 static_err: None,
@@ -270,8 +352,10 @@ pub fn compare(job: &Job, fine: &FineStatics, coarse: &FemModel) -> Vec<LoadResu
                 fine_main_m: None,
                 error: Some(why),
             };
-            match (f, simulate_case(coarse, &fixed, &l.case)) {
-                (Ok(f), Ok(c)) => compare_load(l, f, &c),
+            let extra = (!forces.is_empty()).then(|| forces_on_vertices(&coarse.mesh, forces));
+            let run = simulate_loaded(coarse, &fixed, &l.case, HeldSet::NearestTo(points), extra.as_deref());
+            match (f, run) {
+                (Ok(f), Ok((_, c))) => compare_load(l, f, &c),
                 (Err(e), _) => failed(format!("fine: {e}")),
                 (_, Err(e)) => failed(format!("coarse: {e}")),
             }

@@ -9,7 +9,7 @@ use nalgebra::Vector3;
 
 use super::metrics::displacement_error;
 use crate::fem::FemModel;
-use crate::job::{self, Job, LoadCase};
+use crate::job::{self, HeldSet, Job, LoadCase};
 use crate::modal::{FineSystem, SceneLoad, static_response};
 use crate::transfer::TransferMap;
 
@@ -18,6 +18,8 @@ pub struct LinearStatic {
     case: LoadCase,
     probes: Vec<Vector3<f64>>,
     fine: Vec<[f64; 3]>,
+    /// Where the fine model is held (`HeldSet::NearestTo` of the coarse).
+    held_points: Vec<Vector3<f64>>,
 }
 
 impl LinearStatic {
@@ -26,14 +28,27 @@ impl LinearStatic {
     pub fn new(job: &Job, fine: &FemModel) -> Option<Self> {
         let case = job.validation.clone()?;
         let probes: Vec<Vector3<f64>> = case.probes.iter().map(|p| Vector3::from(*p)).collect();
-        let at = response_at_probes(fine, &job::fixed_vertices(job), &case, &probes)?;
-        Some(Self { case, probes, fine: at })
+        let fixed = job::fixed_vertices(job);
+        let at = response_at_probes(fine, &fixed, &case, &probes, HeldSet::InBox)?;
+        let held_points = case.held_points(&fine.mesh.vertices, &fixed);
+        Some(Self {
+            case,
+            probes,
+            fine: at,
+            held_points,
+        })
     }
 
     /// The coarse model's linear static error at the probes.
     pub fn error(&self, job: &Job, coarse: &FemModel) -> Option<f64> {
         let fixed = job::coarse_fixed_vertices(job, &coarse.mesh);
-        let at = response_at_probes(coarse, &fixed, &self.case, &self.probes)?;
+        let at = response_at_probes(
+            coarse,
+            &fixed,
+            &self.case,
+            &self.probes,
+            HeldSet::NearestTo(&self.held_points),
+        )?;
         let e = displacement_error(&self.fine, &at);
         e.is_finite().then_some(e)
     }
@@ -44,11 +59,12 @@ fn response_at_probes(
     fixed: &[usize],
     case: &LoadCase,
     probes: &[Vector3<f64>],
+    set: HeldSet<'_>,
 ) -> Option<Vec<[f64; 3]>> {
     let system = FineSystem::new(model.clone(), fixed).ok()?;
     // singular (rigid motions): only held vertices can pin it
     let k0 = system.factor_shifted(0.0).ok();
-    let (held_vertices, held_displacements) = case.held_displacements_linearised(&model.mesh.vertices, fixed);
+    let (held_vertices, held_displacements) = case.held_displacements_linearised(&model.mesh.vertices, fixed, set);
     let load = SceneLoad {
         gravity: case.gravity,
         held_vertices,

@@ -7,7 +7,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::fem::FemModel;
-use crate::job::LoadCase;
+use crate::job::{HeldSet, LoadCase};
 use crate::simulate::{Held, SimError, SimSettings, Simulator, StaticOptions};
 use crate::transfer::TransferMap;
 
@@ -35,8 +35,8 @@ pub struct Recorded {
 }
 
 /// The held vertices of `model` and their prescribed displacements.
-fn held_vertices(model: &FemModel, fixed: &[usize], case: &LoadCase) -> Held {
-    let (vertices, displacements) = case.held_displacements(&model.mesh.vertices, fixed);
+fn held_vertices(model: &FemModel, fixed: &[usize], case: &LoadCase, set: HeldSet<'_>) -> Held {
+    let (vertices, displacements) = case.held_displacements(&model.mesh.vertices, fixed, set);
     Held {
         vertices,
         displacements,
@@ -44,10 +44,29 @@ fn held_vertices(model: &FemModel, fixed: &[usize], case: &LoadCase) -> Held {
 }
 
 /// Runs the load case on `model` with its fixed vertices (sorted): the
-/// static equilibrium with the held vertices, then (dynamic cases) the
-/// release and `case.steps()` backward-Euler steps. Runs on the calling
-/// thread's rayon pool: the bench times steps on one thread.
-pub fn simulate_case(model: &FemModel, fixed: &[usize], case: &LoadCase) -> Result<Recorded, SimError> {
+/// static equilibrium with the held vertices (`set`: `InBox` on the fine
+/// model, `NearestTo` the fine held points on a coarse one), then (dynamic
+/// cases) the release and `case.steps()` backward-Euler steps. Runs on the
+/// calling thread's rayon pool: the bench times steps on one thread.
+pub fn simulate_case(
+    model: &FemModel,
+    fixed: &[usize],
+    case: &LoadCase,
+    set: HeldSet<'_>,
+) -> Result<Recorded, SimError> {
+    simulate_loaded(model, fixed, case, set, None).map(|(_, r)| r)
+}
+
+/// `simulate_case` with a constant extra load (full DOF vector, N) on top
+/// of the case's gravity; also returns the static equilibrium (full DOF
+/// vector).
+pub fn simulate_loaded(
+    model: &FemModel,
+    fixed: &[usize],
+    case: &LoadCase,
+    set: HeldSet<'_>,
+    extra_load: Option<&[f64]>,
+) -> Result<(Vec<f64>, Recorded), SimError> {
     let settings = SimSettings {
         dt: case.time_step_s,
         gravity: case.gravity,
@@ -64,9 +83,12 @@ pub fn simulate_case(model: &FemModel, fixed: &[usize], case: &LoadCase) -> Resu
     let record = |u: &[f64], out: &mut Vec<[f64; 3]>| {
         out.extend(at_probes.apply(u).chunks(3).map(|c| [c[0], c[1], c[2]]));
     };
-    let sim = Simulator::new(model.clone(), fixed, settings)?;
+    let mut sim = Simulator::new(model.clone(), fixed, settings)?;
+    if let Some(extra) = extra_load {
+        sim.set_extra_load(extra)?;
+    }
     let t = Instant::now();
-    let (u0, stats) = sim.static_solve(&held_vertices(model, fixed, case), &StaticOptions::default())?;
+    let (u0, stats) = sim.static_solve(&held_vertices(model, fixed, case, set), &StaticOptions::default())?;
     let static_s = t.elapsed().as_secs_f64();
     let mut out = Recorded {
         probes: Vec::new(),
@@ -78,7 +100,7 @@ pub fn simulate_case(model: &FemModel, fixed: &[usize], case: &LoadCase) -> Resu
     };
     if !case.is_dynamic() {
         record(&u0, &mut out.probes);
-        return Ok(out);
+        return Ok((u0, out));
     }
     let v0 = vec![0.0; u0.len()];
     let mut probes_out = Vec::with_capacity(case.probes.len() * (case.steps() + 1));
@@ -88,5 +110,5 @@ pub fn simulate_case(model: &FemModel, fixed: &[usize], case: &LoadCase) -> Resu
     out.steps = dynamics.steps;
     out.newton_iterations += dynamics.newton_iterations;
     out.projected_iterations += dynamics.projected_factorizations;
-    Ok(out)
+    Ok((u0, out))
 }

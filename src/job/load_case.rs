@@ -59,7 +59,10 @@ pub struct Rayleigh {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Hold {
-    /// Every vertex inside (inclusive), on the fine and on the coarse mesh.
+    /// Every fine vertex inside (inclusive); on the coarse mesh, the coarse
+    /// vertices inside that are the nearest (among those inside) to one of
+    /// the held fine vertices (`HeldSet::NearestTo`): all of them where the
+    /// coarse mesh follows the fine boundary.
     #[serde(rename = "box")]
     pub bbox: FixedBox,
     #[serde(default)]
@@ -116,11 +119,33 @@ impl Hold {
     }
 }
 
+/// Which vertices of a mesh a load case's hold takes.
+#[derive(Clone, Copy, Debug)]
+pub enum HeldSet<'a> {
+    /// Every vertex inside the box: the fine mesh, and how the job format
+    /// defines the hold.
+    InBox,
+    /// Inside the box and the nearest vertex of one of these points (the
+    /// held fine vertices' rest positions, `LoadCase::held_points`): a
+    /// coarse mesh. Where it follows the fine boundary (the bars) this is
+    /// every coarse vertex in the box again; an embedded grid over the
+    /// bounding box is then held where the fine body is, not across the
+    /// empty rest of its face (the nearest-vertex rule of a fixed vertex
+    /// list, `job::coarse_fixed_vertices`). When it would leave no vertex,
+    /// the box alone decides, so a hold never vanishes.
+    NearestTo(&'a [Vector3<f64>]),
+}
+
 impl LoadCase {
     /// The held vertices among `vertices` (not in the sorted `fixed` set)
     /// and their prescribed displacements.
-    pub fn held_displacements(&self, vertices: &[Vector3<f64>], fixed: &[usize]) -> (Vec<usize>, Vec<[f64; 3]>) {
-        self.held_with(vertices, fixed, Hold::displacement)
+    pub fn held_displacements(
+        &self,
+        vertices: &[Vector3<f64>],
+        fixed: &[usize],
+        set: HeldSet<'_>,
+    ) -> (Vec<usize>, Vec<[f64; 3]>) {
+        self.held_with(vertices, fixed, set, Hold::displacement)
     }
 
     /// The same with the rotation linearised (θ â × (x − p)): what a linear
@@ -131,25 +156,50 @@ impl LoadCase {
         &self,
         vertices: &[Vector3<f64>],
         fixed: &[usize],
+        set: HeldSet<'_>,
     ) -> (Vec<usize>, Vec<[f64; 3]>) {
-        self.held_with(vertices, fixed, Hold::linearised_displacement)
+        self.held_with(vertices, fixed, set, Hold::linearised_displacement)
+    }
+
+    /// Rest positions of the vertices the hold takes on the fine mesh
+    /// (what `HeldSet::NearestTo` is given for the coarse one).
+    pub fn held_points(&self, fine_vertices: &[Vector3<f64>], fine_fixed: &[usize]) -> Vec<Vector3<f64>> {
+        self.in_box(fine_vertices, fine_fixed)
+            .into_iter()
+            .map(|v| fine_vertices[v])
+            .collect()
+    }
+
+    fn in_box(&self, vertices: &[Vector3<f64>], fixed: &[usize]) -> Vec<usize> {
+        let Some(hold) = &self.hold else { return Vec::new() };
+        (0..vertices.len())
+            .filter(|&v| {
+                let x = &vertices[v];
+                hold.bbox.contains(&[x.x, x.y, x.z]) && fixed.binary_search(&v).is_err()
+            })
+            .collect()
     }
 
     fn held_with(
         &self,
         vertices: &[Vector3<f64>],
         fixed: &[usize],
+        set: HeldSet<'_>,
         displacement: fn(&Hold, &Vector3<f64>) -> Vector3<f64>,
     ) -> (Vec<usize>, Vec<[f64; 3]>) {
         let Some(hold) = &self.hold else {
             return (Vec::new(), Vec::new());
         };
-        vertices
-            .iter()
-            .enumerate()
-            .filter(|&(v, x)| hold.bbox.contains(&[x.x, x.y, x.z]) && fixed.binary_search(&v).is_err())
-            .map(|(v, x)| {
-                let d = displacement(hold, x);
+        let mut held = self.in_box(vertices, fixed);
+        if let HeldSet::NearestTo(points) = set {
+            let near = nearest_of(vertices, &held, points);
+            if !near.is_empty() {
+                held = near;
+            }
+        }
+        held.into_iter()
+            .map(|v| {
+                let d = displacement(hold, &vertices[v]);
                 (v, [d.x, d.y, d.z])
             })
             .unzip()
@@ -163,4 +213,24 @@ impl LoadCase {
     pub fn steps(&self) -> usize {
         (self.duration_s / self.time_step_s).round() as usize
     }
+}
+
+/// Of the `candidates` (indices into `vertices`), the nearest one of each
+/// point (ties: the first); sorted, unique. A scan of the candidates, the
+/// coarse vertices inside the hold's box: few, and this runs once per
+/// validation solve.
+fn nearest_of(vertices: &[Vector3<f64>], candidates: &[usize], points: &[Vector3<f64>]) -> Vec<usize> {
+    let distance = |v: usize, p: &Vector3<f64>| (vertices[v] - p).norm_squared();
+    let mut out: Vec<usize> = points
+        .iter()
+        .filter_map(|p| {
+            candidates
+                .iter()
+                .copied()
+                .min_by(|&a, &b| distance(a, p).total_cmp(&distance(b, p)))
+        })
+        .collect();
+    out.sort_unstable();
+    out.dedup();
+    out
 }

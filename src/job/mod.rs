@@ -30,7 +30,7 @@ pub use format::{
 };
 pub use intake::{JobError, ValidJob, load_job, load_job_within};
 pub use limits::{Limits, element_count, estimated_result_bytes};
-pub use load_case::{Hold, HoldRotation, LoadCase, Rayleigh};
+pub use load_case::{HeldSet, Hold, HoldRotation, LoadCase, Rayleigh};
 pub use parse::{ParseError, parse_job};
 pub use region::FixedBox;
 pub use resolve::{TETGEN_ELE, apply_materials, import_mesh, resolve_imports};

@@ -5,7 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::fem::SparseCholesky;
-use crate::job::{self, Job};
+use crate::job::{self, HeldSet, Job};
 use crate::modal::{self, FineSystem, ModalBasis, SceneLoad};
 use crate::result::{CandidateMode, SceneTrainingReport};
 
@@ -46,7 +46,8 @@ pub fn select(job: &Job, system: &FineSystem, basis: &mut ModalBasis, factor: &S
         (None, None) => unreachable!("validation requires a load case for training_set scene"),
     };
     let fixed = job::fixed_vertices(job);
-    let (held_vertices, held_displacements) = case.held_displacements_linearised(&system.model.mesh.vertices, &fixed);
+    let (held_vertices, held_displacements) =
+        case.held_displacements_linearised(&system.model.mesh.vertices, &fixed, HeldSet::InBox);
     let load = SceneLoad {
         gravity: case.gravity,
         held_vertices,
