@@ -96,6 +96,11 @@ fn a_coarse_mesh_is_held_where_the_fine_body_is() {
     assert_eq!(points.len(), 25);
     assert_eq!(in_box.len(), 16);
     assert_eq!(near, in_box);
+    // ... and at the bench's 8x8x34, whose face vertices mostly miss the
+    // coarse ones
+    let (points, _, in_box, near) = held_sets(&Scene::BarTwist.job());
+    assert_eq!((points.len(), in_box.len()), (81, 16));
+    assert_eq!(near, in_box);
     // dragon under a 5x5x5 grid: the 2 % slab at the free end holds a few
     // fine vertices of its tip; the grid's face there has 36 vertices, of
     // which only those nearest the tip are held, each within one grid cell
