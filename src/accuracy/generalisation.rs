@@ -1,7 +1,8 @@
 //! Generalisation: static loads no fit is trained on, on the fine and the
 //! coarse model, compared at the probes. Gravity along +/− a transverse
-//! axis and +/− the body's axis, and a twist of the free end about the
-//! axis; for each, `static_err` and the spurious off-axis response (what
+//! axis and +/− the body's axis, a twist of the free end about the axis
+//! (displacement-controlled), and the torque that holds that twist
+//! (force-controlled, `torque_from_twist`); for each, `static_err` and the spurious off-axis response (what
 //! moves orthogonally to the load's main direction, relative to the fine
 //! main deflection), of the coarse model and, for reference, of the fine
 //! one (a real coupling shows in both).

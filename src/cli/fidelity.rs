@@ -1,6 +1,6 @@
 //! `homogenizer fidelity [--scenes a,b] [--methods x,y] [--json]`: per
 //! scene and method variant, freq_err and the generalisation statics
-//! (gravity +/− transverse, +/− axis, twist), one table, no dynamics.
+//! (gravity +/− transverse, +/− axis, twist, torque), one table, no dynamics.
 
 use super::{Failure, StageBar};
 use crate::accuracy::fidelity::{SceneFidelity, fidelity};
@@ -101,7 +101,7 @@ fn print_header_once(first: bool) {
 
 /// Rows of one scene; the header before the first scene. Loads are listed
 /// in the order of `generalisation_loads`: gravity +/− transverse, +/−
-/// axis, twist (their labels name the axes per scene).
+/// axis, twist, then the torque (their labels name the axes per scene).
 fn print_scene(r: &SceneFidelity, header: bool) {
     print_header_once(header);
     for row in &r.rows {
