@@ -195,10 +195,12 @@ pub struct FineStatics {
     pub runs: Vec<Result<Recorded, String>>,
     /// Per load, the rest positions of the fine vertices its hold takes.
     pub held_points: Vec<Vec<Vector3<f64>>>,
-    /// Per load, forces at points (rest position, N) on top of its case:
-    /// the torque's.
-    pub point_forces: Vec<Vec<(Vector3<f64>, Vector3<f64>)>>,
+    /// Per load, forces at points on top of its case: the torque's.
+    pub point_forces: Vec<Vec<PointForce>>,
 }
+
+/// A force (N) at a point (rest position, m).
+pub type PointForce = (Vector3<f64>, Vector3<f64>);
 
 /// The torque: the twist's held slab let go and loaded instead by the
 /// forces the hold exerted on it in the fine twist (the fine model's
@@ -214,7 +216,7 @@ fn torque_from_twist(
     fixed: &[usize],
     twist: &GeneralisationLoad,
     u: &[f64],
-) -> (GeneralisationLoad, Vec<(Vector3<f64>, Vector3<f64>)>) {
+) -> (GeneralisationLoad, Vec<PointForce>) {
     let (held, _) = twist
         .case
         .held_displacements(&fine.mesh.vertices, fixed, HeldSet::InBox);
@@ -236,7 +238,7 @@ fn torque_from_twist(
 
 /// Forces at points carried to a mesh's vertices: F_v = Σ_p w_v(p) F_p,
 /// with w the mesh's interpolation weights at p (full DOF vector).
-fn forces_on_vertices(mesh: &crate::mesh::TetMesh, point_forces: &[(Vector3<f64>, Vector3<f64>)]) -> Vec<f64> {
+fn forces_on_vertices(mesh: &crate::mesh::TetMesh, point_forces: &[PointForce]) -> Vec<f64> {
     let points: Vec<Vector3<f64>> = point_forces.iter().map(|(p, _)| *p).collect();
     let map = TransferMap::new(mesh, &points);
     let mut f = vec![0.0; 3 * mesh.num_vertices()];
