@@ -211,3 +211,27 @@ fn disconnected_components_duplicate_and_unreferenced_vertices() {
     let result = run(&checked, &RunOptions::default()).unwrap();
     assert_finite_spd(&result, "two components");
 }
+
+/// Stiffness contrast 3e4 on bar-swing's layers at 6x6x26: the harmonic
+/// fields' projected CG stalls on roundoff near 3e-5. Those fields must
+/// still be accepted (at the old 1e-6 bar they were refused, and the fit fell
+/// back to the Voigt average: freq_err 5.1 % mean instead of 1.1 % on the
+/// 8x8x34 scene); each is finite, free of rigid motion and not zero.
+#[test]
+fn harmonic_fields_at_stiffness_contrast_3e4_are_accepted() {
+    let job = homogenizer::scenes::scene_job("contrast-30000", Some([6, 6, 26])).unwrap();
+    let fine = homogenizer::job::fine_model(&job).unwrap();
+    let fields = homogenizer::fit::harmonic_displacements(&fine, &|| false).expect("harmonic fields");
+    assert_eq!(fields.len(), 6);
+    for (k, u) in fields.iter().enumerate() {
+        assert!(u.iter().all(|x| x.is_finite()), "field {k}");
+        let norm = u.iter().map(|x| x * x).sum::<f64>().sqrt();
+        assert!(norm > 0.0, "field {k} is zero");
+        // no net translation: the fields are M-orthogonal to the rigid motions
+        let mean: Vec<f64> = (0..3).map(|i| u.iter().skip(i).step_by(3).sum::<f64>().abs()).collect();
+        assert!(
+            mean.iter().all(|m| *m < 1e-6 * norm * (u.len() as f64).sqrt()),
+            "field {k}: {mean:?}"
+        );
+    }
+}

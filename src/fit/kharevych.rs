@@ -17,8 +17,14 @@ use crate::transfer::{OverlapTable, TransferMap};
 /// element (it falls back to the average, with a warning).
 const MAX_STRAIN_CONDITION: f64 = 1e10;
 
-/// Largest relative residual of a harmonic solve that is accepted.
-const HARMONIC_RESIDUAL: f64 = 1e-6;
+/// Largest relative residual of a harmonic solve that is accepted. The
+/// fields feed a fit (their energies, to about this relative accuracy), not
+/// a solution; at stiffness contrast 3e4 the projected CG stalls on
+/// roundoff at 2.7e-5 (bar-swing's layers), and refusing the fields there
+/// left the fit the Voigt average as its prior: freq_err 5.1 % mean / 12 %
+/// max, against 1.1 % / 2.6 % with the fields at 1e-4 (`homogenizer fidelity
+/// --no-statics --scenes contrast-30000`, measured 2026-12-18).
+const HARMONIC_RESIDUAL: f64 = 1e-4;
 
 /// The six harmonic displacements (full fine DOF vectors), rigid motions
 /// removed. The body is solved free (KMOD09 homogenises the material, not
@@ -60,7 +66,6 @@ pub fn harmonic_displacements(fine: &FemModel, cancelled: &dyn Fn() -> bool) -> 
             }
             // free DOFs only: unreferenced vertices are held by `FineSystem`
             let (u, residual) = solve_projected(&system, &factor, &rigid, &system.dofs.restrict(&f), cancelled)?;
-            // 1e-6: the fields feed a fit, not a solution (contrast 1e6 reaches 1e-9)
             if !(residual <= HARMONIC_RESIDUAL) {
                 return Err(ModalError::NotConverged {
                     stage: "kharevych harmonic displacements",
