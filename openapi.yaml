@@ -189,11 +189,16 @@ paths:
       responses:
         '200':
           description: >
-            homogenizer_queue_depth, homogenizer_jobs{status},
+            Prometheus text format 0.0.4 (prometheus-client), per node:
+            homogenizer_queue_depth, homogenizer_queue_capacity, homogenizer_workers,
+            homogenizer_jobs{status},
             homogenizer_stage_duration_seconds{stage} (histogram),
             homogenizer_job_failures_total{code}, homogenizer_jobs_finished_total{status},
             homogenizer_submissions_total, homogenizer_queue_full_total,
-            homogenizer_http_requests_total{route,status}.
+            homogenizer_jobs_taken_back_total{outcome}, homogenizer_lease_lost_total,
+            homogenizer_http_requests_total{route,status}. A labelled family
+            appears once it has a series (no failures yet: no
+            homogenizer_job_failures_total).
           content:
             text/plain:
               schema: {type: string}

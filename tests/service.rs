@@ -165,7 +165,7 @@ fn the_whole_lifecycle_gives_the_cli_result(backend: Backend) {
         "homogenizer_queue_depth 0",
         "homogenizer_jobs{status=\"succeeded\"} 3",
         "homogenizer_stage_duration_seconds_count{stage=\"fit\"} 3",
-        "homogenizer_job_failures_total",
+        "homogenizer_jobs_finished_total{status=\"succeeded\"} 3",
     ] {
         assert!(metrics.contains(needle), "metrics lack {needle}:\n{metrics}");
     }

@@ -1,233 +1,293 @@
-//! Prometheus text exposition of `GET /metrics`: queue depth and jobs by
-//! status (from the database at scrape time), stage durations (histogram),
-//! failures by code, finished jobs and HTTP requests (counters since start).
+//! `GET /metrics` in the Prometheus text format (0.0.4): queue depth and
+//! jobs by status (from the database at scrape time), stage durations
+//! (histogram), failures by code, finished jobs and HTTP requests (counters
+//! since start).
+//!
+//! The metric types and the exposition are prometheus-client's (the
+//! Prometheus project's Rust client), not `metrics` +
+//! `metrics-exporter-prometheus`: those record into one global recorder per
+//! process, while a test process runs several servers side by side, each
+//! with its own numbers, and their exporter brings an HTTP listener and a
+//! periodic upkeep we do not need. Here each [`super::AppState`] owns a
+//! [`Registry`] value; recording is an atomic add (a read lock on a family's
+//! map once the label set exists).
+//!
+//! Every label is bounded: job statuses and take-back outcomes are enums,
+//! failure codes and stage names are the literals of the worker and the
+//! pipeline, routes are the router's path templates (or `unmatched`) with a
+//! standard method. No job id, path or client string becomes a label.
 
-use std::collections::BTreeMap;
-use std::fmt::Write;
 use std::sync::Mutex;
 
-use super::store::Status;
+use prometheus_client::encoding::{EncodeLabelSet, EncodeLabelValue, LabelValueEncoder, prometheus_text};
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::metrics::histogram::Histogram;
+use prometheus_client::registry::Registry;
+
+use super::store::{Recovery, Status};
+
+/// The content type of [`Metrics::render`]'s text.
+pub const CONTENT_TYPE: &str = prometheus_text::CONTENT_TYPE;
 
 /// Upper bounds of the stage-duration histogram, seconds.
 const BUCKETS: [f64; 9] = [0.01, 0.05, 0.1, 0.5, 1.0, 5.0, 10.0, 60.0, 600.0];
 
-#[derive(Default)]
-struct Histogram {
-    counts: [u64; BUCKETS.len()],
-    count: u64,
-    sum: f64,
+impl EncodeLabelValue for Status {
+    fn encode(&self, encoder: &mut LabelValueEncoder) -> Result<(), std::fmt::Error> {
+        std::fmt::Write::write_str(encoder, self.as_str())
+    }
 }
 
-#[derive(Default)]
-struct Inner {
-    stages: BTreeMap<String, Histogram>,
-    failures: BTreeMap<String, u64>,
-    finished: BTreeMap<&'static str, u64>,
-    requests: BTreeMap<(String, u16), u64>,
-    submissions: u64,
-    rejected_full: u64,
-    /// jobs this process's workers took back from dead workers, by outcome
-    taken_back: BTreeMap<&'static str, u64>,
-    lease_lost: u64,
+/// What became of a job taken back from a dead worker.
+#[derive(Clone, Copy, Debug, Hash, PartialEq, Eq)]
+enum TakenBack {
+    Requeued,
+    Failed,
+    Cancelled,
 }
 
-/// Counters; the lock is never held across an await.
-#[derive(Default)]
+impl EncodeLabelValue for TakenBack {
+    fn encode(&self, encoder: &mut LabelValueEncoder) -> Result<(), std::fmt::Error> {
+        let label = match self {
+            TakenBack::Requeued => "requeued",
+            TakenBack::Failed => "failed",
+            TakenBack::Cancelled => "cancelled",
+        };
+        std::fmt::Write::write_str(encoder, label)
+    }
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct StatusLabel {
+    status: Status,
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct OutcomeLabel {
+    outcome: TakenBack,
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct CodeLabel {
+    code: &'static str,
+}
+
+/// A pipeline stage's name: one of the pipeline's `progress` literals
+/// (`fem`, `modes`, `fit`, ...), so few; a `String` because the progress
+/// callback passes `&str`.
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct StageLabel {
+    stage: String,
+}
+
+/// `route` is "METHOD /path/{template}" (see the request-id middleware).
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct RequestLabels {
+    route: String,
+    status: u16,
+}
+
+fn stage_histogram() -> Histogram {
+    Histogram::new(BUCKETS)
+}
+
+/// The node's metrics; cloning a metric shares it with the registry.
 pub struct Metrics {
-    inner: Mutex<Inner>,
+    registry: Registry,
+    queue_depth: Gauge,
+    queue_capacity: Gauge,
+    workers: Gauge,
+    jobs: Family<StatusLabel, Gauge>,
+    submissions: Counter,
+    queue_full: Counter,
+    finished: Family<StatusLabel, Counter>,
+    taken_back: Family<OutcomeLabel, Counter>,
+    lease_lost: Counter,
+    failures: Family<CodeLabel, Counter>,
+    stages: Family<StageLabel, Histogram, fn() -> Histogram>,
+    requests: Family<RequestLabels, Counter>,
+    /// Held from setting the scrape-time gauges to the end of encoding, so
+    /// that two concurrent scrapes do not mix their database counts.
+    scrape: Mutex<()>,
+}
+
+impl Default for Metrics {
+    fn default() -> Self {
+        let mut m = Metrics {
+            registry: Registry::default(),
+            queue_depth: Gauge::default(),
+            queue_capacity: Gauge::default(),
+            workers: Gauge::default(),
+            jobs: Family::default(),
+            submissions: Counter::default(),
+            queue_full: Counter::default(),
+            finished: Family::default(),
+            taken_back: Family::default(),
+            lease_lost: Counter::default(),
+            failures: Family::default(),
+            stages: Family::new_with_constructor(stage_histogram),
+            requests: Family::default(),
+            scrape: Mutex::new(()),
+        };
+        m.register();
+        // every outcome is shown from the start, so that a rate() over it
+        // sees the first take-back
+        for outcome in [TakenBack::Requeued, TakenBack::Failed, TakenBack::Cancelled] {
+            m.taken_back.get_or_create(&OutcomeLabel { outcome }).inc_by(0);
+        }
+        m
+    }
 }
 
 impl Metrics {
-    fn with<R>(&self, f: impl FnOnce(&mut Inner) -> R) -> R {
-        let mut guard = self.inner.lock().unwrap_or_else(|p| p.into_inner());
-        f(&mut guard)
+    /// The families in exposition order; a counter's name gets `_total`
+    /// from the encoder.
+    fn register(&mut self) {
+        let r = &mut self.registry;
+        r.register("homogenizer_queue_depth", "Jobs waiting in the queue", self.queue_depth.clone());
+        r.register("homogenizer_queue_capacity", "Queued jobs at most", self.queue_capacity.clone());
+        r.register(
+            "homogenizer_workers",
+            "Jobs this process runs concurrently at most (0: an API-only node)",
+            self.workers.clone(),
+        );
+        r.register("homogenizer_jobs", "Jobs in the database by status", self.jobs.clone());
+        r.register("homogenizer_submissions", "Jobs accepted since start", self.submissions.clone());
+        r.register(
+            "homogenizer_queue_full",
+            "Submissions refused with 429 since start",
+            self.queue_full.clone(),
+        );
+        r.register(
+            "homogenizer_jobs_finished",
+            "Runs ended since start, by status",
+            self.finished.clone(),
+        );
+        r.register(
+            "homogenizer_jobs_taken_back",
+            "Jobs whose worker stopped (lease expired) that this process's workers took back, by what became of them",
+            self.taken_back.clone(),
+        );
+        r.register(
+            "homogenizer_lease_lost",
+            "Runs of this process stopped because their lease was lost (nothing written)",
+            self.lease_lost.clone(),
+        );
+        r.register(
+            "homogenizer_job_failures",
+            "Failed jobs since start, by error code",
+            self.failures.clone(),
+        );
+        r.register(
+            "homogenizer_stage_duration_seconds",
+            "Wall time of pipeline stages",
+            self.stages.clone(),
+        );
+        r.register(
+            "homogenizer_http_requests",
+            "HTTP requests since start, by route and status",
+            self.requests.clone(),
+        );
     }
 
     pub fn stage(&self, stage: &str, seconds: f64) {
-        self.with(|m| {
-            let h = m.stages.entry(stage.to_string()).or_default();
-            for (slot, &bound) in h.counts.iter_mut().zip(&BUCKETS) {
-                if seconds <= bound {
-                    *slot += 1;
-                }
-            }
-            h.count += 1;
-            h.sum += seconds;
-        });
+        let label = StageLabel {
+            stage: stage.to_string(),
+        };
+        self.stages.get_or_create(&label).observe(seconds);
     }
 
-    pub fn finished(&self, status: Status, failure_code: Option<&str>) {
-        self.with(|m| {
-            *m.finished.entry(status.as_str()).or_default() += 1;
-            if let Some(code) = failure_code {
-                *m.failures.entry(code.to_string()).or_default() += 1;
-            }
-        });
+    pub fn finished(&self, status: Status, failure_code: Option<&'static str>) {
+        self.finished.get_or_create(&StatusLabel { status }).inc();
+        if let Some(code) = failure_code {
+            self.failures.get_or_create(&CodeLabel { code }).inc();
+        }
     }
 
-    pub fn request(&self, route: &str, status: u16) {
-        self.with(|m| *m.requests.entry((route.to_string(), status)).or_default() += 1);
+    /// `route`: the method and the matched path template, never the raw path.
+    pub fn request(&self, route: String, status: u16) {
+        self.requests.get_or_create(&RequestLabels { route, status }).inc();
     }
 
     pub fn submitted(&self) {
-        self.with(|m| m.submissions += 1);
+        self.submissions.inc();
     }
 
     pub fn queue_full(&self) {
-        self.with(|m| m.rejected_full += 1);
+        self.queue_full.inc();
     }
 
     /// A reaping pass of this process took back jobs of dead workers.
-    pub fn taken_back(&self, r: &super::store::Recovery) {
-        self.with(|m| {
-            for (outcome, n) in [
-                ("requeued", r.requeued),
-                ("failed", r.failed),
-                ("cancelled", r.cancelled),
-            ] {
-                *m.taken_back.entry(outcome).or_default() += n;
-            }
-        });
+    pub fn taken_back(&self, r: &Recovery) {
+        for (outcome, n) in [
+            (TakenBack::Requeued, r.requeued),
+            (TakenBack::Failed, r.failed),
+            (TakenBack::Cancelled, r.cancelled),
+        ] {
+            self.taken_back.get_or_create(&OutcomeLabel { outcome }).inc_by(n);
+        }
     }
 
     /// A run of this process lost its lease (its outcome was not written).
     pub fn lease_lost(&self) {
-        self.with(|m| m.lease_lost += 1);
+        self.lease_lost.inc();
     }
 
     /// The exposition text; `counts` are jobs by status now.
     pub fn render(&self, counts: &[(Status, i64)], capacity: u32, workers: u32) -> String {
+        let _scrape = self.scrape.lock().unwrap_or_else(|p| p.into_inner());
+        let queued = counts.iter().find(|(s, _)| *s == Status::Queued).map_or(0, |c| c.1);
+        self.queue_depth.set(queued);
+        self.queue_capacity.set(i64::from(capacity));
+        self.workers.set(i64::from(workers));
+        for &(status, n) in counts {
+            self.jobs.get_or_create(&StatusLabel { status }).set(n);
+        }
         let mut out = String::new();
-        render_gauges(&mut out, counts, capacity, workers);
-        self.with(|m| {
-            render_counters(&mut out, m);
-            render_stages(&mut out, &m.stages);
-            family(
-                &mut out,
-                "homogenizer_http_requests_total",
-                "counter",
-                "HTTP requests since start, by route and status.",
-            );
-            for ((route, status), n) in &m.requests {
-                let _ = writeln!(
-                    out,
-                    "homogenizer_http_requests_total{{route=\"{route}\",status=\"{status}\"}} {n}"
-                );
-            }
-        });
+        // writing into a String cannot fail
+        let _ = prometheus_text::encode(&mut out, &self.registry);
         out
     }
 }
 
-/// A metric family's `# HELP` and `# TYPE` lines.
-fn family(out: &mut String, name: &str, kind: &str, help: &str) {
-    let _ = writeln!(out, "# HELP {name} {help}");
-    let _ = writeln!(out, "# TYPE {name} {kind}");
-}
+#[cfg(test)]
+mod tests {
+    use super::*;
 
-/// The gauges: queue depth and capacity, workers, jobs by status.
-fn render_gauges(out: &mut String, counts: &[(Status, i64)], capacity: u32, workers: u32) {
-    let queued = counts.iter().find(|(s, _)| *s == Status::Queued).map_or(0, |c| c.1);
-    family(out, "homogenizer_queue_depth", "gauge", "Jobs waiting in the queue.");
-    let _ = writeln!(out, "homogenizer_queue_depth {queued}");
-    family(out, "homogenizer_queue_capacity", "gauge", "Queued jobs at most.");
-    let _ = writeln!(out, "homogenizer_queue_capacity {capacity}");
-    family(
-        out,
-        "homogenizer_workers",
-        "gauge",
-        "Jobs this process runs concurrently at most (0: an API-only node).",
-    );
-    let _ = writeln!(out, "homogenizer_workers {workers}");
-    family(out, "homogenizer_jobs", "gauge", "Jobs in the database by status.");
-    for (status, n) in counts {
-        let _ = writeln!(out, "homogenizer_jobs{{status=\"{}\"}} {n}", status.as_str());
-    }
-}
-
-/// The job counters since start: submissions, 429s, finished runs, jobs
-/// taken back, lost leases, failures by code.
-fn render_counters(out: &mut String, m: &Inner) {
-    family(
-        out,
-        "homogenizer_submissions_total",
-        "counter",
-        "Jobs accepted since start.",
-    );
-    let _ = writeln!(out, "homogenizer_submissions_total {}", m.submissions);
-    family(
-        out,
-        "homogenizer_queue_full_total",
-        "counter",
-        "Submissions refused with 429 since start.",
-    );
-    let _ = writeln!(out, "homogenizer_queue_full_total {}", m.rejected_full);
-    family(
-        out,
-        "homogenizer_jobs_finished_total",
-        "counter",
-        "Runs ended since start, by status.",
-    );
-    for (status, n) in &m.finished {
-        let _ = writeln!(out, "homogenizer_jobs_finished_total{{status=\"{status}\"}} {n}");
-    }
-    family(
-        out,
-        "homogenizer_jobs_taken_back_total",
-        "counter",
-        "Jobs whose worker stopped (lease expired) that this process's workers took back, by what became of them.",
-    );
-    for outcome in ["requeued", "failed", "cancelled"] {
-        let n = m.taken_back.get(outcome).copied().unwrap_or(0);
-        let _ = writeln!(out, "homogenizer_jobs_taken_back_total{{outcome=\"{outcome}\"}} {n}");
-    }
-    family(
-        out,
-        "homogenizer_lease_lost_total",
-        "counter",
-        "Runs of this process stopped because their lease was lost (nothing written).",
-    );
-    let _ = writeln!(out, "homogenizer_lease_lost_total {}", m.lease_lost);
-    family(
-        out,
-        "homogenizer_job_failures_total",
-        "counter",
-        "Failed jobs since start, by error code.",
-    );
-    for (code, n) in &m.failures {
-        let _ = writeln!(out, "homogenizer_job_failures_total{{code=\"{code}\"}} {n}");
-    }
-}
-
-/// The stage-duration histogram: cumulative buckets, `+Inf`, sum, count.
-fn render_stages(out: &mut String, stages: &BTreeMap<String, Histogram>) {
-    family(
-        out,
-        "homogenizer_stage_duration_seconds",
-        "histogram",
-        "Wall time of pipeline stages.",
-    );
-    for (stage, h) in stages {
-        for (bound, n) in BUCKETS.iter().zip(h.counts) {
-            let _ = writeln!(
-                out,
-                "homogenizer_stage_duration_seconds_bucket{{stage=\"{stage}\",le=\"{bound}\"}} {n}"
-            );
+    #[test]
+    fn the_exposition_has_cumulative_buckets_and_the_counts_of_this_scrape() {
+        let m = Metrics::default();
+        m.stage("fit", 0.02);
+        m.stage("fit", 7.0);
+        m.finished(Status::Failed, Some("fine_model"));
+        m.request("GET /v1/jobs/{id}".into(), 404);
+        m.render(&[(Status::Queued, 5)], 10, 2);
+        let text = m.render(&[(Status::Queued, 3), (Status::Running, 1)], 10, 2);
+        for line in [
+            "# TYPE homogenizer_stage_duration_seconds histogram",
+            "homogenizer_stage_duration_seconds_bucket{stage=\"fit\",le=\"0.01\"} 0",
+            "homogenizer_stage_duration_seconds_bucket{stage=\"fit\",le=\"0.05\"} 1",
+            "homogenizer_stage_duration_seconds_bucket{stage=\"fit\",le=\"5\"} 1",
+            "homogenizer_stage_duration_seconds_bucket{stage=\"fit\",le=\"+Inf\"} 2",
+            "homogenizer_stage_duration_seconds_count{stage=\"fit\"} 2",
+            "homogenizer_queue_depth 3",
+            "homogenizer_workers 2",
+            "homogenizer_jobs{status=\"running\"} 1",
+            "homogenizer_jobs_finished_total{status=\"failed\"} 1",
+            "homogenizer_job_failures_total{code=\"fine_model\"} 1",
+            "homogenizer_jobs_taken_back_total{outcome=\"requeued\"} 0",
+            "# TYPE homogenizer_http_requests_total counter",
+            "homogenizer_http_requests_total{route=\"GET /v1/jobs/{id}\",status=\"404\"} 1",
+        ] {
+            assert!(text.lines().any(|l| l == line), "no line {line:?} in\n{text}");
         }
-        let _ = writeln!(
-            out,
-            "homogenizer_stage_duration_seconds_bucket{{stage=\"{stage}\",le=\"+Inf\"}} {}",
-            h.count
-        );
-        let _ = writeln!(
-            out,
-            "homogenizer_stage_duration_seconds_sum{{stage=\"{stage}\"}} {}",
-            h.sum
-        );
-        let _ = writeln!(
-            out,
-            "homogenizer_stage_duration_seconds_count{{stage=\"{stage}\"}} {}",
-            h.count
-        );
+        let sum = text
+            .lines()
+            .find_map(|l| l.strip_prefix("homogenizer_stage_duration_seconds_sum{stage=\"fit\"} "))
+            .and_then(|v| v.parse::<f64>().ok())
+            .expect("a sum line");
+        assert!((sum - 7.02).abs() < 1e-12, "{sum}");
     }
 }

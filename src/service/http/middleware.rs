@@ -77,7 +77,7 @@ pub(super) async fn request_id(State(state): State<Arc<AppState>>, request: Requ
     });
     state
         .metrics
-        .request(&format!("{} {route}", method_label(&method)), status);
+        .request(format!("{} {route}", method_label(&method)), status);
     if let Ok(v) = HeaderValue::from_str(&id) {
         response.headers_mut().insert("x-request-id", v);
     }

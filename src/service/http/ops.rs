@@ -40,7 +40,7 @@ pub(super) async fn metrics(State(state): State<Arc<AppState>>) -> Result<Respon
     );
     Ok((
         StatusCode::OK,
-        [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
+        [(header::CONTENT_TYPE, super::super::metrics::CONTENT_TYPE)],
         text,
     )
         .into_response())

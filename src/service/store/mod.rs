@@ -22,7 +22,7 @@ use sqlx::{ConnectOptions, Executor, Row};
 
 use crate::job::Problem;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Status {
     Queued,
