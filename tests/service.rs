@@ -7,7 +7,7 @@ use std::collections::{BTreeSet, HashSet};
 use std::process::Command;
 use std::time::Duration;
 
-use homogenizer::service::http::ROUTES;
+use homogenizer::service::http::routes;
 use serde_json::{Value, json};
 use service_common::*;
 
@@ -176,11 +176,10 @@ fn every_v1_route_needs_the_bearer_token(backend: Backend) {
     let server = Server::start(backend, |c| c.api_token = Some("s3cret-token".into()));
     let c = client();
     let some_id = uuid::Uuid::new_v4().to_string();
-    let v1: Vec<&(&str, &str)> = ROUTES.iter().filter(|(_, p)| p.starts_with("/v1/")).collect();
+    let v1: Vec<_> = routes().into_iter().filter(|(_, p)| p.starts_with("/v1/")).collect();
     assert_eq!(v1.len(), 6);
-    for (method, path) in v1 {
+    for (m, path) in v1 {
         let url = server.url(&path.replace("{id}", &some_id));
-        let m = reqwest::Method::from_bytes(method.as_bytes()).unwrap();
         for auth in [
             None,
             Some("Bearer wrong"),
@@ -195,12 +194,12 @@ fn every_v1_route_needs_the_bearer_token(backend: Backend) {
             assert_eq!(body["type"], "/problems/unauthorized");
         }
         let ok = c
-            .request(m, &url)
+            .request(m.clone(), &url)
             .bearer_auth("s3cret-token")
             .json(&small_job())
             .send()
             .unwrap();
-        assert_ne!(ok.status(), 401, "{method} {path}");
+        assert_ne!(ok.status(), 401, "{m} {path}");
     }
     // open routes stay open
     assert_eq!(c.get(server.url("/healthz")).send().unwrap().status(), 200);
@@ -722,15 +721,36 @@ fn the_routes_and_openapi_yaml_agree(backend: Backend) {
             }
         }
     }
-    let in_router: BTreeSet<(String, String)> = ROUTES.iter().map(|(m, p)| (m.to_string(), p.to_string())).collect();
-    assert_eq!(in_spec, in_router);
+    // the table the router is folded from (router.rs adds no route elsewhere)
+    let in_router: BTreeSet<(String, String)> = routes()
+        .iter()
+        .map(|(m, p)| (m.to_string(), p.to_string()))
+        .collect();
+    assert_eq!(in_spec, in_router, "openapi.yaml vs the router's table");
+    let router_rs = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/src/service/http/router.rs")).unwrap();
+    assert_eq!(
+        router_rs.matches(".route(").count(),
+        1,
+        "router.rs adds routes only by folding its table"
+    );
 
-    // and the router serves each of them (no fallback 404/405)
+    // and the router serves each of them (no fallback 404/405), and
+    // answers 405 to the methods the spec does not declare on a path
     let server = Server::start(backend, |_| {});
     let c = client();
     let id = uuid::Uuid::new_v4().to_string();
-    for (method, path) in ROUTES {
-        let m = reqwest::Method::from_bytes(method.as_bytes()).unwrap();
+    for (path, _) in spec["paths"].as_object().unwrap() {
+        for method in ["GET", "POST", "PUT", "DELETE", "PATCH"] {
+            if in_spec.contains(&(method.to_string(), path.clone())) {
+                continue;
+            }
+            let m = reqwest::Method::from_bytes(method.as_bytes()).unwrap();
+            let r = c.request(m, server.url(&path.replace("{id}", &id))).send().unwrap();
+            assert_eq!(r.status(), 405, "{method} {path} is not in openapi.yaml");
+        }
+    }
+    for (m, path) in routes() {
+        let method = m.as_str().to_string();
         let r = c
             .request(m, server.url(&path.replace("{id}", &id)))
             .json(&small_job())

@@ -20,5 +20,5 @@ pub mod server;
 pub mod submit;
 pub mod views;
 
-pub use router::{ROUTES, ops_router, router};
+pub use router::{ops_router, router, routes};
 pub use server::{HttpLimits, connection_bound, serve};
