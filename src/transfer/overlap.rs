@@ -482,14 +482,15 @@ mod tests {
     use super::*;
     use crate::mesh::grid;
     use crate::transfer::test_util::{Rng, assert_close, bbox, jitter_grid};
+    use proptest::prelude::*;
 
-    fn random_tet(rng: &mut Rng) -> [Vector3<f64>; 4] {
-        loop {
-            let p: [Vector3<f64>; 4] = std::array::from_fn(|_| rng.vector(-1.0, 1.0));
-            if signed_volume(&p[0], &p[1], &p[2], &p[3]).abs() > 0.05 {
-                return p;
-            }
-        }
+    /// A tet with corners in [-1, 1]^3 and volume above 0.05 (not flat,
+    /// so that relative tolerances mean something); a failing one shrinks
+    /// towards small coordinates.
+    fn tet() -> impl Strategy<Value = [Vector3<f64>; 4]> {
+        prop::array::uniform4(prop::array::uniform3(-1.0f64..1.0))
+            .prop_map(|p| p.map(Vector3::from))
+            .prop_filter("flat tet", |p| vol(p) > 0.05)
     }
 
     fn vol(p: &[Vector3<f64>; 4]) -> f64 {
@@ -502,35 +503,35 @@ mod tests {
             .map(|c| Vector3::from(c) + Vector3::repeat(t))
     }
 
-    #[test]
-    fn identical_tets_overlap_fully() {
-        let mut rng = Rng::new(1);
-        for _ in 0..200 {
-            let a = random_tet(&mut rng);
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(200))]
+
+        #[test]
+        fn identical_tets_overlap_fully(a in tet()) {
             assert_close(tet_intersection_volume(&a, &a), vol(&a), vol(&a), 1e-12, "identical");
             // Same tet, vertices listed in another (negative) order.
             let b = [a[1], a[0], a[2], a[3]];
             assert_close(tet_intersection_volume(&a, &b), vol(&a), vol(&a), 1e-12, "reordered");
         }
-    }
 
-    #[test]
-    fn disjoint_and_touching_tets_have_zero_overlap() {
-        let mut rng = Rng::new(2);
-        for _ in 0..200 {
-            let a = random_tet(&mut rng);
+        #[test]
+        fn disjoint_and_touching_tets_have_zero_overlap(a in tet()) {
             let far = a.map(|x| x + Vector3::new(5.0, 0.0, 0.0));
-            assert_eq!(tet_intersection_volume(&a, &far), 0.0);
+            prop_assert_eq!(tet_intersection_volume(&a, &far), 0.0);
             // Reflect through face (0, 1, 2): shares that face, no volume.
             let n = (a[1] - a[0]).cross(&(a[2] - a[0])).normalize();
             let mirror = a[3] - 2.0 * n * n.dot(&(a[3] - a[0]));
             let b = [a[0], a[1], a[2], mirror];
-            assert_eq!(tet_intersection_volume(&a, &b), 0.0);
-            assert_eq!(tet_intersection_volume(&b, &a), 0.0);
+            prop_assert_eq!(tet_intersection_volume(&a, &b), 0.0);
+            prop_assert_eq!(tet_intersection_volume(&b, &a), 0.0);
             // Touching at a vertex only.
             let c = a.map(|x| a[0] - (x - a[0]));
-            assert_eq!(tet_intersection_volume(&a, &c), 0.0);
+            prop_assert_eq!(tet_intersection_volume(&a, &c), 0.0);
         }
+    }
+
+    #[test]
+    fn kuhn_tets_of_a_cube_touch_without_overlap() {
         // The six Kuhn tets of a cube touch pairwise along faces and edges.
         let cube = grid(&bbox([0.0; 3], [1.0; 3]), [1, 1, 1]);
         for s in 0..6 {
@@ -601,14 +602,13 @@ mod tests {
         }
     }
 
-    #[test]
-    fn random_pairs_are_symmetric_and_additive() {
-        // |a ∩ b| = |b ∩ a|, and splitting b into 4 tets around an interior
-        // point (faces shared exactly) gives the same total.
-        let mut rng = Rng::new(3);
-        for _ in 0..2000 {
-            let a = random_tet(&mut rng);
-            let b = random_tet(&mut rng);
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+
+        /// |a ∩ b| = |b ∩ a|, and splitting b into 4 tets around an
+        /// interior point (faces shared exactly) gives the same total.
+        #[test]
+        fn random_pairs_are_symmetric_and_additive(a in tet(), b in tet()) {
             let v = tet_intersection_volume(&a, &b);
             let (sa, sb) = (Solid::new(&a).unwrap(), Solid::new(&b).unwrap());
             let raw = intersect_unclamped(&mut Clipper::default(), &sa, &sb);
