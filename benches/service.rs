@@ -37,7 +37,7 @@ fn main() {
             .unwrap()
         })
     });
-    let c = reqwest::blocking::Client::new();
+    let c = homogenizer::service::client::blocking().build().unwrap();
     while c.get(format!("{base}/readyz")).send().is_err() {
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -109,7 +109,7 @@ fn main() {
             for _ in 0..clients {
                 let (base, small) = (&base, &small);
                 s.spawn(move || {
-                    let c = reqwest::blocking::Client::new();
+                    let c = homogenizer::service::client::blocking().build().unwrap();
                     for _ in 0..per {
                         let r = c
                             .post(format!("{base}/v1/jobs"))

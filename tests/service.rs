@@ -722,12 +722,10 @@ fn the_routes_and_openapi_yaml_agree(backend: Backend) {
         }
     }
     // the table the router is folded from (router.rs adds no route elsewhere)
-    let in_router: BTreeSet<(String, String)> = routes()
-        .iter()
-        .map(|(m, p)| (m.to_string(), p.to_string()))
-        .collect();
+    let in_router: BTreeSet<(String, String)> = routes().iter().map(|(m, p)| (m.to_string(), p.to_string())).collect();
     assert_eq!(in_spec, in_router, "openapi.yaml vs the router's table");
-    let router_rs = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/src/service/http/router.rs")).unwrap();
+    let router_rs =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/src/service/http/router.rs")).unwrap();
     assert_eq!(
         router_rs.matches(".route(").count(),
         1,

@@ -66,7 +66,7 @@ fn e2e_run(rt: &tokio::runtime::Runtime, server: &str, workers: usize, jobs: usi
     let mut procs: Vec<Proc> = (0..workers).map(|i| start_worker(&database, i, cache)).collect();
     let store = rt.block_on(Store::open(&database)).expect("open the database");
 
-    let c = reqwest::blocking::Client::new();
+    let c = homogenizer::service::client::blocking().build().unwrap();
     let pids: Vec<u32> = procs.iter().map(|p| p.child.id()).collect();
     let api_pid = api.child.id();
     let pg_port = crate::database::port(server);

@@ -111,7 +111,7 @@ pub fn start_api(database: &str, capacity: usize) -> (Proc, String) {
         .strip_prefix("listening on ")
         .unwrap_or_else(|| panic!("serve: unexpected first line {line:?}"))
         .to_string();
-    let c = reqwest::blocking::Client::new();
+    let c = homogenizer::service::client::blocking().build().unwrap();
     let deadline = Instant::now() + Duration::from_secs(30);
     while !c.get(format!("{base}/readyz")).send().is_ok_and(|r| r.status() == 200) {
         assert!(Instant::now() < deadline, "the API at {base} never became ready");

@@ -66,7 +66,7 @@ struct Api {
 
 impl Api {
     fn new(args: &ServerArgs) -> Result<Self, Failure> {
-        let client = Client::builder()
+        let client = crate::service::client::blocking()
             .timeout(Duration::from_secs(600))
             .build()
             .map_err(|e| Failure::Runtime(format!("HTTP client: {e}")))?;

@@ -146,15 +146,27 @@ impl Metrics {
     /// from the encoder.
     fn register(&mut self) {
         let r = &mut self.registry;
-        r.register("homogenizer_queue_depth", "Jobs waiting in the queue", self.queue_depth.clone());
-        r.register("homogenizer_queue_capacity", "Queued jobs at most", self.queue_capacity.clone());
+        r.register(
+            "homogenizer_queue_depth",
+            "Jobs waiting in the queue",
+            self.queue_depth.clone(),
+        );
+        r.register(
+            "homogenizer_queue_capacity",
+            "Queued jobs at most",
+            self.queue_capacity.clone(),
+        );
         r.register(
             "homogenizer_workers",
             "Jobs this process runs concurrently at most (0: an API-only node)",
             self.workers.clone(),
         );
         r.register("homogenizer_jobs", "Jobs in the database by status", self.jobs.clone());
-        r.register("homogenizer_submissions", "Jobs accepted since start", self.submissions.clone());
+        r.register(
+            "homogenizer_submissions",
+            "Jobs accepted since start",
+            self.submissions.clone(),
+        );
         r.register(
             "homogenizer_queue_full",
             "Submissions refused with 429 since start",

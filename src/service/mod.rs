@@ -16,10 +16,13 @@
 //!   problem+json errors) and the HTTP server loop.
 //! - [`store`]: the job store (sqlx `Any`: SQLite or PostgreSQL, migrations/).
 //! - [`worker`]: the workers (blocking threads, one bounded rayon pool each).
-//! - [`events`], [`metrics`]: SSE fan-out, Prometheus text.
+//! - [`events`], [`metrics`]: SSE fan-out, Prometheus text (prometheus-client).
+//! - [`client`]: the HTTP client builder of the CLI's `submit`/`status`/`fetch`
+//!   (reqwest with ring as rustls's provider).
 //!
 //! The numerics never import from here.
 
+pub mod client;
 pub mod config;
 pub mod events;
 pub mod fine_cache;

@@ -58,7 +58,10 @@ pub fn slow_job() -> Value {
 }
 
 pub fn client() -> Client {
-    Client::builder().timeout(Duration::from_secs(60)).build().unwrap()
+    service::client::blocking()
+        .timeout(Duration::from_secs(60))
+        .build()
+        .unwrap()
 }
 
 pub use homogenizer::service::store::Backend;
@@ -399,7 +402,7 @@ pub fn sse_events(text: &str) -> Vec<(String, Value)> {
 /// openapi.yaml as JSON.
 pub fn spec() -> Value {
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/openapi.yaml")).unwrap();
-    serde_yaml::from_str(&text).unwrap()
+    serde_norway::from_str(&text).unwrap()
 }
 
 /// Validates `value` against `#/components/schemas/<name>` of openapi.yaml.
@@ -415,7 +418,7 @@ pub fn assert_schema(name: &str, value: &Value) {
     let validator = jsonschema::validator_for(&root).unwrap_or_else(|e| panic!("schema {name}: {e}"));
     let errors: Vec<String> = validator
         .iter_errors(value)
-        .map(|e| format!("{} at {}", e, e.instance_path))
+        .map(|e| format!("{} at {}", e, e.instance_path()))
         .collect();
     assert!(
         errors.is_empty(),
