@@ -45,10 +45,17 @@ impl Drop for TempDir {
     }
 }
 
-/// `[2,2,6]` bar-swing with 4 modes: well under a second.
+/// `[2,2,6]` bar-swing with 4 modes and at most 10 correction iterations:
+/// well under a second (the default cap of 100 lets this one run 54
+/// iterations, 2.9 s of a 3.1 s job, which thirty jobs of scale_out under
+/// load cannot afford).
 pub fn small_job() -> Value {
     let mut job = Scene::BarSwing.job_with_fine_cells([2, 2, 6]);
     job.method.modes = 4;
+    job.method.correction = Some(homogenizer::job::CorrectionSpec {
+        max_iterations: 10,
+        ..Default::default()
+    });
     serde_json::to_value(job).unwrap()
 }
 
