@@ -361,7 +361,10 @@ pub fn modal_basis_cancellable(
                 system.stiffness.as_ref(),
                 system.mass.as_ref(),
                 shift,
-                &|x: &mut [f64]| factor.solve_in_place(x),
+                &|x: &mut [f64], ncols: usize| match ncols {
+                    1 => factor.solve_in_place(x),
+                    _ => factor.solve_block_in_place(x, ncols),
+                },
                 opts,
                 cancelled,
             )

@@ -7,6 +7,8 @@
 //! reused for every application of the operator `S = A^{-1} M`. `S` is
 //! self-adjoint in `<x, y>_M = x^T M y`; its eigenvalues `theta` map to
 //! `lambda = sigma + 1 / theta`, so the lowest `lambda` are the largest `theta`.
+//! The iteration works on blocks of vectors from [`BLOCK_MIN_DOFS`] unknowns
+//! on ([`super::block_lanczos`]).
 
 use std::time::Instant;
 
@@ -16,7 +18,8 @@ use faer::sparse::{SparseColMat, SparseColMatRef, Triplet};
 use faer::{MatMut, Side};
 use nalgebra::{DMatrix, SymmetricEigen};
 
-use crate::linalg::{dot, norm};
+use super::block_lanczos::{Modes, Operator, lanczos};
+use crate::linalg::norm;
 
 /// Options for [`lowest_eigenpairs`].
 #[derive(Debug, Clone)]
@@ -31,6 +34,10 @@ pub struct EigenOptions {
     pub max_restarts: usize,
     /// Krylov dimension m; `None` = `min(n - 1, max(2 * count + 20, 40))`.
     pub subspace: Option<usize>,
+    /// Vectors per Lanczos block (one block solve each); `None` = 1 below
+    /// [`BLOCK_MIN_DOFS`] unknowns, [`DEFAULT_BLOCK`] from there on (the
+    /// environment variable `HOMOGENIZER_LANCZOS_BLOCK` overrides it).
+    pub block: Option<usize>,
 }
 
 impl Default for EigenOptions {
@@ -41,6 +48,7 @@ impl Default for EigenOptions {
             tol: 1e-10,
             max_restarts: 100,
             subspace: None,
+            block: None,
         }
     }
 }
@@ -70,8 +78,14 @@ pub struct EigenPairs {
 /// The Lanczos iteration's cost by step (seconds unless said otherwise).
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LanczosProfile {
-    /// Lanczos steps (one shifted solve each).
+    /// Lanczos steps (vectors the operator was applied to).
     pub steps: usize,
+    /// Block solves (one pass over the factor each; = steps at block 1).
+    #[serde(default)]
+    pub block_solves: usize,
+    /// Vectors per block.
+    #[serde(default)]
+    pub block: usize,
     /// Thick restarts, of them verification restarts.
     pub restarts: usize,
     pub verification_restarts: usize,
@@ -89,6 +103,8 @@ impl LanczosProfile {
     /// Adds another run's counts and times.
     pub fn add(&mut self, other: &Self) {
         self.steps += other.steps;
+        self.block_solves += other.block_solves;
+        self.block = self.block.max(other.block);
         self.restarts += other.restarts;
         self.verification_restarts += other.verification_restarts;
         self.solve_s += other.solve_s;
@@ -116,14 +132,22 @@ pub enum EigenError {
     Cancelled { steps: usize },
 }
 
+/// From this many unknowns on the Lanczos iteration works on blocks of
+/// [`DEFAULT_BLOCK`] vectors: the factor (19 MiB at 8262 unknowns, 0.29 GiB
+/// at 58 956) no longer stays in cache across a solve, so a block solve
+/// costs little more than a single one. Below it the single-vector
+/// iteration is kept (its results bit for bit; the correction's coarse
+/// modal analyses and bar-swing's 8262 fine unknowns run there).
+pub const BLOCK_MIN_DOFS: usize = 20_000;
+
+/// Vectors per block from [`BLOCK_MIN_DOFS`] on. 4 catches every copy of
+/// the bars' double and a cube's triple eigenvalues without a verification
+/// restart.
+pub const DEFAULT_BLOCK: usize = 4;
+
 /// Problems with at most this many DOFs (or `2 * count + 2`) are solved densely:
 /// a Krylov space would be (almost) the whole space anyway, and O(n^3) is trivial here.
 const DENSE_MAX: usize = 32;
-/// A Lanczos vector whose M-norm after orthogonalisation dropped below this
-/// fraction of its norm before is treated as breakdown (invariant subspace).
-const BREAKDOWN: f64 = 1e-12;
-/// Seed of the deterministic start / restart vectors.
-const SEED: u64 = 0x9E37_79B9_7F4A_7C15;
 
 /// Computes the `opts.count` lowest eigenpairs of `K x = lambda M x`.
 ///
@@ -141,13 +165,12 @@ pub fn lowest_eigenpairs(
     let start = Instant::now();
     let n = k.nrows();
     if n <= DENSE_MAX.max(2 * opts.count + 2) {
-        return lowest_eigenpairs_with(k, m, sigma, &|_: &mut [f64]| {}, opts);
+        return lowest_eigenpairs_with(k, m, sigma, &|_: &mut [f64], _: usize| {}, opts);
     }
     let llt = factorize(k, m, sigma)?;
     let factorization_s = start.elapsed().as_secs_f64();
-    let solve = |x: &mut [f64]| {
-        let len = x.len();
-        llt.solve_in_place(MatMut::from_column_major_slice_mut(x, len, 1));
+    let solve = |x: &mut [f64], ncols: usize| {
+        llt.solve_in_place(MatMut::from_column_major_slice_mut(x, n, ncols));
     };
     let mut pairs = lowest_eigenpairs_with(k, m, sigma, &solve, opts)?;
     pairs.factorization_s = factorization_s;
@@ -155,26 +178,27 @@ pub fn lowest_eigenpairs(
 }
 
 /// Like [`lowest_eigenpairs`], with the caller's factorisation of
-/// `K - shift M`: `solve(x)` must overwrite x with (K - shift M)⁻¹ x. Lets
-/// the caller reuse one factorisation for other solves (modal derivatives).
+/// `K - shift M`: `solve(x, ncols)` must overwrite the column-major block
+/// `x` of `ncols` columns with (K - shift M)⁻¹ x. Lets the caller reuse one
+/// factorisation for other solves (modal derivatives).
 pub fn lowest_eigenpairs_with(
     k: SparseColMatRef<'_, usize, f64>,
     m: SparseColMatRef<'_, usize, f64>,
     shift: f64,
-    solve: &(dyn Fn(&mut [f64]) + Sync),
+    solve: &(dyn Fn(&mut [f64], usize) + Sync),
     opts: &EigenOptions,
 ) -> Result<EigenPairs, EigenError> {
     lowest_eigenpairs_cancellable(k, m, shift, solve, opts, &|| false)
 }
 
 /// [`lowest_eigenpairs_with`], polling `cancelled` at every Lanczos step
-/// (one shifted solve: milliseconds to tenths of a second), so that a job's
+/// (one shifted block solve: milliseconds to a second), so that a job's
 /// cancel is seen inside the longest stage.
 pub fn lowest_eigenpairs_cancellable(
     k: SparseColMatRef<'_, usize, f64>,
     m: SparseColMatRef<'_, usize, f64>,
     shift: f64,
-    solve: &(dyn Fn(&mut [f64]) + Sync),
+    solve: &(dyn Fn(&mut [f64], usize) + Sync),
     opts: &EigenOptions,
     cancelled: &dyn Fn() -> bool,
 ) -> Result<EigenPairs, EigenError> {
@@ -188,19 +212,19 @@ pub fn lowest_eigenpairs_cancellable(
 
     // Tiny systems: dense solve (see `dense_lowest`); the factorisation is unused.
     let dense = n <= DENSE_MAX.max(2 * count + 2);
-    let mut profile = LanczosProfile::default();
-    let (values, vectors, restarts) = if dense {
+    let (values, vectors, restarts, profile) = if dense {
         let (values, vectors) = dense_lowest(k, m, count)?;
-        (values, vectors, 0)
+        (values, vectors, 0, LanczosProfile::default())
     } else {
         let op = Operator { k, m, solve, cancelled };
         let dim = opts
             .subspace
             .unwrap_or((2 * count + 20).max(40))
             .clamp(count + 2, n - 1);
-        let ((thetas, vectors), restarts) = lanczos(&op, opts, dim, sigma, lambda_scale, &mut profile)?;
+        let block = block_size(n, dim, opts.block);
+        let ((thetas, vectors), restarts, profile) = lanczos(&op, opts, dim, block, sigma, lambda_scale)?;
         let values = thetas.iter().map(|t| sigma + 1.0 / t).collect();
-        (values, vectors, restarts)
+        (values, vectors, restarts, profile)
     };
     let (vectors, residuals) = finish(k, m, lambda_scale, opts.tol, &values, vectors, restarts)?;
     Ok(EigenPairs {
@@ -213,6 +237,19 @@ pub fn lowest_eigenpairs_cancellable(
         iteration_s: start.elapsed().as_secs_f64(),
         profile,
     })
+}
+
+/// The block size: the option, else `HOMOGENIZER_LANCZOS_BLOCK`, else by
+/// size; 1 where the basis (`dim + 2 b` vectors) would not fit in `n`.
+fn block_size(n: usize, dim: usize, requested: Option<usize>) -> usize {
+    let from_env = || {
+        std::env::var("HOMOGENIZER_LANCZOS_BLOCK")
+            .ok()
+            .and_then(|v| v.trim().parse::<usize>().ok())
+    };
+    let auto = if n >= BLOCK_MIN_DOFS { DEFAULT_BLOCK } else { 1 };
+    let b = requested.or_else(from_env).unwrap_or(auto).max(1);
+    if dim + 2 * b > n { 1 } else { b }
 }
 
 fn validate(
@@ -314,7 +351,7 @@ fn factorize(
 }
 
 /// `y = A x` for a CSC matrix storing both triangles.
-fn matvec(a: SparseColMatRef<'_, usize, f64>, x: &[f64]) -> Vec<f64> {
+pub(super) fn matvec(a: SparseColMatRef<'_, usize, f64>, x: &[f64]) -> Vec<f64> {
     let mut y = vec![0.0; a.nrows()];
     for (j, &xj) in x.iter().enumerate() {
         for (i, v) in a.row_idx_of_col(j).zip(a.val_of_col(j)) {
@@ -324,101 +361,7 @@ fn matvec(a: SparseColMatRef<'_, usize, f64>, x: &[f64]) -> Vec<f64> {
     y
 }
 
-struct Operator<'a> {
-    k: SparseColMatRef<'a, usize, f64>,
-    m: SparseColMatRef<'a, usize, f64>,
-    solve: &'a (dyn Fn(&mut [f64]) + Sync),
-    cancelled: &'a dyn Fn() -> bool,
-}
-
-impl Operator<'_> {
-    /// `A^{-1} b`; callers pass `b = M v` so this applies `S`.
-    fn solve(&self, b: &[f64]) -> Vec<f64> {
-        let mut x = b.to_vec();
-        (self.solve)(&mut x);
-        x
-    }
-}
-
-/// Eigenvalues (of the pencil or of `S`) with their vectors.
-type Modes = (Vec<f64>, Vec<Vec<f64>>);
-
-/// 64-bit LCG: deterministic, dependency-free start vectors.
-struct Lcg(u64);
-
-impl Lcg {
-    fn vector(&mut self, n: usize) -> Vec<f64> {
-        (0..n)
-            .map(|_| {
-                self.0 = self
-                    .0
-                    .wrapping_mul(6_364_136_223_846_793_005)
-                    .wrapping_add(1_442_695_040_888_963_407);
-                (self.0 >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-            })
-            .collect()
-    }
-}
-
-/// M-orthonormal basis `v` with the products `mv = M v` cached, so M-inner
-/// products against the basis are plain dot products.
-#[derive(Default)]
-struct Basis {
-    v: Vec<Vec<f64>>,
-    mv: Vec<Vec<f64>>,
-}
-
-impl Basis {
-    /// Classical Gram-Schmidt twice in the M-inner product; returns the summed coefficients.
-    fn orthogonalize(&self, x: &mut [f64]) -> Vec<f64> {
-        let mut h = vec![0.0; self.v.len()];
-        for _ in 0..2 {
-            let c: Vec<f64> = self.mv.iter().map(|w| dot(w, x)).collect();
-            for ((v, ci), hi) in self.v.iter().zip(&c).zip(&mut h) {
-                *hi += ci;
-                x.iter_mut().zip(v).for_each(|(xi, vi)| *xi -= ci * vi);
-            }
-        }
-        h
-    }
-
-    /// Appends `x / ||x||_M` given `mx = M x`.
-    fn push(&mut self, mut x: Vec<f64>, mut mx: Vec<f64>, nrm: f64) {
-        x.iter_mut().for_each(|e| *e /= nrm);
-        mx.iter_mut().for_each(|e| *e /= nrm);
-        self.v.push(x);
-        self.mv.push(mx);
-    }
-
-    /// Appends a fresh pseudo-random vector M-orthogonal to the basis.
-    fn push_random(&mut self, op: &Operator<'_>, rng: &mut Lcg) -> bool {
-        for _ in 0..5 {
-            let mut x = rng.vector(op.m.nrows());
-            let before = dot(&x, &matvec(op.m, &x)).sqrt();
-            self.orthogonalize(&mut x);
-            let mx = matvec(op.m, &x);
-            let nrm = dot(&x, &mx).max(0.0).sqrt();
-            if nrm > 1e-8 * before {
-                self.push(x, mx, nrm);
-                return true;
-            }
-        }
-        false
-    }
-
-    /// Linear combinations `sum_j s[j] v_j` and the matching `M`-products.
-    fn combine(&self, s: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        let n = self.v[0].len();
-        let (mut x, mut mx) = (vec![0.0; n], vec![0.0; n]);
-        for ((v, w), &c) in self.v.iter().zip(&self.mv).zip(s) {
-            x.iter_mut().zip(v).for_each(|(a, b)| *a += c * b);
-            mx.iter_mut().zip(w).for_each(|(a, b)| *a += c * b);
-        }
-        (x, mx)
-    }
-}
-
-fn true_residual(k: SparseColMatRef<'_, usize, f64>, lambda: f64, x: &[f64], mx: &[f64], lambda_scale: f64) -> f64 {
+pub(super) fn true_residual(k: SparseColMatRef<'_, usize, f64>, lambda: f64, x: &[f64], mx: &[f64], lambda_scale: f64) -> f64 {
     let kx = matvec(k, x);
     let r: Vec<f64> = kx.iter().zip(mx).map(|(a, b)| a - lambda * b).collect();
     let (nk, nm) = (norm(&kx), norm(mx));
@@ -428,171 +371,6 @@ fn true_residual(k: SparseColMatRef<'_, usize, f64>, lambda: f64, x: &[f64], mx:
         nk
     };
     if denom > 0.0 { norm(&r) / denom } else { 0.0 }
-}
-
-/// Lanczos steps `steps.start..steps.end`: the basis grows to `steps.end`
-/// vectors and `t` gets their recurrence coefficients. `Err(None)`: a
-/// breakdown the random restart vector could not get past.
-#[allow(clippy::too_many_arguments)]
-fn expand(
-    op: &Operator<'_>,
-    basis: &mut Basis,
-    t: &mut DMatrix<f64>,
-    steps: std::ops::Range<usize>,
-    sigma: f64,
-    rng: &mut Lcg,
-    profile: &mut LanczosProfile,
-    taken: &mut usize,
-) -> Result<(), Option<EigenError>> {
-    for p in steps {
-        if (op.cancelled)() {
-            return Err(Some(EigenError::Cancelled { steps: *taken }));
-        }
-        *taken += 1;
-        profile.steps += 1;
-        let clock = Instant::now();
-        let mut x = op.solve(&basis.mv[p]);
-        profile.solve_s += clock.elapsed().as_secs_f64();
-        let clock = Instant::now();
-        let h = basis.orthogonalize(&mut x);
-        for (i, &hi) in h.iter().enumerate() {
-            t[(i, p)] = hi;
-            t[(p, i)] = hi;
-        }
-        let mx = matvec(op.m, &x);
-        profile.orthogonalize_s += clock.elapsed().as_secs_f64();
-        let beta2 = dot(&x, &mx);
-        let before = (beta2.max(0.0) + dot(&h, &h)).sqrt();
-        if !before.is_finite() {
-            return Err(Some(EigenError::Factorization {
-                shift: sigma,
-                reason: "the shifted solve produced non-finite values".into(),
-            }));
-        }
-        if beta2 > (BREAKDOWN * before).powi(2) {
-            let beta = beta2.sqrt();
-            basis.push(x, mx, beta);
-            t[(p + 1, p)] = beta;
-            t[(p, p + 1)] = beta;
-        } else if !basis.push_random(op, rng) {
-            return Err(None);
-        }
-    }
-    Ok(())
-}
-
-/// Thick-restart Lanczos on `S`; returns the `count` largest thetas (descending),
-/// their vectors and the number of restarts.
-///
-/// The projected matrix `t` holds the full Gram-Schmidt coefficients of every
-/// processed column (mirrored), i.e. `V^T M S V`; after a restart its leading block
-/// is `diag(theta)` with an arrowhead coupling to the kept residual vector.
-///
-/// Single-vector Krylov spaces see only one direction of a multiple eigenvalue
-/// (rounding is the only source of the others), so converged pairs are verified
-/// by restarting from them plus a fresh random vector: if the wanted Ritz values
-/// then grow, a copy was missing and the iteration simply continues.
-fn lanczos(
-    op: &Operator<'_>,
-    opts: &EigenOptions,
-    dim: usize,
-    sigma: f64,
-    lambda_scale: f64,
-    profile: &mut LanczosProfile,
-) -> Result<(Modes, usize), EigenError> {
-    let (count, tol) = (opts.count, opts.tol);
-    let mut rng = Lcg(SEED);
-    let mut basis = Basis::default();
-    let mut t = DMatrix::<f64>::zeros(dim + 1, dim + 1);
-    let mut restarts = 0;
-    let mut ritz_tol = tol;
-    // Converged (thetas, vectors) awaiting verification.
-    let mut candidate: Option<Modes> = None;
-    let stuck = |restarts, residuals| EigenError::NotConverged { restarts, residuals };
-    if !basis.push_random(op, &mut rng) {
-        return Err(stuck(0, Vec::new()));
-    }
-    let mut p = 0;
-    let mut steps = 0;
-    loop {
-        expand(op, &mut basis, &mut t, p..dim, sigma, &mut rng, profile, &mut steps)
-            .map_err(|e| e.unwrap_or_else(|| stuck(restarts, Vec::new())))?;
-
-        let clock = Instant::now();
-        let eig = SymmetricEigen::new(t.view((0, 0), (dim, dim)).clone_owned());
-        let mut order: Vec<usize> = (0..dim).collect();
-        order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
-        let theta = |i: usize| eig.eigenvalues[order[i]];
-        let coef = |i: usize| eig.eigenvectors.column(order[i]).as_slice().to_vec();
-        let beta = t[(dim, dim - 1)];
-        let wanted_sum: f64 = (0..count).map(theta).sum();
-
-        if let Some((thetas, vectors)) = candidate.take() {
-            let old_sum: f64 = thetas.iter().sum();
-            if wanted_sum - old_sum <= 1.5e-8 * old_sum.abs() {
-                return Ok(((thetas, vectors), restarts));
-            }
-        }
-
-        let converged =
-            (0..count).all(|i| (beta * eig.eigenvectors[(dim - 1, order[i])]).abs() <= ritz_tol * theta(i).abs());
-        let ritz: Vec<(Vec<f64>, Vec<f64>)> = (0..count).map(|i| basis.combine(&coef(i)[..dim])).collect();
-        profile.rayleigh_ritz_s += clock.elapsed().as_secs_f64();
-        let clock = Instant::now();
-        let lambda = |i: usize| sigma + 1.0 / theta(i);
-        let residuals: Vec<f64> = (ritz.iter().enumerate())
-            .map(|(i, (x, mx))| true_residual(op.k, lambda(i), x, mx, lambda_scale))
-            .collect();
-        profile.residual_s += clock.elapsed().as_secs_f64();
-        if converged {
-            if residuals.iter().all(|&r| r <= tol) {
-                // Verification restart: converged vectors plus a fresh random vector.
-                restarts += 1;
-                profile.restarts += 1;
-                profile.verification_restarts += 1;
-                (basis.v, basis.mv) = ritz.into_iter().unzip();
-                candidate = Some(((0..count).map(theta).collect(), basis.v.clone()));
-                t.fill(0.0);
-                (0..count).for_each(|i| t[(i, i)] = theta(i));
-                if !basis.push_random(op, &mut rng) {
-                    return Err(stuck(restarts, residuals));
-                }
-                p = count;
-                continue;
-            }
-            // The Ritz estimate understates the residual of K v - lambda M v by up to
-            // ~lambda_max / lambda; demand more from the Lanczos residual.
-            ritz_tol = (ritz_tol * 1e-2).max(1e-16);
-        }
-        if restarts >= opts.max_restarts {
-            return Err(stuck(restarts, residuals));
-        }
-
-        // Thick restart: keep the best `keep` Ritz vectors plus the residual vector.
-        restarts += 1;
-        profile.restarts += 1;
-        let clock = Instant::now();
-        let keep = count + (dim - count) / 2;
-        let mut next = Basis::default();
-        t.fill(0.0);
-        for i in 0..keep {
-            let s = coef(i);
-            let (x, mx) = basis.combine(&s[..dim]);
-            next.v.push(x);
-            next.mv.push(mx);
-            t[(i, i)] = theta(i);
-            t[(i, keep)] = beta * s[dim - 1];
-            t[(keep, i)] = beta * s[dim - 1];
-        }
-        let (Some(v), Some(mv)) = (basis.v.pop(), basis.mv.pop()) else {
-            return Err(stuck(restarts, residuals));
-        };
-        next.v.push(v);
-        next.mv.push(mv);
-        basis = next;
-        p = keep;
-        profile.rayleigh_ritz_s += clock.elapsed().as_secs_f64();
-    }
 }
 
 /// Dense generalized solve via Cholesky of M: `L^{-1} K L^{-T} y = lambda y`,
@@ -662,6 +440,7 @@ fn finish(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::linalg::dot;
 
     type Sparse = SparseColMat<usize, f64>;
 
@@ -739,7 +518,12 @@ mod tests {
 
     /// Eigenvalues vs the oracle, true residuals and M-orthonormality.
     fn check(k: &Sparse, m: &Sparse, count: usize) -> EigenPairs {
-        let res = solve(k, m, &opts(count)).expect("solver converges");
+        check_with(k, m, &opts(count))
+    }
+
+    fn check_with(k: &Sparse, m: &Sparse, o: &EigenOptions) -> EigenPairs {
+        let count = o.count;
+        let res = solve(k, m, o).expect("solver converges");
         let exact = oracle(k, m);
         let lmax = exact[exact.len() - 1];
         assert_eq!(res.values.len(), count);
@@ -815,6 +599,54 @@ mod tests {
         for x in &a.vectors {
             let max = x.iter().fold(0.0f64, |acc, e| acc.max(e.abs()));
             assert!(*x.iter().find(|e| e.abs() >= max * (1.0 - 1e-12)).expect("entry") > 0.0);
+        }
+    }
+
+    fn blocked(count: usize, block: usize) -> EigenOptions {
+        EigenOptions {
+            block: Some(block),
+            ..opts(count)
+        }
+    }
+
+    /// Blocks of 2 and 4 find what the oracle finds, every copy of the
+    /// square's doubles, the cube's triple and six zero modes included
+    /// (six is more than a block sees: the verification restart must run
+    /// and find the others), with one block solve per `block` steps.
+    #[test]
+    fn block_iteration_matches_dense_with_every_copy_of_multiple_eigenvalues() {
+        for block in [2, 4] {
+            let (k, m) = grid([7, 8, 9], true, true);
+            let res = check_with(&k, &m, &blocked(15, block));
+            assert_eq!(res.profile.block, block);
+            assert_eq!(res.profile.steps, block * res.profile.block_solves);
+            let (k, m) = grid([12, 12, 1], true, false);
+            let exact = oracle(&k, &m);
+            assert_eq!(repeats(&check_with(&k, &m, &blocked(8, block)).values, 1e-9), repeats(&exact[..8], 1e-12));
+            let (k, m) = grid([8, 8, 8], true, false);
+            let exact = oracle(&k, &m);
+            let res = check_with(&k, &m, &blocked(10, block));
+            assert_eq!(repeats(&res.values, 1e-9), repeats(&exact[..10], 1e-12));
+            let mut parts: Vec<_> = (0..4).map(|i| grid([40 + i, 1, 1], false, true)).collect();
+            parts.extend([grid([50, 1, 1], false, true), grid([50, 1, 1], false, true)]);
+            let (k, m) = blocks(&parts);
+            let res = check_with(&k, &m, &blocked(10, block));
+            assert!(res.values[..6].iter().all(|v| v.abs() < 1e-10), "{:?}", res.values);
+            assert!(res.profile.verification_restarts >= 1, "block {block}: six zero modes unverified");
+        }
+    }
+
+    /// Without a cluster as wide as the block there is no verification
+    /// restart; the single-vector iteration always runs one.
+    #[test]
+    fn block_skips_the_verification_restart_without_a_wide_cluster() {
+        let (k, m) = grid([15, 20, 1], true, true);
+        let single = check_with(&k, &m, &blocked(12, 1));
+        let block = check_with(&k, &m, &blocked(12, 4));
+        assert_eq!((single.profile.verification_restarts, block.profile.verification_restarts), (1, 0));
+        assert!(block.profile.block_solves < single.profile.block_solves);
+        for (a, b) in single.values.iter().zip(&block.values) {
+            assert!((a - b).abs() <= 1e-10 * a.abs(), "{a} vs {b}");
         }
     }
 

@@ -8,6 +8,7 @@
 
 mod analysis;
 mod band;
+mod block_lanczos;
 mod canonical;
 mod deformations;
 mod derivatives;
