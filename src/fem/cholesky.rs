@@ -55,8 +55,8 @@ pub struct SymbolicProfile {
 /// Symbolic analysis of a pattern (fill-reducing ordering, elimination tree).
 #[derive(Clone, Debug)]
 pub struct CholeskySymbolic {
-    inner: Arc<SymbolicCholesky<usize>>,
-    profile: SymbolicProfile,
+    pub(super) inner: Arc<SymbolicCholesky<usize>>,
+    pub(super) profile: SymbolicProfile,
 }
 
 impl CholeskySymbolic {
@@ -80,38 +80,58 @@ impl CholeskySymbolic {
         }
         let fail = |e: faer::sparse::FaerError| CholeskyError::Other(format!("{e:?}"));
         let params = CholeskySymbolicParams::default();
-        let (inner, ordering_s, symbolic_s) = if ordering == FillOrdering::NestedDissection {
+        if ordering == FillOrdering::NestedDissection {
             let t = Instant::now();
             let fwd = nested_dissection(a.symbolic(), coords);
-            let mut inv = vec![0usize; n];
-            for (i, &p) in fwd.iter().enumerate() {
-                inv[p] = i;
-            }
-            let ordering_s = t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            let perm = PermRef::new_checked(&fwd, &inv, n);
-            let inner = factorize_symbolic_cholesky(a.symbolic(), Side::Lower, SymmetricOrdering::Custom(perm), params)
-                .map_err(fail)?;
-            (inner, ordering_s, t.elapsed().as_secs_f64())
-        } else {
-            let t = Instant::now();
-            let inner =
-                factorize_symbolic_cholesky(a.symbolic(), Side::Lower, SymmetricOrdering::Amd, params).map_err(fail)?;
-            (inner, 0.0, t.elapsed().as_secs_f64())
-        };
+            return Self::analyse_permuted(a, &fwd, ordering.name(), t.elapsed().as_secs_f64());
+        }
+        let t = Instant::now();
+        let inner =
+            factorize_symbolic_cholesky(a.symbolic(), Side::Lower, SymmetricOrdering::Amd, params).map_err(fail)?;
+        Ok(Self::with_profile(
+            inner,
+            ordering.name(),
+            0.0,
+            t.elapsed().as_secs_f64(),
+        ))
+    }
+
+    /// With the elimination order `fwd` (`fwd[i]`: the unknown eliminated
+    /// i-th), which took `ordering_s` to find.
+    pub(super) fn analyse_permuted(
+        a: &SymmetricSparse,
+        fwd: &[usize],
+        name: &str,
+        ordering_s: f64,
+    ) -> Result<Self, CholeskyError> {
+        let n = a.nrows();
+        let mut inv = vec![0usize; n];
+        for (i, &p) in fwd.iter().enumerate() {
+            inv[p] = i;
+        }
+        let t = Instant::now();
+        let perm = PermRef::new_checked(fwd, &inv, n);
+        let params = CholeskySymbolicParams::default();
+        let inner = factorize_symbolic_cholesky(a.symbolic(), Side::Lower, SymmetricOrdering::Custom(perm), params)
+            .map_err(|e| CholeskyError::Other(format!("{e:?}")))?;
+        Ok(Self::with_profile(inner, name, ordering_s, t.elapsed().as_secs_f64()))
+    }
+
+    fn with_profile(inner: SymbolicCholesky<usize>, name: &str, ordering_s: f64, symbolic_s: f64) -> Self {
+        let n = inner.nrows();
         let profile = SymbolicProfile {
             flops: factor_flops(&inner),
             dim: n,
-            ordering: ordering.name().into(),
+            ordering: name.into(),
             ordering_s,
             symbolic_s,
             nnz_l: inner.len_val(),
             supernodal: matches!(inner.raw(), SymbolicCholeskyRaw::Supernodal(_)),
         };
-        Ok(Self {
+        Self {
             inner: Arc::new(inner),
             profile,
-        })
+        }
     }
 
     pub fn profile(&self) -> &SymbolicProfile {
@@ -154,11 +174,15 @@ struct SolveCounters {
 /// A numeric factorisation, ready to solve.
 #[derive(Debug)]
 pub struct SparseCholesky {
-    symbolic: CholeskySymbolic,
-    values: Vec<f64>,
+    pub(super) symbolic: CholeskySymbolic,
+    /// Shared by the views of one factorisation ([`SparseCholesky::leading`]).
+    pub(super) values: Arc<Vec<f64>>,
     dim: usize,
     numeric_s: f64,
     counters: SolveCounters,
+    /// For a view of the factor's leading block: the factor's index of
+    /// each of the view's unknowns ([`super::leading`]).
+    pub(super) leading: Option<Arc<Vec<usize>>>,
 }
 
 impl Clone for SparseCholesky {
@@ -166,7 +190,8 @@ impl Clone for SparseCholesky {
         let s = self.solve_stats();
         Self {
             symbolic: self.symbolic.clone(),
-            values: self.values.clone(),
+            values: Arc::clone(&self.values),
+            leading: self.leading.clone(),
             dim: self.dim,
             numeric_s: self.numeric_s,
             counters: SolveCounters {
@@ -200,6 +225,19 @@ impl Drop for SparseCholesky {
 }
 
 impl SparseCholesky {
+    /// A view of the same factor with `dim` unknowns and `leading` set
+    /// (no copy of the values).
+    pub(super) fn view(&self, dim: usize, leading: Option<Arc<Vec<usize>>>) -> Self {
+        Self {
+            symbolic: self.symbolic.clone(),
+            values: Arc::clone(&self.values),
+            dim,
+            numeric_s: self.numeric_s,
+            counters: SolveCounters::default(),
+            leading,
+        }
+    }
+
     /// Factors `a` (lower triangle read) with a symbolic analysis of its pattern.
     pub fn factor(symbolic: &CholeskySymbolic, a: &SymmetricSparse) -> Result<Self, CholeskyError> {
         let t = Instant::now();
@@ -229,10 +267,11 @@ impl SparseCholesky {
             })?;
         Ok(Self {
             symbolic: symbolic.clone(),
-            values,
+            values: Arc::new(values),
             dim,
             numeric_s: t.elapsed().as_secs_f64(),
             counters: SolveCounters::default(),
+            leading: None,
         })
     }
 
@@ -302,8 +341,12 @@ impl SparseCholesky {
         let ncols = rhs.ncols();
         let par = faer::get_global_parallelism();
         let inner = &*self.symbolic.inner;
-        let mut mem = MemBuffer::new(inner.solve_in_place_scratch::<f64>(ncols, par));
-        LltRef::new(inner, &self.values).solve_in_place_with_conj(Conj::No, rhs, par, MemStack::new(&mut mem));
+        if let Some(map) = &self.leading {
+            super::leading::solve_leading(inner, &self.values, map, rhs, par);
+        } else {
+            let mut mem = MemBuffer::new(inner.solve_in_place_scratch::<f64>(ncols, par));
+            LltRef::new(inner, &self.values).solve_in_place_with_conj(Conj::No, rhs, par, MemStack::new(&mut mem));
+        }
         self.counters.rhs.fetch_add(ncols, Atomic::Relaxed);
         self.counters.calls.fetch_add(1, Atomic::Relaxed);
         self.counters

@@ -12,6 +12,7 @@ mod assembly;
 mod cholesky;
 mod dofs;
 pub mod element;
+mod leading;
 mod model;
 pub mod ordering;
 

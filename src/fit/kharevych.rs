@@ -7,7 +7,7 @@
 
 use nalgebra::{Matrix3, Matrix6, Vector6};
 
-use crate::fem::{FemModel, element};
+use crate::fem::{FemModel, SparseCholesky, element};
 use crate::material::{ElasticityTensor, strain_to_voigt, stress_from_voigt};
 use crate::mesh::ShapeGradients;
 use crate::modal::{FineSystem, ModalError, rigid_body_modes, solve_projected};
@@ -40,6 +40,19 @@ pub fn harmonic_displacements(fine: &FemModel, cancelled: &dyn Fn() -> bool) -> 
             reason: e.to_string(),
         })?
         .ok_or(ModalError::Cancelled)?;
+    harmonic_displacements_with(&system, &factor, cancelled)
+}
+
+/// [`harmonic_displacements`] on the free body's `system` with `factor`,
+/// a factorisation of a regularised K of it (K + |σ|M, or the shared
+/// factor's K + τ M_CC: `crate::modal::shared_factor`) as the projected
+/// CG's preconditioner.
+pub fn harmonic_displacements_with(
+    system: &FineSystem,
+    factor: &SparseCholesky,
+    cancelled: &dyn Fn() -> bool,
+) -> Result<Vec<Vec<f64>>, ModalError> {
+    let fine = &system.model;
     let rigid = rigid_body_modes(&fine.mesh, &system.dofs, &system.mass);
     let faces = fine.mesh.boundary_faces();
     (0..6)

@@ -31,6 +31,6 @@ pub use homogenize::{
     CoarseElement, FineFields, HomogenizeError, HomogenizeTimings, Homogenized, VOID_SCALE, homogenize,
     homogenize_with_fields,
 };
-pub use kharevych::{harmonic_displacements, kharevych_tensors};
+pub use kharevych::{harmonic_displacements, harmonic_displacements_with, kharevych_tensors};
 pub use options::{Constraint, FitOptions, MethodName, Prior, Weighting};
 pub use samples::{NormalEquations, TrainingField, normal_equations};

@@ -329,15 +329,37 @@ pub fn modal_basis_cancellable(
     options: &ModalOptions,
     cancelled: &dyn Fn() -> bool,
 ) -> Result<(ModalBasis, SparseCholesky), ModalError> {
-    let n = system.dofs.num_free();
     let expected_rigid = expected_rigid_modes(&system.model.mesh, &system.dofs);
     let scale = system.eigenvalue_scale();
     let t0 = Instant::now();
     let (shift, factor) = shifted_factor(system, expected_rigid, scale, cancelled)?;
     let factorization_s = t0.elapsed().as_secs_f64();
+    let factorizations = if shift == 0.0 || expected_rigid > 0 { 1 } else { 2 };
+    modal_basis_with_factor(
+        system,
+        options,
+        (shift, factor),
+        (factorizations, factorization_s),
+        cancelled,
+    )
+}
+
+/// [`modal_basis_cancellable`] with the factor of K0 − σM given (`shifted`:
+/// σ and the factor; `cost`: the factorisations it took and their seconds).
+pub fn modal_basis_with_factor(
+    system: &FineSystem,
+    options: &ModalOptions,
+    shifted: (f64, SparseCholesky),
+    cost: (usize, f64),
+    cancelled: &dyn Fn() -> bool,
+) -> Result<(ModalBasis, SparseCholesky), ModalError> {
+    let (shift, factor) = shifted;
+    let (factorizations, factorization_s) = cost;
+    let n = system.dofs.num_free();
+    let expected_rigid = expected_rigid_modes(&system.model.mesh, &system.dofs);
     let mut profile = ModalProfile {
-        symbolic: system.symbolic.profile().clone(),
-        factorizations: if shift == 0.0 || expected_rigid > 0 { 1 } else { 2 },
+        symbolic: factor.symbolic_profile().clone(),
+        factorizations,
         numeric_s: factorization_s,
         ..ModalProfile::default()
     };

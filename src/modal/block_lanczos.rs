@@ -293,7 +293,8 @@ pub(super) fn lanczos(
         return Err(stuck(0, Vec::new()));
     }
     loop {
-        s.expand(dim).map_err(|e| e.unwrap_or_else(|| stuck(restarts, Vec::new())))?;
+        s.expand(dim)
+            .map_err(|e| e.unwrap_or_else(|| stuck(restarts, Vec::new())))?;
         let m = s.m;
 
         let clock = Instant::now();

@@ -361,7 +361,13 @@ pub(super) fn matvec(a: SparseColMatRef<'_, usize, f64>, x: &[f64]) -> Vec<f64> 
     y
 }
 
-pub(super) fn true_residual(k: SparseColMatRef<'_, usize, f64>, lambda: f64, x: &[f64], mx: &[f64], lambda_scale: f64) -> f64 {
+pub(super) fn true_residual(
+    k: SparseColMatRef<'_, usize, f64>,
+    lambda: f64,
+    x: &[f64],
+    mx: &[f64],
+    lambda_scale: f64,
+) -> f64 {
     let kx = matvec(k, x);
     let r: Vec<f64> = kx.iter().zip(mx).map(|(a, b)| a - lambda * b).collect();
     let (nk, nm) = (norm(&kx), norm(mx));
@@ -622,7 +628,10 @@ mod tests {
             assert_eq!(res.profile.steps, block * res.profile.block_solves);
             let (k, m) = grid([12, 12, 1], true, false);
             let exact = oracle(&k, &m);
-            assert_eq!(repeats(&check_with(&k, &m, &blocked(8, block)).values, 1e-9), repeats(&exact[..8], 1e-12));
+            assert_eq!(
+                repeats(&check_with(&k, &m, &blocked(8, block)).values, 1e-9),
+                repeats(&exact[..8], 1e-12)
+            );
             let (k, m) = grid([8, 8, 8], true, false);
             let exact = oracle(&k, &m);
             let res = check_with(&k, &m, &blocked(10, block));
@@ -632,7 +641,10 @@ mod tests {
             let (k, m) = blocks(&parts);
             let res = check_with(&k, &m, &blocked(10, block));
             assert!(res.values[..6].iter().all(|v| v.abs() < 1e-10), "{:?}", res.values);
-            assert!(res.profile.verification_restarts >= 1, "block {block}: six zero modes unverified");
+            assert!(
+                res.profile.verification_restarts >= 1,
+                "block {block}: six zero modes unverified"
+            );
         }
     }
 
@@ -643,7 +655,13 @@ mod tests {
         let (k, m) = grid([15, 20, 1], true, true);
         let single = check_with(&k, &m, &blocked(12, 1));
         let block = check_with(&k, &m, &blocked(12, 4));
-        assert_eq!((single.profile.verification_restarts, block.profile.verification_restarts), (1, 0));
+        assert_eq!(
+            (
+                single.profile.verification_restarts,
+                block.profile.verification_restarts
+            ),
+            (1, 0)
+        );
         assert!(block.profile.block_solves < single.profile.block_solves);
         for (a, b) in single.values.iter().zip(&block.values) {
             assert!((a - b).abs() <= 1e-10 * a.abs(), "{a} vs {b}");

@@ -15,10 +15,12 @@ mod derivatives;
 pub mod eigensolver;
 mod rigid;
 mod scene;
+mod shared_factor;
 mod static_responses;
 
 pub use analysis::{
-    DEFAULT_MODES, FineSystem, ModalBasis, ModalError, ModalOptions, ModalProfile, modal_basis, modal_basis_cancellable,
+    DEFAULT_MODES, FineSystem, ModalBasis, ModalError, ModalOptions, ModalProfile, modal_basis,
+    modal_basis_cancellable, modal_basis_with_factor,
 };
 pub use band::{MAX_BAND_MODES, eigenvalue_of_hz, modal_basis_in_band};
 pub use canonical::{DEGENERATE_RELATIVE, canonicalize_clusters, degenerate_clusters};
@@ -31,4 +33,5 @@ pub use rigid::{expected_rigid_modes, rigid_body_modes};
 pub use scene::{
     PARTICIPATION_THRESHOLD, SceneLoad, participation, scene_response, select_by_participation, static_response,
 };
+pub use shared_factor::{SHARED_FACTOR_MIN_DOFS, SharedFactor, shared_factor};
 pub use static_responses::{GravityResponses, gravity_responses};

@@ -83,7 +83,31 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
             .then(|| crate::fit::harmonic_displacements(&system.model, cancelled).ok())
             .flatten()
     };
-    let (modal_basis, harmonic) = if system.dofs.num_free() <= CONCURRENT_HARMONIC_MAX_DOFS {
+    let needs_harmonic = job.method.fit_options().needs_harmonic_fields();
+    let shared = if share_factor(&system, needs_harmonic && job.method.max_frequency_hz.is_none()) {
+        modal::shared_factor(&system, cancelled).map_err(cancel_in("modes"))?
+    } else {
+        None
+    };
+    let (modal_basis, harmonic) = if let Some(shared) = shared {
+        // one factorisation: K0's is the leading block of the free body's;
+        // the free body's matrices are dropped before the Lanczos run
+        let modal::SharedFactor {
+            free,
+            factor,
+            k0,
+            setup_s,
+            numeric_s,
+        } = shared;
+        let harmonic = crate::fit::harmonic_displacements_with(&free, &factor, cancelled).ok();
+        drop((free, factor));
+        let options = ModalOptions { modes, tol };
+        let cost = (1, setup_s + numeric_s);
+        (
+            modal::modal_basis_with_factor(&system, &options, (0.0, k0), cost, cancelled),
+            harmonic,
+        )
+    } else if system.dofs.num_free() <= CONCURRENT_HARMONIC_MAX_DOFS {
         rayon::join(modal_basis, harmonic_fields)
     } else {
         let harmonic = harmonic_fields();
@@ -131,6 +155,16 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         cache_hit: false,
         cache_key,
     })
+}
+
+/// Whether the modes and the harmonic fields share one factorisation
+/// ([`modal::shared_factor`]): where both are needed (`wanted`; not with a
+/// frequency band, which factors on its own) from
+/// [`modal::SHARED_FACTOR_MIN_DOFS`] on; `HOMOGENIZER_SHARED_FACTOR=0`
+/// turns it off (to measure against the two factorisations).
+fn share_factor(system: &FineSystem, wanted: bool) -> bool {
+    let off = std::env::var("HOMOGENIZER_SHARED_FACTOR").is_ok_and(|v| v.trim() == "0");
+    wanted && !off && system.dofs.num_free() >= modal::SHARED_FACTOR_MIN_DOFS
 }
 
 /// A cancel seen inside a fine stage's numerics is a cancel of that stage.

@@ -1,0 +1,179 @@
+//! One factorisation for two systems: a bordered matrix `A = [K B; Bᵀ D]`
+//! whose unknowns of `K` come first in the elimination order has the factor
+//! `L = [L_K 0; L_BK L_D]` with `L_K L_Kᵀ = K`: the leading block of its
+//! factor is `K`'s factor. So `K⁻¹ b` is a forward solve with `L` on
+//! `[b; 0]`, the trailing part of the result zeroed, and a backward solve:
+//! `L⁻ᵀ [I 0; 0 0] L⁻¹ [b; 0] = [K⁻¹ b; 0]`.
+//!
+//! The fine stage uses it for the clamped body's `K0` inside the free
+//! body's regularised stiffness (the clamped DOFs last): the modes, the
+//! modal derivatives and the harmonic fields then need one fine
+//! factorisation instead of two.
+
+use std::sync::Arc;
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::sparse::linalg::cholesky::supernodal::SupernodalLltRef;
+use faer::sparse::linalg::cholesky::{SymbolicCholesky, SymbolicCholeskyRaw};
+use faer::{Conj, Mat, MatMut, Par};
+
+use super::SymmetricSparse;
+use super::cholesky::{CholeskyError, CholeskySymbolic, SparseCholesky};
+
+impl CholeskySymbolic {
+    /// The elimination order: `order[i]` is the unknown eliminated i-th.
+    pub fn elimination_order(&self) -> Vec<usize> {
+        match self.inner.perm() {
+            Some(perm) => perm.arrays().0.to_vec(),
+            None => (0..self.inner.nrows()).collect(),
+        }
+    }
+
+    /// Analysis of `a` eliminating `leading` first, in that order, then
+    /// every other unknown (ascending): the layout
+    /// [`SparseCholesky::leading`] needs. `name` is the leading order's
+    /// ordering (the profile's).
+    pub fn analyse_bordered(a: &SymmetricSparse, leading: &[usize], name: &str) -> Result<Self, CholeskyError> {
+        let n = a.nrows();
+        let mut seen = vec![false; n];
+        for &i in leading {
+            if i >= n || std::mem::replace(&mut seen[i], true) {
+                return Err(CholeskyError::Other(format!(
+                    "bordered ordering: unknown {i} is out of range or repeated"
+                )));
+            }
+        }
+        let mut fwd = leading.to_vec();
+        fwd.extend((0..n).filter(|&i| !seen[i]));
+        Self::analyse_permuted(a, &fwd, name, 0.0)
+    }
+}
+
+impl SparseCholesky {
+    /// A view of this factor that solves with its leading block:
+    /// `map[i]` is the factor's unknown of the view's unknown i, and the
+    /// mapped unknowns must be the first `map.len()` of the elimination
+    /// order (as [`CholeskySymbolic::analyse_bordered`] puts them). Shares
+    /// the values; supernodal factors only (the split solves exist there).
+    pub fn leading(&self, map: Vec<usize>) -> Result<SparseCholesky, CholeskyError> {
+        let inner = &*self.symbolic.inner;
+        let refuse = |why: &str| Err(CholeskyError::Other(format!("leading-block view: {why}")));
+        if self.leading.is_some() {
+            return refuse("already a view");
+        }
+        if !matches!(inner.raw(), SymbolicCholeskyRaw::Supernodal(_)) {
+            return refuse("the factor is simplicial");
+        }
+        let n = inner.nrows();
+        let position = |i: usize| inner.perm().map_or(i, |p| p.arrays().1[i]);
+        if map.iter().any(|&i| i >= n || position(i) >= map.len()) {
+            return refuse("the unknowns are not the first of the elimination order");
+        }
+        let dim = map.len();
+        Ok(self.view(dim, Some(Arc::new(map))))
+    }
+}
+
+/// `rhs <- K⁻¹ rhs` for the leading block `K` (see the module docs).
+pub(super) fn solve_leading(
+    inner: &SymbolicCholesky<usize>,
+    values: &[f64],
+    map: &[usize],
+    mut rhs: MatMut<'_, f64>,
+    par: Par,
+) {
+    let SymbolicCholeskyRaw::Supernodal(s) = inner.raw() else {
+        unreachable!("SparseCholesky::leading accepts supernodal factors only")
+    };
+    let (n, k, lead) = (inner.nrows(), rhs.ncols(), map.len());
+    let position = |i: usize| inner.perm().map_or(i, |p| p.arrays().1[i]);
+    let mut x = Mat::<f64>::zeros(n, k);
+    for j in 0..k {
+        for (i, &f) in map.iter().enumerate() {
+            x[(position(f), j)] = rhs[(i, j)];
+        }
+    }
+    let llt = SupernodalLltRef::new(s, values);
+    let mut mem = MemBuffer::new(s.solve_in_place_scratch::<f64>(k, par));
+    llt.l_solve_with_conj(Conj::No, x.as_mut(), par, MemStack::new(&mut mem));
+    x.as_mut().subrows_mut(lead, n - lead).fill(0.0);
+    llt.l_transpose_solve_with_conj(Conj::No, x.as_mut(), par, MemStack::new(&mut mem));
+    for j in 0..k {
+        for (i, &f) in map.iter().enumerate() {
+            rhs[(i, j)] = x[(position(f), j)];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fem::{DofMap, FemModel, FillOrdering};
+    use crate::material::{IsotropicMaterial, StvkLaw};
+    use crate::mesh::{BoundingBox, grid};
+    use nalgebra::Vector3;
+
+    /// K0 of a clamped block through the free body's bordered factor
+    /// equals K0's own factor's solves (several right-hand sides), on a
+    /// mesh large enough for a supernodal factor.
+    #[test]
+    fn leading_block_solves_equal_the_clamped_factor() {
+        let bbox = BoundingBox {
+            min: Vector3::zeros(),
+            max: Vector3::new(0.06, 0.06, 0.1),
+        };
+        let mesh = grid(&bbox, [6, 6, 10]);
+        let mat = IsotropicMaterial {
+            youngs_modulus: 1e6,
+            poisson_ratio: 0.3,
+            density: 1000.0,
+        };
+        let n_tets = mesh.num_tets();
+        let model = FemModel::new(
+            mesh,
+            vec![StvkLaw::Isotropic(mat.lame()); n_tets],
+            vec![mat.density; n_tets],
+        )
+        .expect("model");
+        let clamped: Vec<usize> = (0..model.mesh.num_vertices())
+            .filter(|&v| model.mesh.vertices[v].z.abs() < 1e-12)
+            .collect();
+        let dofs = DofMap::for_mesh(&model.mesh, &clamped);
+        let free = DofMap::for_mesh(&model.mesh, &[]);
+        let k0 = model.tangent_stiffness(&model.pattern(&dofs), &vec![0.0; model.num_dofs()]);
+        let kf = model.tangent_stiffness(&model.pattern(&free), &vec![0.0; model.num_dofs()]);
+        let own = CholeskySymbolic::analyse_ordered(&k0, FillOrdering::Amd, &[]).expect("analysis");
+        let map: Vec<usize> = (0..dofs.num_free())
+            .map(|i| free.free_index(dofs.full_index(i)).expect("free in the free body"))
+            .collect();
+        let order: Vec<usize> = own.elimination_order().iter().map(|&i| map[i]).collect();
+        let bordered = CholeskySymbolic::analyse_bordered(&kf, &order, "amd").expect("analysis");
+        assert!(bordered.profile().supernodal, "the test needs a supernodal factor");
+        // the free body's K is singular: regularise the trailing (clamped) block
+        let mut a = kf.clone();
+        let trailing: Vec<bool> = (0..free.num_free()).map(|i| !map.contains(&i)).collect();
+        for j in 0..a.ncols() {
+            let (start, end) = (a.symbolic().col_ptr()[j], a.symbolic().col_ptr()[j + 1]);
+            for p in start..end {
+                if a.symbolic().row_idx()[p] == j && trailing[j] {
+                    a.val_mut()[p] += 1e3;
+                }
+            }
+        }
+        let factor = SparseCholesky::factor(&bordered, &a).expect("bordered factor");
+        let view = factor.leading(map.clone()).expect("view");
+        let reference = SparseCholesky::factor(&own, &k0).expect("K0 factor");
+        let n = dofs.num_free();
+        let rhs: Vec<f64> = (0..3 * n).map(|i| ((i * 7919) % 1000) as f64 / 500.0 - 1.0).collect();
+        let (mut got, mut want) = (rhs.clone(), rhs);
+        view.solve_block_in_place(&mut got, 3);
+        reference.solve_block_in_place(&mut want, 3);
+        let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let err = got.iter().zip(&want).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        assert!(err <= 1e-10 * scale, "{err} vs {scale}");
+        assert_eq!(view.dim(), n);
+        // a clamped (trailing) unknown is not in the leading block
+        let c = trailing.iter().position(|&t| t).expect("a clamped unknown");
+        assert!(factor.leading(vec![c]).is_err());
+    }
+}

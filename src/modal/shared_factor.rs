@@ -1,0 +1,230 @@
+//! One fine factorisation for the clamped body's K0 (modes, modal
+//! derivatives) and the free body's harmonic fields.
+//!
+//! The harmonic fields solve the free body (every DOF), the modes the
+//! clamped one (the fixed DOFs C removed): two matrices, formerly two
+//! factorisations as expensive as each other (at 352k fine tets 46 s for
+//! K0 and 61 s for the free body, measured; at 1M 160 s and 170 s). The
+//! free body's `A = K + τ M_CC` (τ times the mass of C alone, on the C × C
+//! block) ordered with K0's own elimination order first and C last has
+//! K0's factor as the leading block of its factor (`crate::fem`'s
+//! `leading` module), so one factorisation gives both: K0's solves with
+//! the leading block, and `A⁻¹` as the preconditioner of the harmonic
+//! fields' projected CG (as `K + |σ|M` was). A is positive definite
+//! because every rigid motion moves C (C holds the clamp, which removed
+//! every rigid motion: K0 is definite).
+
+use std::time::Instant;
+
+use super::analysis::{FineSystem, ModalError};
+use super::rigid::expected_rigid_modes;
+use crate::fem::{CholeskyError, CholeskySymbolic, DofMap, SparseCholesky};
+
+/// From this many free DOFs of the clamped body on, the fine stage shares
+/// the factorisation (below it keeps two, the harmonic one beside the
+/// modal analysis: bar-swing's 8262 unknowns, its result unchanged).
+pub const SHARED_FACTOR_MIN_DOFS: usize = 20_000;
+
+/// Relative regularisation of the free body, as the separate harmonic
+/// factorisation's shift |σ| = 1e-6 × the eigenvalue scale.
+const REGULARISATION: f64 = 1e-6;
+
+/// The factorisation and what was built for it.
+pub struct SharedFactor {
+    /// The free body, its symbolic analysis the bordered one.
+    pub free: FineSystem,
+    /// The factor of the free body's `K + τ M_CC`.
+    pub factor: SparseCholesky,
+    /// K0's factor: a view of `factor`'s leading block (the values shared).
+    pub k0: SparseCholesky,
+    /// Seconds of the free body's assembly and analysis, and of the numeric factorisation.
+    pub setup_s: f64,
+    pub numeric_s: f64,
+}
+
+/// The shared factorisation of `system` (the clamped body). `Ok(None)`
+/// where it does not apply (K0 singular, a simplicial factor, or `A` not
+/// definite after all): the caller then factors K0 alone.
+pub fn shared_factor(system: &FineSystem, cancelled: &dyn Fn() -> bool) -> Result<Option<SharedFactor>, ModalError> {
+    let model = &system.model;
+    if expected_rigid_modes(&model.mesh, &system.dofs) > 0 || !system.symbolic.profile().supernodal {
+        return Ok(None);
+    }
+    let t = Instant::now();
+    let poll = || {
+        if cancelled() {
+            Err(ModalError::Cancelled)
+        } else {
+            Ok(())
+        }
+    };
+    let dofs = DofMap::for_mesh(&model.mesh, &[]);
+    // K0's unknown i is the free body's map[i]
+    let Some(map) = (0..system.dofs.num_free())
+        .map(|i| dofs.free_index(system.dofs.full_index(i)))
+        .collect::<Option<Vec<usize>>>()
+    else {
+        return Ok(None);
+    };
+    let pattern = model.pattern(&dofs);
+    poll()?;
+    let stiffness = model.tangent_stiffness(&pattern, &vec![0.0; model.num_dofs()]);
+    let mass = model.mass_matrix(&pattern);
+    poll()?;
+    let order: Vec<usize> = system.symbolic.elimination_order().iter().map(|&i| map[i]).collect();
+    let fail = |e: CholeskyError| ModalError::Factorization {
+        stage: "shared factorisation",
+        shift: 0.0,
+        reason: e.to_string(),
+    };
+    let symbolic =
+        CholeskySymbolic::analyse_bordered(&stiffness, &order, &system.symbolic.profile().ordering).map_err(fail)?;
+    let free = FineSystem {
+        model: model.clone(),
+        dofs,
+        pattern,
+        stiffness,
+        mass,
+        symbolic,
+    };
+    let a = regularised(&free, &map);
+    let setup_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let factor = match SparseCholesky::factor_cancellable(&free.symbolic, &a, cancelled) {
+        Ok(Some(f)) => f,
+        Ok(None) => return Err(ModalError::Cancelled),
+        Err(CholeskyError::NotPositiveDefinite { .. }) => return Ok(None),
+        Err(e) => return Err(fail(e)),
+    };
+    let numeric_s = t.elapsed().as_secs_f64();
+    let Ok(k0) = factor.leading(map) else {
+        return Ok(None);
+    };
+    Ok(Some(SharedFactor {
+        free,
+        factor,
+        k0,
+        setup_s,
+        numeric_s,
+    }))
+}
+
+/// `K + τ M_CC` of the free body, C the unknowns not in `map` (the
+/// clamped ones). τ = 1e-6 × the eigenvalue scale × tr M / tr M_CC: the
+/// rigid motions' lowest eigenvalue is then about that of `K + |σ| M`
+/// with the former harmonic shift |σ| = 1e-6 × the scale (so the factor
+/// is as well conditioned, and the CG converges as fast).
+fn regularised(free: &FineSystem, map: &[usize]) -> crate::fem::SymmetricSparse {
+    let n = free.dofs.num_free();
+    let mut clamped = vec![true; n];
+    map.iter().for_each(|&i| clamped[i] = false);
+    let mut a = free.stiffness.clone();
+    let (col_ptr, rows) = (a.symbolic().col_ptr().to_vec(), a.symbolic().row_idx().to_vec());
+    let mass = free.mass.val();
+    let diag = |j: usize| {
+        (col_ptr[j]..col_ptr[j + 1])
+            .find(|&p| rows[p] == j)
+            .map_or(0.0, |p| mass[p])
+    };
+    let trace: f64 = (0..n).map(diag).sum();
+    let trace_c: f64 = (0..n).filter(|&j| clamped[j]).map(diag).sum();
+    if trace_c <= 0.0 {
+        return a;
+    }
+    let tau = REGULARISATION * free.eigenvalue_scale() * trace / trace_c;
+    let values = a.val_mut();
+    for j in (0..n).filter(|&j| clamped[j]) {
+        for p in col_ptr[j]..col_ptr[j + 1] {
+            if clamped[rows[p]] {
+                values[p] += tau * mass[p];
+            }
+        }
+    }
+    a
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fem::FemModel;
+    use crate::material::{IsotropicMaterial, StvkLaw};
+    use crate::mesh::{BoundingBox, grid};
+    use crate::modal::{ModalOptions, modal_basis, modal_basis_with_factor};
+    use nalgebra::Vector3;
+
+    /// A bar clamped at z = 0, two materials (so the fields are not trivial).
+    fn clamped_bar() -> FineSystem {
+        let bbox = BoundingBox {
+            min: Vector3::zeros(),
+            max: Vector3::new(0.05, 0.05, 0.2),
+        };
+        let mesh = grid(&bbox, [5, 5, 20]);
+        let law = |e: f64| {
+            StvkLaw::Isotropic(
+                IsotropicMaterial {
+                    youngs_modulus: e,
+                    poisson_ratio: 0.3,
+                    density: 1000.0,
+                }
+                .lame(),
+            )
+        };
+        let laws = (0..mesh.num_tets())
+            .map(|q| law(if q % 7 < 3 { 1e6 } else { 2e7 }))
+            .collect();
+        let densities = vec![1000.0; mesh.num_tets()];
+        let model = FemModel::new(mesh, laws, densities).expect("model");
+        let clamped: Vec<usize> = (0..model.mesh.num_vertices())
+            .filter(|&v| model.mesh.vertices[v].z.abs() < 1e-12)
+            .collect();
+        FineSystem::new(model, &clamped).expect("system")
+    }
+
+    fn max_relative(a: &[f64], b: &[f64]) -> f64 {
+        let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        a.iter().zip(b).fold(0.0f64, |m, (x, y)| m.max((x - y).abs())) / scale
+    }
+
+    /// The shared factorisation gives the modes of K0's own factorisation
+    /// and the harmonic fields of the free body's own.
+    #[test]
+    fn shared_factor_gives_the_modes_and_harmonic_fields_of_two_factorisations() {
+        let system = clamped_bar();
+        let shared = shared_factor(&system, &|| false)
+            .expect("no error")
+            .expect("applies to a clamped bar");
+        assert!(shared.free.dofs.num_free() > system.dofs.num_free());
+        let options = ModalOptions {
+            modes: 8,
+            ..ModalOptions::default()
+        };
+        let (own, _) = modal_basis(&system, &options).expect("modes");
+        let fields = crate::fit::harmonic_displacements_with(&shared.free, &shared.factor, &|| false);
+        let (got, _) =
+            modal_basis_with_factor(&system, &options, (0.0, shared.k0), (1, 0.0), &|| false).expect("modes");
+        for (a, b) in own.eigenvalues.iter().zip(&got.eigenvalues) {
+            assert!((a - b).abs() <= 1e-10 * a, "{a} vs {b}");
+        }
+        for (a, b) in own.modes.iter().zip(&got.modes) {
+            let flip: Vec<f64> = b.iter().map(|x| -x).collect();
+            assert!(max_relative(a, b).min(max_relative(a, &flip)) <= 1e-7, "mode differs");
+        }
+        let fields = fields.expect("harmonic fields");
+        let reference = crate::fit::harmonic_displacements(&system.model, &|| false).expect("harmonic fields");
+        for (a, b) in reference.iter().zip(&fields) {
+            assert!(
+                max_relative(a, b) <= 1e-8,
+                "harmonic field differs by {}",
+                max_relative(a, b)
+            );
+        }
+    }
+
+    /// A free body (K0 singular) does not share: the caller factors K0 − σM.
+    #[test]
+    fn a_free_body_is_refused() {
+        let system = clamped_bar();
+        let free = FineSystem::new(system.model.clone(), &[]).expect("system");
+        assert!(shared_factor(&free, &|| false).expect("no error").is_none());
+    }
+}
