@@ -269,7 +269,7 @@ fn tables(all: &[Measurement]) -> String {
     }
     let _ = writeln!(
         s,
-        "\n| fine tets | free DOFs | ordering | nnz(L) M | ordering + symbolic s | numeric s | Lanczos steps (restarts) | solves s | reorthogonalisation s | Rayleigh-Ritz + restarts s | residuals s | modes stage, rest s |"
+        "\n| fine tets | free DOFs | ordering | nnz(L) M | ordering + symbolic s | numeric s | Lanczos steps / block solves (restarts) | solves s | reorthogonalisation s | Rayleigh-Ritz + restarts s | residuals s | modes stage, rest s |"
     );
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     for m in all {
@@ -277,7 +277,7 @@ fn tables(all: &[Measurement]) -> String {
         let l = &p.lanczos;
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.1} | {:.3} | {:.3} | {} ({}) | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+            "| {} | {} | {} | {:.1} | {:.3} | {:.3} | {} / {} ({}) | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
             m.tets,
             p.symbolic.dim,
             p.symbolic.ordering,
@@ -285,6 +285,7 @@ fn tables(all: &[Measurement]) -> String {
             p.symbolic.ordering_s + p.symbolic.symbolic_s,
             p.numeric_s,
             l.steps,
+            l.block_solves,
             l.restarts,
             l.solve_s,
             l.orthogonalize_s,
@@ -325,7 +326,7 @@ fn csv(all: &[Measurement]) -> String {
     s.push_str(",total_s,");
     s.push_str(&STAGES.map(|x| format!("{x}_peak_mib")).join(","));
     s.push_str(
-        ",peak_mib,ordering,nnz_l,ordering_s,symbolic_s,numeric_s,lanczos_steps,restarts,solve_s,orthogonalize_s,rayleigh_ritz_s,residual_s\n",
+        ",peak_mib,ordering,nnz_l,ordering_s,symbolic_s,numeric_s,lanczos_steps,block_solves,restarts,solve_s,orthogonalize_s,rayleigh_ritz_s,residual_s\n",
     );
     for m in all {
         let p = &m.profile;
@@ -333,7 +334,7 @@ fn csv(all: &[Measurement]) -> String {
         let times: Vec<String> = STAGES.iter().map(|x| format!("{:.4}", m.stage(x))).collect();
         let peaks: Vec<String> = m.stage_peak_mib.iter().map(|x| format!("{x:.1}")).collect();
         s.push_str(&format!(
-            "{}x{}x{},{},{},{},{:.4},{},{:.1},{},{},{:.4},{:.4},{:.4},{},{},{:.4},{:.4},{:.4},{:.4}\n",
+            "{}x{}x{},{},{},{},{:.4},{},{:.1},{},{},{:.4},{:.4},{:.4},{},{},{},{:.4},{:.4},{:.4},{:.4}\n",
             m.cells[0],
             m.cells[1],
             m.cells[2],
@@ -349,6 +350,7 @@ fn csv(all: &[Measurement]) -> String {
             p.symbolic.symbolic_s,
             p.numeric_s,
             l.steps,
+            l.block_solves,
             l.restarts,
             l.solve_s,
             l.orthogonalize_s,

@@ -1,7 +1,7 @@
 use std::time::Instant;
 
 use super::eigensolver::LanczosProfile;
-use super::eigensolver::{EigenError, EigenOptions, lowest_eigenpairs_cancellable};
+use super::eigensolver::{EigenError, EigenOptions, EigenPairs, lowest_eigenpairs_cancellable};
 use super::rigid::expected_rigid_modes;
 use crate::fem::{
     CholeskyError, CholeskySymbolic, DofMap, FemModel, FillOrdering, SolveStats, SparseCholesky, SparsePattern,
@@ -344,6 +344,47 @@ pub fn modal_basis_cancellable(
     )
 }
 
+/// One Lanczos run with `factor` (of K0 − σM, `shifted = (σ, factor)`),
+/// counted in `profile.runs`. The residual floor is ~eps·cond(K0): at
+/// stiffness contrast 1e4 it sits above 1e-8. A stalled run whose residuals
+/// all reached `STALLED_TOL` is redone at that tolerance (eigenvalues are
+/// still exact to ~its square) rather than failing the job.
+fn eigenpairs(
+    system: &FineSystem,
+    shifted: (f64, &SparseCholesky),
+    opts: &EigenOptions,
+    profile: &mut ModalProfile,
+    cancelled: &dyn Fn() -> bool,
+) -> Result<EigenPairs, EigenError> {
+    let (shift, factor) = shifted;
+    let solve = |opts: &EigenOptions| {
+        lowest_eigenpairs_cancellable(
+            system.stiffness.as_ref(),
+            system.mass.as_ref(),
+            shift,
+            &|x: &mut [f64], ncols: usize| match ncols {
+                1 => factor.solve_in_place(x),
+                _ => factor.solve_block_in_place(x, ncols),
+            },
+            opts,
+            cancelled,
+        )
+    };
+    profile.runs += 1;
+    match solve(opts) {
+        Err(EigenError::NotConverged { residuals, .. })
+            if opts.tol < STALLED_TOL && residuals.iter().all(|&r| r <= STALLED_TOL) =>
+        {
+            profile.runs += 1;
+            solve(&EigenOptions {
+                tol: STALLED_TOL,
+                ..opts.clone()
+            })
+        }
+        r => r,
+    }
+}
+
 /// [`modal_basis_cancellable`] with the factor of K0 − σM given (`shifted`:
 /// σ and the factor; `cost`: the factorisations it took and their seconds).
 pub fn modal_basis_with_factor(
@@ -378,36 +419,7 @@ pub fn modal_basis_with_factor(
             tol: options.tol,
             ..EigenOptions::default()
         };
-        let solve = |opts: &EigenOptions| {
-            lowest_eigenpairs_cancellable(
-                system.stiffness.as_ref(),
-                system.mass.as_ref(),
-                shift,
-                &|x: &mut [f64], ncols: usize| match ncols {
-                    1 => factor.solve_in_place(x),
-                    _ => factor.solve_block_in_place(x, ncols),
-                },
-                opts,
-                cancelled,
-            )
-        };
-        // The residual floor is ~eps·cond(K0): at stiffness contrast 1e4 it
-        // sits above 1e-8. A stalled run whose residuals all reached
-        // `STALLED_TOL` is redone at that tolerance (eigenvalues are still
-        // exact to ~its square) rather than failing the job.
-        profile.runs += 1;
-        let pairs = match solve(&opts) {
-            Err(EigenError::NotConverged { residuals, .. })
-                if options.tol < STALLED_TOL && residuals.iter().all(|&r| r <= STALLED_TOL) =>
-            {
-                profile.runs += 1;
-                solve(&EigenOptions {
-                    tol: STALLED_TOL,
-                    ..opts.clone()
-                })?
-            }
-            r => r?,
-        };
+        let pairs = eigenpairs(system, (shift, &factor), &opts, &mut profile, cancelled)?;
         profile.lanczos.add(&pairs.profile);
         let top = pairs.values.iter().fold(0.0f64, |m, &l| m.max(l.abs()));
         let is_rigid = |l: f64| l.abs() <= RIGID_RELATIVE * top.max(f64::MIN_POSITIVE);

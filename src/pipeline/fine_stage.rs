@@ -14,6 +14,9 @@ use crate::modal::{self, FineSystem, ModalError, ModalOptions};
 /// solved concurrently with the modal analysis (two sparse factors alive).
 const CONCURRENT_HARMONIC_MAX_DOFS: usize = 60_000;
 
+/// The modal analysis' result: the basis and the factor of K0 − σM.
+type ModalResult = Result<(modal::ModalBasis, crate::fem::SparseCholesky), ModalError>;
+
 /// The fine model and its modal data.
 pub struct FineStage {
     pub model: FemModel,
@@ -56,7 +59,6 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
     check("fem")?;
     let t = Instant::now();
     progress("modes", 0.0);
-    let tol = ModalOptions::default().tol;
     let scene_aware = job.method.training_set == TrainingSet::Scene && job.scene_load_case().is_some();
     let modes = if scene_aware {
         let available = system
@@ -67,52 +69,7 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
     } else {
         job.method.modes
     };
-    let modal_basis = || match job.method.max_frequency_hz {
-        Some(hz) => modal::modal_basis_in_band(&system, hz, tol, cancelled),
-        None => modal::modal_basis_cancellable(&system, &ModalOptions { modes, tol }, cancelled),
-    };
-    // The harmonic fields (a factorisation of the free body's K and six
-    // solves, ~0.35 s of bar-swing's 2.3 s) do not depend on the modes: on
-    // a small model they run beside the modal analysis, whose Lanczos
-    // iterations leave a core idle; on a big one after it, so the two
-    // factors are never held at once (peak memory).
-    let harmonic_fields = || {
-        job.method
-            .fit_options()
-            .needs_harmonic_fields()
-            .then(|| crate::fit::harmonic_displacements(&system.model, cancelled).ok())
-            .flatten()
-    };
-    let needs_harmonic = job.method.fit_options().needs_harmonic_fields();
-    let shared = if share_factor(&system, needs_harmonic && job.method.max_frequency_hz.is_none()) {
-        modal::shared_factor(&system, cancelled).map_err(cancel_in("modes"))?
-    } else {
-        None
-    };
-    let (modal_basis, harmonic) = if let Some(shared) = shared {
-        // one factorisation: K0's is the leading block of the free body's;
-        // the free body's matrices are dropped before the Lanczos run
-        let modal::SharedFactor {
-            free,
-            factor,
-            k0,
-            setup_s,
-            numeric_s,
-        } = shared;
-        let harmonic = crate::fit::harmonic_displacements_with(&free, &factor, cancelled).ok();
-        drop((free, factor));
-        let options = ModalOptions { modes, tol };
-        let cost = (1, setup_s + numeric_s);
-        (
-            modal::modal_basis_with_factor(&system, &options, (0.0, k0), cost, cancelled),
-            harmonic,
-        )
-    } else if system.dofs.num_free() <= CONCURRENT_HARMONIC_MAX_DOFS {
-        rayon::join(modal_basis, harmonic_fields)
-    } else {
-        let harmonic = harmonic_fields();
-        (modal_basis(), harmonic)
-    };
+    let (modal_basis, harmonic) = modes_and_harmonic_fields(job, &system, modes, cancelled)?;
     let (mut basis, factor) = modal_basis.map_err(cancel_in("modes"))?;
     // before the derivatives: everything downstream then depends on the
     // degenerate eigenspaces, not on the basis the solver returned in them
@@ -155,6 +112,64 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         cache_hit: false,
         cache_key,
     })
+}
+
+/// The modal basis (and K0's factor) and the harmonic fields (`None` when
+/// the method does not need them or they failed: the fit then solves them).
+fn modes_and_harmonic_fields(
+    job: &ValidJob,
+    system: &FineSystem,
+    modes: usize,
+    cancelled: &(dyn Fn() -> bool + Sync),
+) -> Result<(ModalResult, Option<Vec<Vec<f64>>>), PipelineError> {
+    let tol = ModalOptions::default().tol;
+    let modal_basis = || match job.method.max_frequency_hz {
+        Some(hz) => modal::modal_basis_in_band(system, hz, tol, cancelled),
+        None => modal::modal_basis_cancellable(system, &ModalOptions { modes, tol }, cancelled),
+    };
+    // The harmonic fields (a factorisation of the free body's K and six
+    // solves, ~0.35 s of bar-swing's 2.3 s) do not depend on the modes: on
+    // a small model they run beside the modal analysis, whose Lanczos
+    // iterations leave a core idle; on a big one after it, so the two
+    // factors are never held at once (peak memory).
+    let harmonic_fields = || {
+        job.method
+            .fit_options()
+            .needs_harmonic_fields()
+            .then(|| crate::fit::harmonic_displacements(&system.model, cancelled).ok())
+            .flatten()
+    };
+    let needs_harmonic = job.method.fit_options().needs_harmonic_fields();
+    let shared = if share_factor(system, needs_harmonic && job.method.max_frequency_hz.is_none()) {
+        modal::shared_factor(system, cancelled).map_err(cancel_in("modes"))?
+    } else {
+        None
+    };
+    let (modal_basis, harmonic) = if let Some(shared) = shared {
+        // one factorisation: K0's is the leading block of the free body's;
+        // the free body's matrices are dropped before the Lanczos run
+        let modal::SharedFactor {
+            free,
+            factor,
+            k0,
+            setup_s,
+            numeric_s,
+        } = shared;
+        let harmonic = crate::fit::harmonic_displacements_with(&free, &factor, cancelled).ok();
+        drop((free, factor));
+        let options = ModalOptions { modes, tol };
+        let cost = (1, setup_s + numeric_s);
+        (
+            modal::modal_basis_with_factor(system, &options, (0.0, k0), cost, cancelled),
+            harmonic,
+        )
+    } else if system.dofs.num_free() <= CONCURRENT_HARMONIC_MAX_DOFS {
+        rayon::join(modal_basis, harmonic_fields)
+    } else {
+        let harmonic = harmonic_fields();
+        (modal_basis(), harmonic)
+    };
+    Ok((modal_basis, harmonic))
 }
 
 /// Whether the modes and the harmonic fields share one factorisation
