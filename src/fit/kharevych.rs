@@ -72,7 +72,7 @@ pub fn harmonic_displacements_with(
                 }
             }
             // free DOFs only: unreferenced vertices are held by `FineSystem`
-            let (u, residual) = solve_projected(&system, &factor, &rigid, &system.dofs.restrict(&f), cancelled)?;
+            let (u, residual) = solve_projected(system, factor, &rigid, &system.dofs.restrict(&f), cancelled)?;
             // 1e-6: the fields feed a fit, not a solution (contrast 1e6 reaches 1e-9)
             if !(residual <= HARMONIC_RESIDUAL) {
                 return Err(ModalError::NotConverged {

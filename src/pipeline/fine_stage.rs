@@ -17,6 +17,9 @@ const CONCURRENT_HARMONIC_MAX_DOFS: usize = 60_000;
 /// The modal analysis' result: the basis and the factor of K0 − σM.
 type ModalResult = Result<(modal::ModalBasis, crate::fem::SparseCholesky), ModalError>;
 
+/// The six harmonic fields of the free body, when solved here.
+type HarmonicFields = Option<Vec<Vec<f64>>>;
+
 /// The fine model and its modal data.
 pub struct FineStage {
     pub model: FemModel,
@@ -121,7 +124,7 @@ fn modes_and_harmonic_fields(
     system: &FineSystem,
     modes: usize,
     cancelled: &(dyn Fn() -> bool + Sync),
-) -> Result<(ModalResult, Option<Vec<Vec<f64>>>), PipelineError> {
+) -> Result<(ModalResult, HarmonicFields), PipelineError> {
     let tol = ModalOptions::default().tol;
     let modal_basis = || match job.method.max_frequency_hz {
         Some(hz) => modal::modal_basis_in_band(system, hz, tol, cancelled),
