@@ -2,10 +2,10 @@
 //! coarse model, compared at the probes. Gravity along +/− a transverse
 //! axis and +/− the body's axis, a twist of the free end about the axis
 //! (displacement-controlled), and the torque that holds that twist
-//! (force-controlled, `torque_from_twist`); for each, `static_err` and the spurious off-axis response (what
-//! moves orthogonally to the load's main direction, relative to the fine
-//! main deflection), of the coarse model and, for reference, of the fine
-//! one (a real coupling shows in both).
+//! (force-controlled, `torque_from_twist`); for each, `static_err` and the
+//! spurious off-axis response (what moves orthogonally to the load's main
+//! direction, relative to the fine main deflection), of the coarse model
+//! and, for reference, of the fine one (a real coupling shows in both).
 //!
 //! The frame comes from the job: the axis is the coordinate direction along
 //! which the body reaches farthest from the fixed vertices' centroid (the
@@ -260,8 +260,8 @@ impl FineStatics {
         let mut torque = None;
         for l in &loads {
             let run = simulate_loaded(fine, &fixed, &l.case, HeldSet::InBox, None);
-            if let (Ok((u, _)), true) = (&run, l.label == "twist") {
-                torque = Some(torque_from_twist(fine, &fixed, l, u));
+            if let (Ok((u, recorded)), true) = (&run, l.label == "twist") {
+                torque = Some((torque_from_twist(fine, &fixed, l, u), recorded.clone()));
             }
             runs.push(run.map(|(_, r)| r).map_err(|e| e.to_string()));
         }
@@ -270,8 +270,9 @@ impl FineStatics {
             .map(|l| l.case.held_points(&fine.mesh.vertices, &fixed))
             .collect();
         let mut point_forces = vec![Vec::new(); loads.len()];
-        if let Some((load, forces)) = torque {
-            runs.push(runs.last().cloned().expect("the twist ran"));
+        if let Some(((load, forces), twist_run)) = torque {
+            // the fine equilibrium under the reactions is the twist's own
+            runs.push(Ok(twist_run));
             loads.push(load);
             held_points.push(Vec::new());
             point_forces.push(forces);
