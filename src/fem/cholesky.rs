@@ -15,11 +15,12 @@ use std::time::Instant;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::solvers::LltError;
 use faer::perm::PermRef;
+use faer::sparse::linalg::cholesky::supernodal::SupernodalLltRef;
 use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, LltRef, SymbolicCholesky, SymbolicCholeskyRaw, SymmetricOrdering,
     factorize_symbolic_cholesky,
 };
-use faer::{ColMut, Conj, MatMut, Side};
+use faer::{ColMut, Conj, Mat, MatMut, Par, Side};
 
 use super::SymmetricSparse;
 use super::ordering::{FillOrdering, nested_dissection};
@@ -342,7 +343,7 @@ impl SparseCholesky {
         let par = faer::get_global_parallelism();
         let inner = &*self.symbolic.inner;
         if let Some(map) = &self.leading {
-            super::leading::solve_leading(inner, &self.values, map, rhs, par);
+            solve_leading(inner, &self.values, map, rhs, par);
         } else {
             let mut mem = MemBuffer::new(inner.solve_in_place_scratch::<f64>(ncols, par));
             LltRef::new(inner, &self.values).solve_in_place_with_conj(Conj::No, rhs, par, MemStack::new(&mut mem));
@@ -364,5 +365,32 @@ impl SparseCholesky {
     pub fn solve_block_in_place(&self, block: &mut [f64], ncols: usize) {
         assert_eq!(block.len(), self.dim * ncols);
         self.solve(MatMut::from_column_major_slice_mut(block, self.dim, ncols));
+    }
+}
+
+/// `rhs <- K⁻¹ rhs` for the leading block `K` of a bordered factor (see
+/// [`super::leading`]): the forward solve, the trailing part zeroed, the
+/// backward solve.
+fn solve_leading(inner: &SymbolicCholesky<usize>, values: &[f64], map: &[usize], mut rhs: MatMut<'_, f64>, par: Par) {
+    let SymbolicCholeskyRaw::Supernodal(s) = inner.raw() else {
+        unreachable!("SparseCholesky::leading accepts supernodal factors only")
+    };
+    let (n, k, lead) = (inner.nrows(), rhs.ncols(), map.len());
+    let position = |i: usize| inner.perm().map_or(i, |p| p.arrays().1[i]);
+    let mut x = Mat::<f64>::zeros(n, k);
+    for j in 0..k {
+        for (i, &f) in map.iter().enumerate() {
+            x[(position(f), j)] = rhs[(i, j)];
+        }
+    }
+    let llt = SupernodalLltRef::new(s, values);
+    let mut mem = MemBuffer::new(s.solve_in_place_scratch::<f64>(k, par));
+    llt.l_solve_with_conj(Conj::No, x.as_mut(), par, MemStack::new(&mut mem));
+    x.as_mut().subrows_mut(lead, n - lead).fill(0.0);
+    llt.l_transpose_solve_with_conj(Conj::No, x.as_mut(), par, MemStack::new(&mut mem));
+    for j in 0..k {
+        for (i, &f) in map.iter().enumerate() {
+            rhs[(i, j)] = x[(position(f), j)];
+        }
     }
 }

@@ -12,10 +12,7 @@
 
 use std::sync::Arc;
 
-use faer::dyn_stack::{MemBuffer, MemStack};
-use faer::sparse::linalg::cholesky::supernodal::SupernodalLltRef;
-use faer::sparse::linalg::cholesky::{SymbolicCholesky, SymbolicCholeskyRaw};
-use faer::{Conj, Mat, MatMut, Par};
+use faer::sparse::linalg::cholesky::SymbolicCholeskyRaw;
 
 use super::SymmetricSparse;
 use super::cholesky::{CholeskyError, CholeskySymbolic, SparseCholesky};
@@ -71,37 +68,6 @@ impl SparseCholesky {
         }
         let dim = map.len();
         Ok(self.view(dim, Some(Arc::new(map))))
-    }
-}
-
-/// `rhs <- K⁻¹ rhs` for the leading block `K` (see the module docs).
-pub(super) fn solve_leading(
-    inner: &SymbolicCholesky<usize>,
-    values: &[f64],
-    map: &[usize],
-    mut rhs: MatMut<'_, f64>,
-    par: Par,
-) {
-    let SymbolicCholeskyRaw::Supernodal(s) = inner.raw() else {
-        unreachable!("SparseCholesky::leading accepts supernodal factors only")
-    };
-    let (n, k, lead) = (inner.nrows(), rhs.ncols(), map.len());
-    let position = |i: usize| inner.perm().map_or(i, |p| p.arrays().1[i]);
-    let mut x = Mat::<f64>::zeros(n, k);
-    for j in 0..k {
-        for (i, &f) in map.iter().enumerate() {
-            x[(position(f), j)] = rhs[(i, j)];
-        }
-    }
-    let llt = SupernodalLltRef::new(s, values);
-    let mut mem = MemBuffer::new(s.solve_in_place_scratch::<f64>(k, par));
-    llt.l_solve_with_conj(Conj::No, x.as_mut(), par, MemStack::new(&mut mem));
-    x.as_mut().subrows_mut(lead, n - lead).fill(0.0);
-    llt.l_transpose_solve_with_conj(Conj::No, x.as_mut(), par, MemStack::new(&mut mem));
-    for j in 0..k {
-        for (i, &f) in map.iter().enumerate() {
-            rhs[(i, j)] = x[(position(f), j)];
-        }
     }
 }
 

@@ -8,7 +8,6 @@
 
 mod analysis;
 mod band;
-mod block_lanczos;
 mod canonical;
 mod deformations;
 mod derivatives;

@@ -8,7 +8,7 @@
 //! self-adjoint in `<x, y>_M = x^T M y`; its eigenvalues `theta` map to
 //! `lambda = sigma + 1 / theta`, so the lowest `lambda` are the largest `theta`.
 //! The iteration works on blocks of vectors from [`BLOCK_MIN_DOFS`] unknowns
-//! on ([`super::block_lanczos`]).
+//! on ([`block_lanczos`]).
 
 use std::time::Instant;
 
@@ -18,7 +18,9 @@ use faer::sparse::{SparseColMat, SparseColMatRef, Triplet};
 use faer::{MatMut, Side};
 use nalgebra::{DMatrix, SymmetricEigen};
 
-use super::block_lanczos::{Modes, Operator, lanczos};
+use block_lanczos::{Modes, Operator, lanczos};
+
+mod block_lanczos;
 use crate::linalg::norm;
 
 /// Options for [`lowest_eigenpairs`].

@@ -1,5 +1,5 @@
 //! The thick-restart block Lanczos iteration behind
-//! [`super::eigensolver`]: blocks of `b` vectors, so that every pass over
+//! [`super`]: blocks of `b` vectors, so that every pass over
 //! the shifted factor (one block solve) serves `b` Lanczos vectors.
 //!
 //! From 20 000 unknowns on the triangular solves stream a factor far larger
@@ -17,7 +17,7 @@ use std::time::Instant;
 use faer::sparse::SparseColMatRef;
 use nalgebra::{DMatrix, SymmetricEigen};
 
-use super::eigensolver::{EigenError, EigenOptions, LanczosProfile, matvec, true_residual};
+use super::{EigenError, EigenOptions, LanczosProfile, matvec, true_residual};
 use crate::linalg::dot;
 
 /// A Lanczos vector whose M-norm after orthogonalisation dropped below this
