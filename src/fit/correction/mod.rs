@@ -254,7 +254,7 @@ pub fn correct(
         mu: options.regularization,
     };
     let roots: Vec<Matrix6<f64>> = tensors.par_iter().map(|c| sym_fn(c, f64::sqrt)).collect();
-    let first = evaluate(&lm.problem, &lm.system, tensors, options, false)?;
+    let first = evaluate(&lm.problem, &lm.system, tensors, options, false, None)?;
     let first_logs = lm.logs_of(&roots);
     let mut current = lm.point(first, tensors.to_vec(), roots, first_logs);
     let mut report = CorrectionReport {
@@ -280,11 +280,13 @@ pub fn correct(
             stop = "converged (objective at roundoff)".into();
             break;
         }
-        let Some(next) = lm.next_point(&current, &mut damping, &mut report.evaluations)? else {
+        let Some((next, judged)) = lm.next_point(&current, &mut damping, &mut report.evaluations)? else {
             stop = "no further decrease".into();
             break;
         };
-        let decrease = (f - next.objective) / f;
+        // on the partners the step was judged on (`evaluate`'s `held`): a
+        // new pairing at the new point may raise or lower its objective
+        let decrease = (f - judged) / f;
         current = next;
         report.iterations = it + 1;
         small_steps = if decrease < CONVERGED_DECREASE {
@@ -384,14 +386,16 @@ impl Lm<'_> {
     }
 
     /// The next accepted point from `current`: trial steps with growing
-    /// damping until one lowers the objective (the damping then adapts to
-    /// the gain ratio); None when the damping runs out first.
+    /// damping until one lowers the objective on `current`'s partners (the
+    /// damping then adapts to the gain ratio), with the objective it was
+    /// judged by; None when the damping runs out first. The point itself
+    /// carries its own MAC pairing.
     fn next_point(
         &self,
         current: &Point,
         damping: &mut f64,
         evaluations: &mut usize,
-    ) -> Result<Option<Point>, CorrectionError> {
+    ) -> Result<Option<(Point, f64)>, CorrectionError> {
         let (mu, f) = (self.mu, current.objective);
         while *damping < 1e8 {
             let Some((x, predicted)) = self.step(current, *damping) else {
@@ -407,7 +411,8 @@ impl Lm<'_> {
                 })
                 .collect();
             *evaluations += 1;
-            let eval = match evaluate(&self.problem, &self.system, &trial, self.options, true) {
+            let held = current.eval.weak_partners();
+            let mut eval = match evaluate(&self.problem, &self.system, &trial, self.options, true, Some(&held)) {
                 Ok(e) => e,
                 Err(CorrectionError::Modal(_)) => {
                     *damping *= 4.0;
@@ -424,8 +429,18 @@ impl Lm<'_> {
                     .zip(&self.w)
                     .map(|(l, wp)| wp * l.norm_squared())
                     .sum::<f64>();
-            let tf = eval.residuals.iter().map(|r| r * r).sum::<f64>() + trial_regularization;
+            let objective = |e: &Evaluation| e.residuals.iter().map(|r| r * r).sum::<f64>() + trial_regularization;
+            // judged on the held weak pairs or on the trial's own pairing,
+            // whichever is lower (with nothing held they are the same)
+            let own = eval.repaired.take();
+            let tf = own
+                .as_deref()
+                .map_or(objective(&eval), |o| objective(o).min(objective(&eval)));
             if tf < f {
+                // the new point goes on with its own MAC pairing
+                if let Some(own) = own {
+                    eval = *own;
+                }
                 // gain ratio: how well the linear model predicted the decrease
                 let gain = (f - tf) / (f - predicted).max(f64::MIN_POSITIVE);
                 if gain > 0.75 {
@@ -433,7 +448,7 @@ impl Lm<'_> {
                 } else if gain < 0.25 {
                     *damping *= 2.0;
                 }
-                return Ok(Some(self.point(eval, trial, trial_roots, trial_logs)));
+                return Ok(Some((self.point(eval, trial, trial_roots, trial_logs), tf)));
             }
             *damping *= 4.0;
         }
@@ -490,7 +505,15 @@ impl Lm<'_> {
     ) -> Result<(CorrectionReport, Vec<Matrix6<f64>>), CorrectionError> {
         let last = if report.iterations > 0 {
             report.evaluations += 1;
-            evaluate(&self.problem, &self.system, &current.tensors, self.options, false)?
+            let held = current.eval.weak_partners();
+            evaluate(
+                &self.problem,
+                &self.system,
+                &current.tensors,
+                self.options,
+                false,
+                Some(&held),
+            )?
         } else {
             current.eval
         };
@@ -511,7 +534,7 @@ impl Lm<'_> {
 
 #[cfg(test)]
 mod tests {
-    use super::super::coarse_spectrum::coarse_spectrum;
+    use super::super::coarse_spectrum::{CoarseSpectrum, coarse_spectrum};
     use super::*;
     use crate::mesh::{BoundingBox, grid, shape_gradients};
     use nalgebra::Vector3;
@@ -580,7 +603,7 @@ mod tests {
             };
             let roots: Vec<Matrix6<f64>> = tensors.iter().map(|c| sym_fn(c, f64::sqrt)).collect();
             let system = CoarseSystem::new(&mesh, &tensors, &densities, &fixed).unwrap();
-            let eval = evaluate(&problem, &system, &tensors, &options, false).unwrap();
+            let eval = evaluate(&problem, &system, &tensors, &options, false, None).unwrap();
             let jacobian = jacobian_transposed(&problem, &eval, &roots, basis).transpose();
             let k = unknowns(basis);
             let x: Vec<f64> = (0..tensors.len() * k)
@@ -593,7 +616,9 @@ mod tests {
                         roots[p] * sym_fn(&tensor_of(basis, &xs), f64::exp) * roots[p]
                     })
                     .collect();
-                evaluate(&problem, &system, &t, &options, false).unwrap().residuals
+                evaluate(&problem, &system, &t, &options, false, None)
+                    .unwrap()
+                    .residuals
             };
             let h = 1e-6;
             let (plus, minus) = (at(h), at(-h));
@@ -611,10 +636,10 @@ mod tests {
         }
     }
 
-    #[test]
-    fn trial_evaluations_agree_with_the_report_evaluation() {
-        // fewer coarse modes and a looser eigen tolerance in the iteration:
-        // the residuals it compares must still be the report's
+    /// `check` on the small bar with its own first three modes as the fine
+    /// ones, at a spectrum 30 % stiffer: the problem, its system, the
+    /// tensors, the coarse spectrum (8 modes) and the fine eigenvalues.
+    fn on_own_modes(check: impl FnOnce(&CorrectionProblem, &CoarseSystem, &[Matrix6<f64>], &CoarseSpectrum, &[f64])) {
         let (mesh, shape, fixed, tensors) = small_problem();
         let densities = vec![1000.0; mesh.num_tets()];
         let own = coarse_spectrum(&mesh, &tensors, &densities, &fixed, 8).unwrap();
@@ -630,14 +655,71 @@ mod tests {
             gravity: None,
         };
         let system = CoarseSystem::new(&mesh, &tensors, &densities, &fixed).unwrap();
-        let options = CorrectionOptions::default();
-        let trial = evaluate(&problem, &system, &tensors, &options, true).unwrap();
-        let report = evaluate(&problem, &system, &tensors, &options, false).unwrap();
-        assert_eq!(trial.residuals.len(), report.residuals.len());
-        for (a, b) in trial.residuals.iter().zip(&report.residuals) {
-            assert!((a - b).abs() <= 1e-7 * (1.0 + b.abs()), "{a} vs {b}");
-        }
-        assert_eq!(trial.mac.len(), report.mac.len());
+        check(&problem, &system, &tensors, &own, &eigenvalues);
+    }
+
+    #[test]
+    fn trial_evaluations_agree_with_the_report_evaluation() {
+        // fewer coarse modes and a looser eigen tolerance in the iteration:
+        // the residuals it compares must still be the report's
+        on_own_modes(|problem, system, tensors, _, _| {
+            let options = CorrectionOptions::default();
+            let trial = evaluate(problem, system, tensors, &options, true, None).unwrap();
+            let report = evaluate(problem, system, tensors, &options, false, None).unwrap();
+            assert_eq!(trial.residuals.len(), report.residuals.len());
+            for (a, b) in trial.residuals.iter().zip(&report.residuals) {
+                assert!((a - b).abs() <= 1e-7 * (1.0 + b.abs()), "{a} vs {b}");
+            }
+            assert_eq!(trial.mac.len(), report.mac.len());
+        });
+    }
+
+    #[test]
+    fn held_partners_set_the_rows_and_the_own_pairing_comes_along() {
+        // a trial is judged on the partners of the point it left, which
+        // need not be its own MAC pairing (see `evaluate`)
+        on_own_modes(|problem, system, tensors, own, eigenvalues| {
+            let options = CorrectionOptions::default();
+            let free = evaluate(problem, system, tensors, &options, false, None).unwrap();
+            assert_eq!(free.partners, vec![0, 1, 2]);
+            assert!(free.repaired.is_none());
+            // held on its own partners: the same evaluation, nothing alongside
+            let same = evaluate(
+                problem,
+                system,
+                tensors,
+                &options,
+                false,
+                Some(&[Some(0), None, Some(2)]),
+            )
+            .unwrap();
+            assert!(same.repaired.is_none());
+            assert_eq!(same.residuals, free.residuals);
+            // fine modes 0 and 1 held on each other's coarse mode, 2 paired by
+            // MAC among the rest: the rows are those partners'
+            let swapped = evaluate(
+                problem,
+                system,
+                tensors,
+                &options,
+                false,
+                Some(&[Some(1), Some(0), None]),
+            )
+            .unwrap();
+            assert_eq!(swapped.partners, vec![1, 0, 2]);
+            for (i, &j) in [1usize, 0, 2].iter().enumerate() {
+                let expected = own.eigenvalues[j] / eigenvalues[i] - 1.0;
+                assert!(
+                    (swapped.residuals[i] - expected).abs() <= 1e-9 * (1.0 + expected.abs()),
+                    "row {i}: {} vs {expected}",
+                    swapped.residuals[i]
+                );
+            }
+            assert!(swapped.mac[0] < 0.5 && swapped.mac[1] < 0.5, "{:?}", swapped.mac);
+            let repaired = swapped.repaired.expect("the own pairing comes along");
+            assert_eq!(repaired.partners, vec![0, 1, 2]);
+            assert_eq!(repaired.residuals, free.residuals);
+        });
     }
 
     #[test]

@@ -33,6 +33,23 @@ pub(super) struct Evaluation {
     pub(super) mac: Vec<f64>,
     pub(super) shape_error: Vec<f64>,
     pub(super) compliance_error: Vec<f64>,
+    /// Per fine mode, the index of the coarse mode its rows use.
+    pub(super) partners: Vec<usize>,
+    /// The same point with the MAC pairing of its own spectrum, where the
+    /// rows above use partners held from another point (see [`evaluate`]).
+    pub(super) repaired: Option<Box<Evaluation>>,
+}
+
+impl Evaluation {
+    /// Per fine mode, its partner where the pair is under `WEAK_MAC` (what
+    /// the trial steps from this point hold, see [`evaluate`]).
+    pub(super) fn weak_partners(&self) -> Vec<Option<usize>> {
+        self.partners
+            .iter()
+            .zip(&self.mac)
+            .map(|(&j, &m)| (m < WEAK_MAC).then_some(j))
+            .collect()
+    }
 }
 
 /// The residuals being built, with the fields their rows refer to.
@@ -59,6 +76,8 @@ struct Paired {
     target: Vec<f64>,
     sampled: Vec<Vec<f64>>,
     sampled_mass: Vec<Vec<f64>>,
+    /// MAC of every fine mode (rows) with every coarse mode.
+    macs: Vec<Vec<f64>>,
     pairs: Vec<(usize, f64)>,
 }
 
@@ -113,9 +132,14 @@ fn paired_spectrum(
         target,
         sampled,
         sampled_mass,
+        macs,
         pairs,
     })
 }
+
+/// A pair under this MAC does not say which coarse mode has the fine
+/// mode's shape (the validation's `RELIABLE_MAC`, the same 0.5).
+pub(super) const WEAK_MAC: f64 = 0.5;
 
 /// Coarse modes the report's evaluations pair against: the fine modes may
 /// pair with coarse modes far above their index before the correction.
@@ -134,12 +158,30 @@ fn trial_count(n_train: usize) -> usize {
 /// The residuals at `tensors` and what their Jacobian is made of: the
 /// coarse spectrum MAC-paired to the fine modes (at the trial or the
 /// report's tolerance and mode count), the spectral rows, the gravity rows.
+///
+/// `held`: per fine mode, a coarse mode to keep as its partner (the
+/// current point's weak pairs, for its trial steps), or None to pair it by
+/// MAC. The MAC pairing is piecewise constant in the tensors. Where a pair
+/// is good it follows its mode's shape across eigenvalue crossings, which
+/// is what keeps its row smooth; but where fine modes that no coarse mode
+/// resembles well share a few coarse modes of similar low MACs, which takes
+/// which flips with any small step, each flip moves an eigenvalue row by
+/// the gap between the partners, the objective jumps and the
+/// Levenberg–Marquardt step stalls on the jump (soft inclusions,
+/// `inclusions/seed=55/contrast=0.001/fraction=0.25`: fine modes 8-10 on
+/// coarse modes 11-13 at MAC 0.2-0.6 in every permutation; the correction
+/// stopped on the plateau at objective 0.13, freq_err max 11.6 %). With the
+/// weak pairs held, a trial is judged on the rows of the point it left;
+/// the trial's own MAC pairing comes along in `repaired`, and an accepted
+/// step goes on from that. Where nothing is held or the pairing is the
+/// same, nothing changes (`repaired` is None).
 pub(super) fn evaluate(
     problem: &CorrectionProblem,
     system: &CoarseSystem,
     tensors: &[Matrix6<f64>],
     options: &CorrectionOptions,
     trial: bool,
+    held: Option<&[Option<usize>]>,
 ) -> Result<Evaluation, CorrectionError> {
     let n_train = problem.sampled_modes.len();
     let mut paired = if trial {
@@ -151,15 +193,69 @@ pub(super) fn evaluate(
     let unreliable = paired
         .pairs
         .iter()
-        .any(|&(j, m)| j.saturating_add(2) >= computed || m < 0.5);
+        .copied()
+        .chain(held.unwrap_or_default().iter().flatten().map(|&j| (j, 1.0)))
+        .any(|(j, m)| j.saturating_add(2) >= computed || m < WEAK_MAC);
     if trial && unreliable {
         paired = paired_spectrum(problem, system, tensors, report_count(n_train), TRIAL_TOL)?;
     }
+    let greedy = paired.pairs.clone();
+    let own = rows_for(problem, &paired, &greedy, tensors, options)?;
+    let computed = paired.spectrum.modes.len();
+    match held {
+        Some(h) if h.len() == n_train && h.iter().flatten().all(|&j| j < computed) => {
+            let pairs = pair_holding(&paired.macs, h);
+            if pairs.iter().map(|p| p.0).eq(own.partners.iter().copied()) {
+                return Ok(own);
+            }
+            let mut eval = rows_for(problem, &paired, &pairs, tensors, options)?;
+            eval.repaired = Some(Box::new(own));
+            Ok(eval)
+        }
+        _ => Ok(own),
+    }
+}
+
+/// The MAC pairing with the `held` partners fixed first (each with its
+/// MAC), the other fine modes paired by MAC among the coarse modes left.
+fn pair_holding(macs: &[Vec<f64>], held: &[Option<usize>]) -> Vec<(usize, f64)> {
+    let taken: Vec<usize> = held.iter().flatten().copied().collect();
+    let forced: Vec<Vec<f64>> = macs
+        .iter()
+        .zip(held)
+        .map(|(row, h)| {
+            (0..row.len())
+                .map(|j| match h {
+                    // above every MAC, so the greedy pairing takes it first
+                    Some(k) if *k == j => 2.0,
+                    Some(_) => -1.0,
+                    None if taken.contains(&j) => -1.0,
+                    None => row[j],
+                })
+                .collect()
+        })
+        .collect();
+    pair_by_mac(&forced)
+        .into_iter()
+        .enumerate()
+        .map(|(i, (j, _))| (j, macs[i][j]))
+        .collect()
+}
+
+/// The rows of `paired` with the fine modes on the coarse modes `pairs`.
+fn rows_for(
+    problem: &CorrectionProblem,
+    paired: &Paired,
+    pairs: &[(usize, f64)],
+    tensors: &[Matrix6<f64>],
+    options: &CorrectionOptions,
+) -> Result<Evaluation, CorrectionError> {
     let gravity = problem
         .gravity
         .filter(|_| options.static_weight > 0.0 && paired.spectrum.rigid.is_empty());
     let mut out = Rows::default();
-    let (frequency_error, mac, shape_error) = spectral_rows(problem, &paired, tensors, options.shape_weight, &mut out);
+    let (frequency_error, mac, shape_error) =
+        spectral_rows(problem, paired, pairs, tensors, options.shape_weight, &mut out);
     let compliance_error = match gravity {
         Some(gravity) => gravity_rows(
             problem,
@@ -179,6 +275,8 @@ pub(super) fn evaluate(
         mac,
         shape_error,
         compliance_error,
+        partners: pairs.iter().map(|&(j, _)| j).collect(),
+        repaired: None,
     })
 }
 
@@ -188,6 +286,7 @@ pub(super) fn evaluate(
 fn spectral_rows(
     problem: &CorrectionProblem,
     paired: &Paired,
+    pairs: &[(usize, f64)],
     tensors: &[Matrix6<f64>],
     shape_weight: f64,
     out: &mut Rows,
@@ -199,7 +298,7 @@ fn spectral_rows(
         target,
         sampled,
         sampled_mass,
-        pairs,
+        ..
     } = paired;
     let mut frequency_error = Vec::with_capacity(n_train);
     let mut mac_after = Vec::with_capacity(n_train);
