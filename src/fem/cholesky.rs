@@ -15,11 +15,13 @@ use std::time::Instant;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::solvers::LltError;
 use faer::perm::PermRef;
-use faer::sparse::linalg::cholesky::supernodal::SupernodalLltRef;
+use faer::sparse::linalg::cholesky::supernodal::{self, SupernodalLltRef};
 use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, LltRef, SymbolicCholesky, SymbolicCholeskyRaw, SymmetricOrdering,
     factorize_symbolic_cholesky,
 };
+use faer::sparse::utils::{permute_self_adjoint_scratch, permute_self_adjoint_to_unsorted};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{ColMut, Conj, Mat, MatMut, Par, Side};
 
 use super::SymmetricSparse;
@@ -138,6 +140,74 @@ impl CholeskySymbolic {
     pub fn profile(&self) -> &SymbolicProfile {
         &self.profile
     }
+
+    /// `a`'s lower triangle (both triangles stored, the lower read) in
+    /// this analysis' elimination order, as faer's numeric factorisation
+    /// permutes it; `None` for a simplicial analysis or one without a
+    /// permutation (faer's own path factors those).
+    pub fn permuted_lower(&self, a: &SymmetricSparse) -> Option<PermutedLower> {
+        let perm = self.inner.perm()?;
+        if !matches!(self.inner.raw(), SymbolicCholeskyRaw::Supernodal(_)) {
+            return None;
+        }
+        let n = a.nrows();
+        let (col_ptr, rows) = (a.symbolic().col_ptr(), a.symbolic().row_idx());
+        let nnz = (0..n)
+            .map(|j| rows[col_ptr[j]..col_ptr[j + 1]].iter().filter(|&&i| i >= j).count())
+            .sum();
+        let mut out = PermutedLower {
+            col_ptr: vec![0; n + 1],
+            row_idx: vec![0; nnz],
+            values: vec![0.0; nnz],
+        };
+        let mut mem = MemBuffer::new(permute_self_adjoint_scratch::<usize>(n));
+        permute_self_adjoint_to_unsorted(
+            &mut out.values,
+            &mut out.col_ptr,
+            &mut out.row_idx,
+            a.as_ref(),
+            perm,
+            Side::Lower,
+            Side::Lower,
+            MemStack::new(&mut mem),
+        );
+        Some(out)
+    }
+}
+
+/// A symmetric matrix's lower triangle in a factor's elimination order
+/// (rows unsorted within a column): the input of
+/// [`SparseCholesky::factor_lower`].
+#[derive(Debug)]
+pub struct PermutedLower {
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    values: Vec<f64>,
+}
+
+const MIB: f64 = 1024.0 * 1024.0;
+
+/// With `HOMOGENIZER_PROFILE` set, prints the process' resident memory
+/// now and its high-water mark (`/proc/self/status`, Linux) after `label`
+/// to stderr: where a big factorisation's peak comes from.
+pub fn memory_note(label: &str) {
+    if std::env::var_os("HOMOGENIZER_PROFILE").is_none() {
+        return;
+    }
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let field = |name: &str| {
+        status
+            .lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|kb| kb.parse::<f64>().ok())
+            .map_or(f64::NAN, |kb| kb / 1024.0)
+    };
+    eprintln!(
+        "memory: {label}: VmRSS {:.0} MiB, VmHWM {:.0} MiB",
+        field("VmRSS:"),
+        field("VmHWM:")
+    );
 }
 
 /// Σ_j c_j (c_j + 1) / 2 over the factor's column counts.
@@ -276,25 +346,114 @@ impl SparseCholesky {
         })
     }
 
+    /// Factors `a`'s lower triangle in the analysis' elimination order
+    /// ([`CholeskySymbolic::permuted_lower`]), the permuted copy faer's
+    /// own factorisation makes inside its workspace, made beforehand so
+    /// that the caller can drop `a` (and the copy goes before the
+    /// factor's workspace comes). The factor is the one
+    /// [`SparseCholesky::factor`] computes, to the last bit (the same
+    /// permutation routine, the same supernodal factorisation).
+    pub fn factor_lower(symbolic: &CholeskySymbolic, a: PermutedLower) -> Result<Self, CholeskyError> {
+        let t = Instant::now();
+        let SymbolicCholeskyRaw::Supernodal(s) = symbolic.inner.raw() else {
+            return Err(CholeskyError::Other(
+                "a permuted lower triangle needs a supernodal analysis".into(),
+            ));
+        };
+        let dim = s.nrows();
+        let len = symbolic.inner.len_val();
+        let mut values = Vec::new();
+        values
+            .try_reserve_exact(len)
+            .map_err(|_| CholeskyError::Other(format!("out of memory for a factor of {len} values")))?;
+        values.resize(len, 0.0);
+        let par = faer::get_global_parallelism();
+        let req = supernodal::factorize_supernodal_numeric_llt_scratch::<usize, f64>(s, par, Default::default());
+        let mut mem = MemBuffer::try_new(req)
+            .map_err(|_| CholeskyError::Other("out of memory for the factorisation's workspace".into()))?;
+        memory_note(&format!(
+            "factor of {len} values and its workspace of {:.1} MiB allocated",
+            req.size_bytes() as f64 / MIB
+        ));
+        // SAFETY: faer's permutation made the structure: `col_ptr` rises
+        // from 0 to the length of `row_idx`, every row index is below
+        // `dim`; the rows are unsorted within a column, as faer's own
+        // factorisation reads this same output (`new_checked` refuses it)
+        let structure = unsafe { SymbolicSparseColMatRef::new_unchecked(dim, dim, &a.col_ptr, None, &a.row_idx) };
+        let lower = SparseColMatRef::new(structure, &a.values);
+        supernodal::factorize_supernodal_numeric_llt::<usize, f64>(
+            &mut values,
+            lower,
+            Default::default(),
+            s,
+            par,
+            MemStack::new(&mut mem),
+            Default::default(),
+        )
+        .map_err(|e| match e {
+            LltError::NonPositivePivot { index } => CholeskyError::NotPositiveDefinite { pivot: index, dim },
+        })?;
+        memory_note("numeric factorisation done");
+        Ok(Self {
+            symbolic: symbolic.clone(),
+            values: Arc::new(values),
+            dim,
+            numeric_s: t.elapsed().as_secs_f64(),
+            counters: SolveCounters::default(),
+            leading: None,
+        })
+    }
+
     /// [`SparseCholesky::factor`] on a thread of its own (with a rayon pool
     /// of the caller's size), polling `cancelled` every 50 ms meanwhile:
     /// faer's numeric factorisation has no place to poll, and it is most of
     /// the modes stage from 100k tets on (5-20 s). `Ok(None)` on a cancel,
     /// at once; the abandoned factorisation then runs to its end on its
     /// thread (its CPU time and memory are freed there) and is dropped.
+    /// `a` is moved, not copied, to the thread; a supernodal factorisation
+    /// drops it once its permuted lower triangle is made
+    /// ([`SparseCholesky::factor_lower`]), before the factor is allocated.
     pub fn factor_cancellable(
         symbolic: &CholeskySymbolic,
-        a: &SymmetricSparse,
+        a: SymmetricSparse,
         cancelled: &dyn Fn() -> bool,
     ) -> Result<Option<Self>, CholeskyError> {
+        let symbolic = symbolic.clone();
+        Self::on_thread(
+            move || match symbolic.permuted_lower(&a) {
+                Some(lower) => {
+                    drop(a);
+                    Self::factor_lower(&symbolic, lower)
+                }
+                None => Self::factor(&symbolic, &a),
+            },
+            cancelled,
+        )
+    }
+
+    /// [`SparseCholesky::factor_lower`] on a thread of its own, as
+    /// [`SparseCholesky::factor_cancellable`].
+    pub fn factor_lower_cancellable(
+        symbolic: &CholeskySymbolic,
+        a: PermutedLower,
+        cancelled: &dyn Fn() -> bool,
+    ) -> Result<Option<Self>, CholeskyError> {
+        let symbolic = symbolic.clone();
+        Self::on_thread(move || Self::factor_lower(&symbolic, a), cancelled)
+    }
+
+    /// Runs `factor` on a thread with a rayon pool of the caller's size,
+    /// polling `cancelled` every 50 ms.
+    fn on_thread<F>(factor: F, cancelled: &dyn Fn() -> bool) -> Result<Option<Self>, CholeskyError>
+    where
+        F: FnOnce() -> Result<Self, CholeskyError> + Send + 'static,
+    {
         use std::sync::mpsc::{RecvTimeoutError, channel};
-        let (symbolic, a) = (symbolic.clone(), a.clone());
         let threads = rayon::current_num_threads();
         let (tx, rx) = channel();
         std::thread::Builder::new()
             .name("cholesky".into())
             .spawn(move || {
-                let factor = || Self::factor(&symbolic, &a);
                 let result = match rayon::ThreadPoolBuilder::new().num_threads(threads).build() {
                     Ok(pool) => pool.install(factor),
                     Err(_) => factor(),
@@ -392,5 +551,84 @@ fn solve_leading(inner: &SymbolicCholesky<usize>, values: &[f64], map: &[usize],
         for (i, &f) in map.iter().enumerate() {
             rhs[(i, j)] = x[(position(f), j)];
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fem::{DofMap, FemModel};
+    use crate::material::{IsotropicMaterial, StvkLaw};
+    use crate::mesh::{BoundingBox, grid};
+    use nalgebra::Vector3;
+
+    /// K0 of a block clamped at z = 0, large enough for a supernodal
+    /// factor, and its nodes' positions.
+    fn clamped_stiffness() -> (SymmetricSparse, Vec<[f64; 3]>) {
+        let bbox = BoundingBox {
+            min: Vector3::zeros(),
+            max: Vector3::new(0.06, 0.06, 0.1),
+        };
+        let mesh = grid(&bbox, [6, 6, 10]);
+        let mat = IsotropicMaterial {
+            youngs_modulus: 1e6,
+            poisson_ratio: 0.3,
+            density: 1000.0,
+        };
+        let n_tets = mesh.num_tets();
+        let model = FemModel::new(
+            mesh,
+            vec![StvkLaw::Isotropic(mat.lame()); n_tets],
+            vec![mat.density; n_tets],
+        )
+        .expect("model");
+        let clamped: Vec<usize> = (0..model.mesh.num_vertices())
+            .filter(|&v| model.mesh.vertices[v].z.abs() < 1e-12)
+            .collect();
+        let dofs = DofMap::for_mesh(&model.mesh, &clamped);
+        let k0 = model.tangent_stiffness(&model.pattern(&dofs), &vec![0.0; model.num_dofs()]);
+        let coords = (0..model.mesh.num_vertices())
+            .filter(|v| !clamped.contains(v))
+            .map(|v| {
+                let p = model.mesh.vertices[v];
+                [p.x, p.y, p.z]
+            })
+            .collect();
+        (k0, coords)
+    }
+
+    /// The factorisation of the permuted lower triangle made beforehand
+    /// (and the one on the cancellable thread, which makes it there) is
+    /// faer's own, to the last bit, under both orderings.
+    #[test]
+    fn the_permuted_lower_factor_is_faers_own_to_the_last_bit() {
+        let (k0, coords) = clamped_stiffness();
+        for ordering in [FillOrdering::Amd, FillOrdering::NestedDissection] {
+            let symbolic = CholeskySymbolic::analyse_ordered(&k0, ordering, &coords).expect("analysis");
+            assert!(symbolic.profile().supernodal, "the test needs a supernodal factor");
+            let own = SparseCholesky::factor(&symbolic, &k0).expect("factor");
+            let lower = symbolic
+                .permuted_lower(&k0)
+                .expect("a supernodal analysis with a permutation");
+            let got = SparseCholesky::factor_lower(&symbolic, lower).expect("factor");
+            assert_eq!(own.values, got.values, "{ordering:?}");
+            let threaded = SparseCholesky::factor_cancellable(&symbolic, k0.clone(), &|| false)
+                .expect("factor")
+                .expect("not cancelled");
+            assert_eq!(own.values, threaded.values, "{ordering:?}");
+            assert_eq!(got.dim(), k0.nrows());
+        }
+    }
+
+    /// An indefinite matrix is refused as faer's path refuses it.
+    #[test]
+    fn the_permuted_lower_factor_refuses_an_indefinite_matrix() {
+        let (mut k0, _) = clamped_stiffness();
+        k0.val_mut().iter_mut().for_each(|v| *v = -*v);
+        let symbolic = CholeskySymbolic::analyse(&k0).expect("analysis");
+        let lower = symbolic.permuted_lower(&k0).expect("supernodal");
+        let err = SparseCholesky::factor_lower(&symbolic, lower).expect_err("indefinite");
+        assert!(matches!(err, CholeskyError::NotPositiveDefinite { .. }), "{err}");
+        assert_eq!(SparseCholesky::factor(&symbolic, &k0).expect_err("indefinite"), err);
     }
 }

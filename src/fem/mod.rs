@@ -17,7 +17,9 @@ mod model;
 pub mod ordering;
 
 pub use assembly::{PatternMismatch, SparsePattern, SymmetricSparse, sym_matvec};
-pub use cholesky::{CholeskyError, CholeskySymbolic, SolveStats, SparseCholesky, SymbolicProfile};
+pub use cholesky::{
+    CholeskyError, CholeskySymbolic, PermutedLower, SolveStats, SparseCholesky, SymbolicProfile, memory_note,
+};
 pub use dofs::DofMap;
 pub use model::{FemError, FemModel, deformed_positions};
 pub use ordering::FillOrdering;

@@ -155,10 +155,7 @@ impl FineSystem {
     /// A stiffness-over-mass scale: the median of K_ii / M_ii (≈ the top of
     /// the spectrum). Tolerances on eigenvalues are relative to it.
     pub fn eigenvalue_scale(&self) -> f64 {
-        let mut ratios: Vec<f64> = (0..self.dofs.num_free())
-            .map(|i| diagonal(&self.stiffness, i) / diagonal(&self.mass, i))
-            .collect();
-        crate::mesh::median(&mut ratios).expect("FineSystem has free DOFs")
+        eigenvalue_scale(&self.stiffness, &self.mass)
     }
 
     /// Factors K0 − σ M.
@@ -173,7 +170,7 @@ impl FineSystem {
         shift: f64,
         cancelled: &dyn Fn() -> bool,
     ) -> Result<Option<SparseCholesky>, CholeskyError> {
-        SparseCholesky::factor_cancellable(&self.symbolic, &self.shifted(shift), cancelled)
+        SparseCholesky::factor_cancellable(&self.symbolic, self.shifted(shift), cancelled)
     }
 
     fn shifted(&self, shift: f64) -> SymmetricSparse {
@@ -185,6 +182,14 @@ impl FineSystem {
         }
         a
     }
+}
+
+/// [`FineSystem::eigenvalue_scale`] of a stiffness and mass on one pattern.
+pub(super) fn eigenvalue_scale(stiffness: &SymmetricSparse, mass: &SymmetricSparse) -> f64 {
+    let mut ratios: Vec<f64> = (0..stiffness.nrows())
+        .map(|i| diagonal(stiffness, i) / diagonal(mass, i))
+        .collect();
+    crate::mesh::median(&mut ratios).expect("FineSystem has free DOFs")
 }
 
 fn diagonal(a: &SymmetricSparse, i: usize) -> f64 {
