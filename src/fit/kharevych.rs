@@ -9,8 +9,8 @@ use nalgebra::{Matrix3, Matrix6, Vector6};
 
 use crate::fem::{FemModel, SparseCholesky, element};
 use crate::material::{ElasticityTensor, strain_to_voigt, stress_from_voigt};
-use crate::mesh::ShapeGradients;
-use crate::modal::{FineSystem, ModalError, rigid_body_modes, solve_projected};
+use crate::mesh::{ShapeGradients, TetMesh};
+use crate::modal::{FineSystem, FreeBody, ModalError, solve_projected};
 use crate::transfer::{OverlapTable, TransferMap};
 
 /// Condition number of E_c above which the exact matching is refused for an
@@ -46,21 +46,24 @@ pub fn harmonic_displacements(fine: &FemModel, cancelled: &dyn Fn() -> bool) -> 
             reason: e.to_string(),
         })?
         .ok_or(ModalError::Cancelled)?;
-    harmonic_displacements_with(&system, &factor, cancelled)
+    let FineSystem {
+        dofs, stiffness, mass, ..
+    } = system;
+    let free = FreeBody::new(&fine.mesh, dofs, stiffness, mass);
+    harmonic_displacements_with(&fine.mesh, &free, &factor, cancelled)
 }
 
-/// [`harmonic_displacements`] on the free body's `system` with `factor`,
-/// a factorisation of a regularised K of it (K + |σ|M, or the shared
-/// factor's K + τ M_CC: `crate::modal::shared_factor`) as the projected
-/// CG's preconditioner.
+/// [`harmonic_displacements`] on the free body `free` of `mesh` with
+/// `factor`, a factorisation of a regularised K of it (K + |σ|M, or the
+/// shared factor's K + τ M_CC: `crate::modal::shared_factor`) as the
+/// projected CG's preconditioner.
 pub fn harmonic_displacements_with(
-    system: &FineSystem,
+    mesh: &TetMesh,
+    free: &FreeBody,
     factor: &SparseCholesky,
     cancelled: &dyn Fn() -> bool,
 ) -> Result<Vec<Vec<f64>>, ModalError> {
-    let fine = &system.model;
-    let rigid = rigid_body_modes(&fine.mesh, &system.dofs, &system.mass);
-    let faces = fine.mesh.boundary_faces();
+    let faces = mesh.boundary_faces();
     (0..6)
         .map(|k| {
             // Mandel-orthonormal unit stresses (shear 1/√2): a rotation of
@@ -68,7 +71,7 @@ pub fn harmonic_displacements_with(
             // -squares use of their energies stays frame independent
             let unit = if k < 3 { 1.0 } else { std::f64::consts::FRAC_1_SQRT_2 };
             let sigma: Matrix3<f64> = stress_from_voigt(&Vector6::ith(k, unit));
-            let mut f = vec![0.0; fine.num_dofs()];
+            let mut f = vec![0.0; mesh.num_dofs()];
             for (tri, area_normal) in &faces {
                 let t = sigma * area_normal / 3.0;
                 for &v in tri {
@@ -78,14 +81,16 @@ pub fn harmonic_displacements_with(
                 }
             }
             // free DOFs only: unreferenced vertices are held by `FineSystem`
-            let (u, residual) = solve_projected(system, factor, &rigid, &system.dofs.restrict(&f), cancelled)?;
+            let b = free.dofs.restrict(&f);
+            let (u, residual) =
+                solve_projected(&free.stiffness, free.rigid_mass(), factor, &free.rigid, &b, cancelled)?;
             if !(residual <= HARMONIC_RESIDUAL) {
                 return Err(ModalError::NotConverged {
                     stage: "kharevych harmonic displacements",
                     residuals: vec![residual],
                 });
             }
-            Ok(system.dofs.extend(&u))
+            Ok(free.dofs.extend(&u))
         })
         .collect()
 }

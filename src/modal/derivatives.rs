@@ -4,7 +4,8 @@
 use rayon::prelude::*;
 
 use super::analysis::{FineSystem, ModalBasis, ModalError};
-use crate::fem::{SparseCholesky, sym_matvec};
+use super::free_body::RigidMass;
+use crate::fem::{SparseCholesky, SymmetricSparse, sym_matvec};
 use crate::linalg::{dot, norm};
 
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
@@ -59,100 +60,112 @@ pub fn modal_derivatives_cancellable(
 ) -> Result<Vec<ModalDerivative>, ModalError> {
     let n = system.dofs.num_free();
     let zero = vec![0.0; system.model.num_dofs()];
-    // right-hand sides b = −d²f[ψ_j, ψ_k] on the free DOFs
-    let rhs: Vec<Vec<f64>> = pairs
-        .par_iter()
-        .map(|&(j, k)| {
-            if cancelled() {
-                return Err(ModalError::Cancelled);
-            }
-            let d2f = system
-                .model
-                .second_derivative_forces(&system.pattern, &zero, &basis.modes[j], &basis.modes[k]);
-            let mut b = system.dofs.restrict(&d2f);
-            b.iter_mut().for_each(|x| *x = -*x);
-            Ok(b)
-        })
-        .collect::<Result<_, _>>()?;
     let rigid = &basis.rigid;
-    let mut solutions: Vec<(Vec<f64>, f64)> = Vec::with_capacity(rhs.len());
-    if rigid.is_empty() && basis.shift == 0.0 {
-        for group in rhs.chunks(SOLVE_BLOCK) {
-            if cancelled() {
-                return Err(ModalError::Cancelled);
-            }
-            let mut block: Vec<f64> = group.iter().flatten().copied().collect();
-            factor.solve_block_in_place(&mut block, group.len());
-            solutions.extend(block.chunks(n).zip(group).map(|(x, b)| {
-                let r = residual(system, x, b);
+    let blocked = rigid.is_empty() && basis.shift == 0.0;
+    // a block of pairs at a time (its right-hand sides, solves, full
+    // vectors), not every right-hand side first: at 1M fine tets the 55
+    // pairs' free vectors are 0.23 GiB per copy, beside the fine factor
+    let mut out = Vec::with_capacity(pairs.len());
+    for group in pairs.chunks(SOLVE_BLOCK) {
+        // right-hand sides b = −d²f[ψ_j, ψ_k] on the free DOFs
+        let rhs: Vec<Vec<f64>> = group
+            .par_iter()
+            .map(|&(j, k)| {
+                if cancelled() {
+                    return Err(ModalError::Cancelled);
+                }
+                let d2f =
+                    system
+                        .model
+                        .second_derivative_forces(&system.pattern, &zero, &basis.modes[j], &basis.modes[k]);
+                let mut b = system.dofs.restrict(&d2f);
+                b.iter_mut().for_each(|x| *x = -*x);
+                Ok(b)
+            })
+            .collect::<Result<_, _>>()?;
+        if cancelled() {
+            return Err(ModalError::Cancelled);
+        }
+        let mut solutions: Vec<(Vec<f64>, f64)> = Vec::with_capacity(rhs.len());
+        if blocked {
+            let mut block: Vec<f64> = rhs.iter().flatten().copied().collect();
+            factor.solve_block_in_place(&mut block, rhs.len());
+            solutions.extend(block.chunks(n).zip(&rhs).map(|(x, b)| {
+                let r = residual(&system.stiffness, x, b);
                 (x.to_vec(), r)
             }));
+        } else {
+            for b in &rhs {
+                solutions.push(solve_projected(
+                    &system.stiffness,
+                    RigidMass::Matrix(&system.mass),
+                    factor,
+                    rigid,
+                    b,
+                    cancelled,
+                )?);
+            }
         }
-    } else {
-        for b in &rhs {
-            solutions.push(solve_projected(system, factor, rigid, b, cancelled)?);
-        }
-    }
-    let mut out = Vec::with_capacity(pairs.len());
-    for (&pair, (x, res)) in pairs.iter().zip(solutions) {
-        if !(res <= ACCEPT_TOL) || x.iter().any(|v| !v.is_finite()) {
-            return Err(ModalError::NotConverged {
-                stage: "modal derivatives",
-                residuals: vec![res],
+        drop(rhs);
+        for (&pair, (x, res)) in group.iter().zip(solutions) {
+            if !(res <= ACCEPT_TOL) || x.iter().any(|v| !v.is_finite()) {
+                return Err(ModalError::NotConverged {
+                    stage: "modal derivatives",
+                    residuals: vec![res],
+                });
+            }
+            out.push(ModalDerivative {
+                pair,
+                vector: system.dofs.extend(&x),
+                residual: res,
             });
         }
-        out.push(ModalDerivative {
-            pair,
-            vector: system.dofs.extend(&x),
-            residual: res,
-        });
     }
     Ok(out)
 }
 
 /// ‖K0 x − b‖ / ‖b‖.
-fn residual(system: &FineSystem, x: &[f64], b: &[f64]) -> f64 {
+fn residual(stiffness: &SymmetricSparse, x: &[f64], b: &[f64]) -> f64 {
     let mut kx = vec![0.0; x.len()];
-    sym_matvec(&system.stiffness, x, &mut kx);
+    sym_matvec(stiffness, x, &mut kx);
     let r: Vec<f64> = kx.iter().zip(b).map(|(a, b)| a - b).collect();
     norm(&r) / norm(b).max(f64::MIN_POSITIVE)
 }
 
 /// b − M R Rᵀ b: removes the components K0 x = b cannot balance.
-fn project_rhs(system: &FineSystem, rigid: &[Vec<f64>], b: &[f64]) -> Vec<f64> {
+fn project_rhs(mass: RigidMass<'_>, rigid: &[Vec<f64>], b: &[f64]) -> Vec<f64> {
     let mut out = b.to_vec();
-    let mut mr = vec![0.0; b.len()];
-    for r in rigid {
+    for (k, r) in rigid.iter().enumerate() {
         let c = dot(r, b);
-        sym_matvec(&system.mass, r, &mut mr);
+        let mr = mass.times_rigid(k, r);
         out.iter_mut().zip(&mr).for_each(|(o, m)| *o -= c * m);
     }
     out
 }
 
 /// x − R Rᵀ M x: the M-orthogonal projection off the rigid motions.
-fn project_solution(system: &FineSystem, rigid: &[Vec<f64>], x: &mut [f64]) {
-    let mut mx = vec![0.0; x.len()];
-    sym_matvec(&system.mass, x, &mut mx);
-    let coeffs: Vec<f64> = rigid.iter().map(|r| dot(r, &mx)).collect();
+fn project_solution(mass: RigidMass<'_>, rigid: &[Vec<f64>], x: &mut [f64]) {
+    let coeffs = mass.rigid_coefficients(rigid, x);
     for (r, c) in rigid.iter().zip(coeffs) {
         x.iter_mut().zip(r).for_each(|(xi, ri)| *xi -= c * ri);
     }
 }
 
-/// Solves K0 x = b for a singular K0 with null space `rigid` (M-orthonormal
-/// free-DOF vectors): b is first projected onto range(K0), the solution is
-/// M-orthogonal to the null space. Conjugate gradients preconditioned by
-/// `factor` = (K0 − σM)⁻¹, σ < 0. Returns x and ‖K0 x − Pᵀb‖ / ‖Pᵀb‖;
+/// Solves K0 x = b for a singular K0 (`stiffness`) with null space
+/// `rigid` (M-orthonormal free-DOF vectors): b is first projected onto
+/// range(K0), the solution is M-orthogonal to the null space. Conjugate
+/// gradients preconditioned by `factor` = (K0 − σM)⁻¹, σ < 0 (or another
+/// definite regularisation of K0). Returns x and ‖K0 x − Pᵀb‖ / ‖Pᵀb‖;
 /// `cancelled` is polled at every iteration (`ModalError::Cancelled`).
 pub fn solve_projected(
-    system: &FineSystem,
+    stiffness: &SymmetricSparse,
+    mass: RigidMass<'_>,
     factor: &SparseCholesky,
     rigid: &[Vec<f64>],
     b: &[f64],
     cancelled: &dyn Fn() -> bool,
 ) -> Result<(Vec<f64>, f64), ModalError> {
-    let b = project_rhs(system, rigid, b);
+    let b = project_rhs(mass, rigid, b);
     let n = b.len();
     let bnorm = norm(&b);
     if bnorm == 0.0 {
@@ -161,7 +174,7 @@ pub fn solve_projected(
     let precondition = |r: &[f64]| {
         let mut z = r.to_vec();
         factor.solve_in_place(&mut z);
-        project_solution(system, rigid, &mut z);
+        project_solution(mass, rigid, &mut z);
         z
     };
     let mut x = vec![0.0; n];
@@ -174,7 +187,7 @@ pub fn solve_projected(
         if cancelled() {
             return Err(ModalError::Cancelled);
         }
-        sym_matvec(&system.stiffness, &p, &mut kp);
+        sym_matvec(stiffness, &p, &mut kp);
         let pkp = dot(&p, &kp);
         if !(pkp > 0.0) {
             break;
@@ -191,7 +204,7 @@ pub fn solve_projected(
         rz = rz_new;
         p.iter_mut().zip(&z).for_each(|(pi, zi)| *pi = zi + beta * *pi);
     }
-    project_solution(system, rigid, &mut x);
-    let res = residual(system, &x, &b);
+    project_solution(mass, rigid, &mut x);
+    let res = residual(stiffness, &x, &b);
     Ok((x, res))
 }

@@ -14,11 +14,21 @@
 //! because every rigid motion moves C (C holds the clamp, which removed
 //! every rigid motion: K0 is definite).
 
+//!
+//! Memory: the factor is most of the modes stage's peak (at 1M fine tets
+//! 7.0 GiB of 11.3 before this module kept it lean), so nothing of the
+//! free body is alive while it is computed but its stiffness and the
+//! regularised matrix's permuted lower triangle (half a matrix): no copy
+//! of the model, its pattern and mass are dropped once the rigid motions'
+//! `M r` are kept ([`FreeBody::with_rigid_products`]), and `τ M_CC` is
+//! added to the stiffness only while that triangle is made.
+
 use std::time::Instant;
 
-use super::analysis::{FineSystem, ModalError};
+use super::analysis::{FineSystem, ModalError, eigenvalue_scale};
+use super::free_body::FreeBody;
 use super::rigid::expected_rigid_modes;
-use crate::fem::{CholeskyError, CholeskySymbolic, DofMap, SparseCholesky};
+use crate::fem::{CholeskyError, CholeskySymbolic, DofMap, SparseCholesky, SymmetricSparse, memory_note};
 
 /// From this many free DOFs of the clamped body on, the fine stage shares
 /// the factorisation (below it keeps two, the harmonic one beside the
@@ -31,8 +41,8 @@ const REGULARISATION: f64 = 1e-6;
 
 /// The factorisation and what was built for it.
 pub struct SharedFactor {
-    /// The free body, its symbolic analysis the bordered one.
-    pub free: FineSystem,
+    /// The free body, as its harmonic fields need it.
+    pub free: FreeBody,
     /// The factor of the free body's `K + τ M_CC`.
     pub factor: SparseCholesky,
     /// K0's factor: a view of `factor`'s leading block (the values shared).
@@ -58,6 +68,7 @@ pub fn shared_factor(system: &FineSystem, cancelled: &dyn Fn() -> bool) -> Resul
             Ok(())
         }
     };
+    memory_note("shared factorisation: start");
     let dofs = DofMap::for_mesh(&model.mesh, &[]);
     // K0's unknown i is the free body's map[i]
     let Some(map) = (0..system.dofs.num_free())
@@ -68,8 +79,9 @@ pub fn shared_factor(system: &FineSystem, cancelled: &dyn Fn() -> bool) -> Resul
     };
     let pattern = model.pattern(&dofs);
     poll()?;
-    let stiffness = model.tangent_stiffness(&pattern, &vec![0.0; model.num_dofs()]);
+    let mut stiffness = model.tangent_stiffness(&pattern, &vec![0.0; model.num_dofs()]);
     let mass = model.mass_matrix(&pattern);
+    drop(pattern);
     poll()?;
     let order: Vec<usize> = system.symbolic.elimination_order().iter().map(|&i| map[i]).collect();
     let fail = |e: CholeskyError| ModalError::Factorization {
@@ -79,24 +91,30 @@ pub fn shared_factor(system: &FineSystem, cancelled: &dyn Fn() -> bool) -> Resul
     };
     let symbolic =
         CholeskySymbolic::analyse_bordered(&stiffness, &order, &system.symbolic.profile().ordering).map_err(fail)?;
-    let free = FineSystem {
-        model: model.clone(),
-        dofs,
-        pattern,
-        stiffness,
-        mass,
-        symbolic,
+    memory_note("shared factorisation: free body assembled and analysed");
+    let lower = {
+        let scale = eigenvalue_scale(&stiffness, &mass);
+        let saved = regularise(&mut stiffness, &mass, &map, scale);
+        let lower = symbolic.permuted_lower(&stiffness);
+        restore(&mut stiffness, saved);
+        lower
     };
-    let a = regularised(&free, &map);
+    let Some(lower) = lower else {
+        return Ok(None);
+    };
+    let free = FreeBody::with_rigid_products(&model.mesh, dofs, stiffness, &mass);
+    drop(mass);
     let setup_s = t.elapsed().as_secs_f64();
+    memory_note("shared factorisation: before the numeric factorisation");
     let t = Instant::now();
-    let factor = match SparseCholesky::factor_cancellable(&free.symbolic, &a, cancelled) {
+    let factor = match SparseCholesky::factor_lower_cancellable(&symbolic, lower, cancelled) {
         Ok(Some(f)) => f,
         Ok(None) => return Err(ModalError::Cancelled),
         Err(CholeskyError::NotPositiveDefinite { .. }) => return Ok(None),
         Err(e) => return Err(fail(e)),
     };
     let numeric_s = t.elapsed().as_secs_f64();
+    memory_note("shared factorisation: done");
     let Ok(k0) = factor.leading(map) else {
         return Ok(None);
     };
@@ -109,38 +127,47 @@ pub fn shared_factor(system: &FineSystem, cancelled: &dyn Fn() -> bool) -> Resul
     }))
 }
 
-/// `K + τ M_CC` of the free body, C the unknowns not in `map` (the
-/// clamped ones). τ = 1e-6 × the eigenvalue scale × tr M / tr M_CC: the
-/// rigid motions' lowest eigenvalue is then about that of `K + |σ| M`
-/// with the former harmonic shift |σ| = 1e-6 × the scale (so the factor
-/// is as well conditioned, and the CG converges as fast).
-fn regularised(free: &FineSystem, map: &[usize]) -> crate::fem::SymmetricSparse {
-    let n = free.dofs.num_free();
+/// Adds `τ M_CC` to the free body's `stiffness`, C the unknowns not in
+/// `map` (the clamped ones); returns the changed entries' former values
+/// (a few per clamped DOF) for [`restore`]. τ = 1e-6 × the eigenvalue
+/// scale of the free body (`scale`) × tr M / tr M_CC: the rigid
+/// motions' lowest eigenvalue is then about that of `K + |σ| M` with the
+/// former harmonic shift |σ| = 1e-6 × the scale (so the factor is as well
+/// conditioned, and the CG converges as fast).
+fn regularise(stiffness: &mut SymmetricSparse, mass: &SymmetricSparse, map: &[usize], scale: f64) -> Vec<(usize, f64)> {
+    let n = stiffness.nrows();
     let mut clamped = vec![true; n];
     map.iter().for_each(|&i| clamped[i] = false);
-    let mut a = free.stiffness.clone();
-    let (col_ptr, rows) = (a.symbolic().col_ptr().to_vec(), a.symbolic().row_idx().to_vec());
-    let mass = free.mass.val();
+    let (col_ptr, rows) = (mass.symbolic().col_ptr(), mass.symbolic().row_idx());
+    let m = mass.val();
     let diag = |j: usize| {
         (col_ptr[j]..col_ptr[j + 1])
             .find(|&p| rows[p] == j)
-            .map_or(0.0, |p| mass[p])
+            .map_or(0.0, |p| m[p])
     };
     let trace: f64 = (0..n).map(diag).sum();
     let trace_c: f64 = (0..n).filter(|&j| clamped[j]).map(diag).sum();
     if trace_c <= 0.0 {
-        return a;
+        return Vec::new();
     }
-    let tau = REGULARISATION * free.eigenvalue_scale() * trace / trace_c;
-    let values = a.val_mut();
+    let tau = REGULARISATION * scale * trace / trace_c;
+    let values = stiffness.val_mut();
+    let mut saved = Vec::new();
     for j in (0..n).filter(|&j| clamped[j]) {
         for p in col_ptr[j]..col_ptr[j + 1] {
             if clamped[rows[p]] {
-                values[p] += tau * mass[p];
+                saved.push((p, values[p]));
+                values[p] += tau * m[p];
             }
         }
     }
-    a
+    saved
+}
+
+/// Undoes [`regularise`]: the former values, to the last bit.
+fn restore(stiffness: &mut SymmetricSparse, saved: Vec<(usize, f64)>) {
+    let values = stiffness.val_mut();
+    saved.into_iter().for_each(|(p, v)| values[p] = v);
 }
 
 #[cfg(test)]
@@ -199,7 +226,8 @@ mod tests {
             ..ModalOptions::default()
         };
         let (own, _) = modal_basis(&system, &options).expect("modes");
-        let fields = crate::fit::harmonic_displacements_with(&shared.free, &shared.factor, &|| false);
+        let fields =
+            crate::fit::harmonic_displacements_with(&system.model.mesh, &shared.free, &shared.factor, &|| false);
         let (got, _) =
             modal_basis_with_factor(&system, &options, (0.0, shared.k0), (1, 0.0), &|| false).expect("modes");
         for (a, b) in own.eigenvalues.iter().zip(&got.eigenvalues) {

@@ -158,7 +158,7 @@ fn modes_and_harmonic_fields(
             setup_s,
             numeric_s,
         } = shared;
-        let harmonic = crate::fit::harmonic_displacements_with(&free, &factor, cancelled).ok();
+        let harmonic = crate::fit::harmonic_displacements_with(&system.model.mesh, &free, &factor, cancelled).ok();
         drop((free, factor));
         let options = ModalOptions { modes, tol };
         let cost = (1, setup_s + numeric_s);
