@@ -185,6 +185,19 @@ pub struct PermutedLower {
     values: Vec<f64>,
 }
 
+impl PermutedLower {
+    /// `self − s other` entry by entry, for `other` permuted from a
+    /// matrix of the same pattern by the same analysis (so the entries
+    /// lie where the sum's would: the permuted `A − s B`, to the last bit).
+    pub fn subtract_scaled(&mut self, s: f64, other: &PermutedLower) {
+        assert!(
+            self.col_ptr == other.col_ptr && self.row_idx == other.row_idx,
+            "subtract_scaled: the two triangles' structures differ"
+        );
+        self.values.iter_mut().zip(&other.values).for_each(|(v, o)| *v -= s * o);
+    }
+}
+
 const MIB: f64 = 1024.0 * 1024.0;
 
 /// With `HOMOGENIZER_PROFILE` set, prints the process' resident memory

@@ -10,7 +10,7 @@ use nalgebra::{Matrix3, Matrix6, Vector6};
 use crate::fem::{FemModel, SparseCholesky, element};
 use crate::material::{ElasticityTensor, strain_to_voigt, stress_from_voigt};
 use crate::mesh::{ShapeGradients, TetMesh};
-use crate::modal::{FineSystem, FreeBody, ModalError, solve_projected};
+use crate::modal::{FreeBody, ModalError, solve_projected};
 use crate::transfer::{OverlapTable, TransferMap};
 
 /// Condition number of E_c above which the exact matching is refused for an
@@ -31,25 +31,8 @@ const HARMONIC_RESIDUAL: f64 = 1e-4;
 /// the boundary conditions of a scene). `cancelled` is polled as in the
 /// modal stage (`ModalError::Cancelled`).
 pub fn harmonic_displacements(fine: &FemModel, cancelled: &dyn Fn() -> bool) -> Result<Vec<Vec<f64>>, ModalError> {
-    let system = FineSystem::new_cancellable(fine.clone(), &[], cancelled)?;
-    // The preconditioner of the projected CG is (K + |σ|M)⁻¹: on range(K)
-    // its error shrinks by ~|σ|/λ₁ per iteration. 1e-6 of the eigenvalue
-    // scale (the modal analysis' shift for free bodies, so the factor is as
-    // safe as there) needs fewer iterations than 1e-4, which took 8-9 per
-    // field on bar-swing (each a fine triangular solve pair, ~12 ms).
-    let shift = -1e-6 * system.eigenvalue_scale();
-    let factor = system
-        .factor_shifted_cancellable(shift, cancelled)
-        .map_err(|e| ModalError::Factorization {
-            stage: "kharevych harmonic displacements",
-            shift,
-            reason: e.to_string(),
-        })?
-        .ok_or(ModalError::Cancelled)?;
-    let FineSystem {
-        dofs, stiffness, mass, ..
-    } = system;
-    let free = FreeBody::new(&fine.mesh, dofs, stiffness, mass);
+    // the projected CG's preconditioner is (K + |σ|M)⁻¹ (`FreeBody::factored`)
+    let (free, factor) = FreeBody::factored(fine, cancelled)?;
     harmonic_displacements_with(&fine.mesh, &free, &factor, cancelled)
 }
 

@@ -71,6 +71,15 @@ impl From<EigenError> for ModalError {
     }
 }
 
+/// [`FineSystem::assemble`]'s pieces: free DOFs, pattern, K0, M, analysis.
+pub(super) type Assembled = (
+    DofMap,
+    SparsePattern,
+    SymmetricSparse,
+    SymmetricSparse,
+    CholeskySymbolic,
+);
+
 /// The fine model's linear system at rest on the free DOFs.
 #[derive(Clone)]
 pub struct FineSystem {
@@ -107,6 +116,25 @@ impl FineSystem {
         ordering: FillOrdering,
         cancelled: &dyn Fn() -> bool,
     ) -> Result<Self, ModalError> {
+        let (dofs, pattern, stiffness, mass, symbolic) = Self::assemble(&model, fixed_vertices, ordering, cancelled)?;
+        Ok(Self {
+            model,
+            dofs,
+            pattern,
+            stiffness,
+            mass,
+            symbolic,
+        })
+    }
+
+    /// The pieces of [`FineSystem::new_ordered`], the model borrowed: the
+    /// free DOFs, the pattern, K0, M and the symbolic analysis.
+    pub(super) fn assemble(
+        model: &FemModel,
+        fixed_vertices: &[usize],
+        ordering: FillOrdering,
+        cancelled: &dyn Fn() -> bool,
+    ) -> Result<Assembled, ModalError> {
         let poll = || {
             if cancelled() {
                 Err(ModalError::Cancelled)
@@ -142,14 +170,7 @@ impl FineSystem {
                 reason: e.to_string(),
             }
         })?;
-        Ok(Self {
-            model,
-            dofs,
-            pattern,
-            stiffness,
-            mass,
-            symbolic,
-        })
+        Ok((dofs, pattern, stiffness, mass, symbolic))
     }
 
     /// A stiffness-over-mass scale: the median of K_ii / M_ii (≈ the top of
