@@ -5,7 +5,7 @@
 //! The projections need `M r` for the rigid motions r alone
 //! (`Pᵀb = b − M R Rᵀ b`, `P x = x − R (M R)ᵀ x`), so a large free body
 //! can keep those six vectors instead of its mass matrix (at 1M fine tets
-//! 0.37 GiB, alive beside the fine factor: `super::shared_factor`).
+//! 0.35 GiB, alive beside the fine factor: `super::shared_factor`).
 
 use super::analysis::{FineSystem, ModalError, eigenvalue_scale};
 use super::rigid::rigid_body_modes;
