@@ -71,6 +71,15 @@ impl From<EigenError> for ModalError {
     }
 }
 
+/// [`FineSystem::assemble`]'s pieces: free DOFs, pattern, K0, M, analysis.
+pub(super) type Assembled = (
+    DofMap,
+    SparsePattern,
+    SymmetricSparse,
+    SymmetricSparse,
+    CholeskySymbolic,
+);
+
 /// The fine model's linear system at rest on the free DOFs.
 #[derive(Clone)]
 pub struct FineSystem {
@@ -107,6 +116,25 @@ impl FineSystem {
         ordering: FillOrdering,
         cancelled: &dyn Fn() -> bool,
     ) -> Result<Self, ModalError> {
+        let (dofs, pattern, stiffness, mass, symbolic) = Self::assemble(&model, fixed_vertices, ordering, cancelled)?;
+        Ok(Self {
+            model,
+            dofs,
+            pattern,
+            stiffness,
+            mass,
+            symbolic,
+        })
+    }
+
+    /// The pieces of [`FineSystem::new_ordered`], the model borrowed: the
+    /// free DOFs, the pattern, K0, M and the symbolic analysis.
+    pub(super) fn assemble(
+        model: &FemModel,
+        fixed_vertices: &[usize],
+        ordering: FillOrdering,
+        cancelled: &dyn Fn() -> bool,
+    ) -> Result<Assembled, ModalError> {
         let poll = || {
             if cancelled() {
                 Err(ModalError::Cancelled)
@@ -142,23 +170,13 @@ impl FineSystem {
                 reason: e.to_string(),
             }
         })?;
-        Ok(Self {
-            model,
-            dofs,
-            pattern,
-            stiffness,
-            mass,
-            symbolic,
-        })
+        Ok((dofs, pattern, stiffness, mass, symbolic))
     }
 
     /// A stiffness-over-mass scale: the median of K_ii / M_ii (≈ the top of
     /// the spectrum). Tolerances on eigenvalues are relative to it.
     pub fn eigenvalue_scale(&self) -> f64 {
-        let mut ratios: Vec<f64> = (0..self.dofs.num_free())
-            .map(|i| diagonal(&self.stiffness, i) / diagonal(&self.mass, i))
-            .collect();
-        crate::mesh::median(&mut ratios).expect("FineSystem has free DOFs")
+        eigenvalue_scale(&self.stiffness, &self.mass)
     }
 
     /// Factors K0 − σ M.
@@ -173,7 +191,7 @@ impl FineSystem {
         shift: f64,
         cancelled: &dyn Fn() -> bool,
     ) -> Result<Option<SparseCholesky>, CholeskyError> {
-        SparseCholesky::factor_cancellable(&self.symbolic, &self.shifted(shift), cancelled)
+        SparseCholesky::factor_cancellable(&self.symbolic, self.shifted(shift), cancelled)
     }
 
     fn shifted(&self, shift: f64) -> SymmetricSparse {
@@ -185,6 +203,14 @@ impl FineSystem {
         }
         a
     }
+}
+
+/// [`FineSystem::eigenvalue_scale`] of a stiffness and mass on one pattern.
+pub(super) fn eigenvalue_scale(stiffness: &SymmetricSparse, mass: &SymmetricSparse) -> f64 {
+    let mut ratios: Vec<f64> = (0..stiffness.nrows())
+        .map(|i| diagonal(stiffness, i) / diagonal(mass, i))
+        .collect();
+    crate::mesh::median(&mut ratios).expect("FineSystem has free DOFs")
 }
 
 fn diagonal(a: &SymmetricSparse, i: usize) -> f64 {
