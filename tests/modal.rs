@@ -488,9 +488,12 @@ fn fill_of_a_scaling_mesh_under_both_orderings() {
     let job = Scene::BarSwing.job_with_fine_cells([cells[0], cells[1], cells[2]]);
     let model = homogenizer::job::fine_model(&job).unwrap();
     let fixed = homogenizer::job::fixed_vertices(&job);
+    let estimate = homogenizer::job::estimate_cost(&job);
+    let mut nnz = Vec::new();
     for ordering in [FillOrdering::NestedDissection, FillOrdering::Amd] {
         let system = FineSystem::new_ordered(model.clone(), &fixed, ordering, &|| false).unwrap();
         let p = system.symbolic.profile();
+        nnz.push(p.nnz_l as f64);
         eprintln!(
             "{spec}: {} tets, {} free DOFs, {}: nnz(L) {} ({:.2} GiB), {:.3e} multiply-adds, ordering {:.2} s, symbolic {:.2} s",
             model.mesh.num_tets(),
@@ -503,4 +506,18 @@ fn fill_of_a_scaling_mesh_under_both_orderings() {
             p.symbolic_s
         );
     }
+    eprintln!(
+        "{spec}: estimated factor {} entries, peak memory {} MiB",
+        estimate.factor_entries,
+        estimate.memory_bytes >> 20
+    );
+    // nested dissection fills less than AMD on these 3D grids
+    assert!(nnz[0] < nnz[1], "ND {} vs AMD {}", nnz[0], nnz[1]);
+    // the cost model's fill (the bordered factor, ~1.13x K0's) is K0's ND
+    // fill to within the bordering and the fit's spread
+    let ratio = estimate.factor_entries as f64 / nnz[0];
+    assert!(
+        (0.95..1.35).contains(&ratio),
+        "estimated fill {ratio:.2}x the symbolic analysis'"
+    );
 }

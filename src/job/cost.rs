@@ -30,12 +30,19 @@ pub struct CostEstimate {
 }
 
 /// Fill of a sparse Cholesky factor of a tet mesh's stiffness with
-/// `dofs` unknowns and `entries` stored entries: nested dissection of a 3D
-/// mesh gives O(n^{4/3}) entries; the factor also holds at least the lower
-/// triangle. `FILL` calibrated on the bar grids' peak memory.
+/// `dofs` unknowns and `entries` stored entries, as our nested dissection
+/// gives it (`fem::ordering`; the shared factorisation's bordered factor,
+/// 13 % above K0's own, from 20 000 unknowns on): 9 n^1.4, fitted to the
+/// bar grids' symbolic analyses (n = 59 823 / 193 125 / 532 875: 44.8 M /
+/// 229.2 M / 939.2 M entries; 43.8 M / 226 M / 939 M estimated). The
+/// textbook n^{4/3} of nested dissection on a 3D grid (10 n^{4/3}, used
+/// before) fell to half the real fill at 1M tets, so the memory estimate
+/// read 9.1 GiB where the run took 9.5. The factor also holds at least the
+/// lower triangle.
 fn factor_entries(dofs: u64, entries: u64) -> u64 {
-    const FILL: f64 = 10.0;
-    let nd = FILL * (dofs as f64).powf(4.0 / 3.0);
+    const FILL: f64 = 9.0;
+    const GROWTH: f64 = 1.4;
+    let nd = FILL * (dofs as f64).powf(GROWTH);
     (nd as u64).max(entries / 2)
 }
 
@@ -60,8 +67,9 @@ const BYTES_PER_FINE_TET: u64 = 700;
 /// Per stored matrix entry: K0, M, the shifted copy that is factored, the
 /// row indices, the harmonic system's second set.
 const BYTES_PER_MATRIX_ENTRY: u64 = 56;
-/// Per factor entry: values, indices and faer's workspace.
-const BYTES_PER_FACTOR_ENTRY: u64 = 16;
+/// Per factor entry: its value (the supernodal row indices and faer's
+/// workspace are small beside it: 4 MiB of workspace at 1M tets).
+const BYTES_PER_FACTOR_ENTRY: u64 = 8;
 /// Per fine DOF and mode or derivative: the vector, its Lanczos or
 /// right-hand-side copy, the fine cache's JSON text (calibrated: 12).
 const BYTES_PER_DOF_AND_FIELD: u64 = 12;
