@@ -308,7 +308,36 @@ impl Drop for SparseCholesky {
     }
 }
 
+/// A zeroed buffer for a factor's `len` values, or an error naming the
+/// size where the allocation fails.
+fn factor_values(len: usize) -> Result<Vec<f64>, CholeskyError> {
+    let mut values = Vec::new();
+    values
+        .try_reserve_exact(len)
+        .map_err(|_| CholeskyError::Other(format!("out of memory for a factor of {len} values")))?;
+    values.resize(len, 0.0);
+    Ok(values)
+}
+
+fn not_positive_definite(e: LltError, dim: usize) -> CholeskyError {
+    match e {
+        LltError::NonPositivePivot { index } => CholeskyError::NotPositiveDefinite { pivot: index, dim },
+    }
+}
+
 impl SparseCholesky {
+    /// A fresh numeric factor of `symbolic`, factored since `started`.
+    fn numeric(symbolic: &CholeskySymbolic, values: Vec<f64>, dim: usize, started: Instant) -> Self {
+        Self {
+            symbolic: symbolic.clone(),
+            values: Arc::new(values),
+            dim,
+            numeric_s: started.elapsed().as_secs_f64(),
+            counters: SolveCounters::default(),
+            leading: None,
+        }
+    }
+
     /// A view of the same factor with `dim` unknowns and `leading` set
     /// (no copy of the values).
     pub(super) fn view(&self, dim: usize, leading: Option<Arc<Vec<usize>>>) -> Self {
@@ -328,11 +357,7 @@ impl SparseCholesky {
         let dim = a.nrows();
         let inner = &symbolic.inner;
         let len = inner.len_val();
-        let mut values = Vec::new();
-        values
-            .try_reserve_exact(len)
-            .map_err(|_| CholeskyError::Other(format!("out of memory for a factor of {len} values")))?;
-        values.resize(len, 0.0);
+        let mut values = factor_values(len)?;
         let par = faer::get_global_parallelism();
         let mut mem = MemBuffer::try_new(inner.factorize_numeric_llt_scratch::<f64>(par, Default::default()))
             .map_err(|_| CholeskyError::Other("out of memory for the factorisation's workspace".into()))?;
@@ -346,17 +371,8 @@ impl SparseCholesky {
                 MemStack::new(&mut mem),
                 Default::default(),
             )
-            .map_err(|e| match e {
-                LltError::NonPositivePivot { index } => CholeskyError::NotPositiveDefinite { pivot: index, dim },
-            })?;
-        Ok(Self {
-            symbolic: symbolic.clone(),
-            values: Arc::new(values),
-            dim,
-            numeric_s: t.elapsed().as_secs_f64(),
-            counters: SolveCounters::default(),
-            leading: None,
-        })
+            .map_err(|e| not_positive_definite(e, dim))?;
+        Ok(Self::numeric(symbolic, values, dim, t))
     }
 
     /// Factors `a`'s lower triangle in the analysis' elimination order
@@ -375,11 +391,7 @@ impl SparseCholesky {
         };
         let dim = s.nrows();
         let len = symbolic.inner.len_val();
-        let mut values = Vec::new();
-        values
-            .try_reserve_exact(len)
-            .map_err(|_| CholeskyError::Other(format!("out of memory for a factor of {len} values")))?;
-        values.resize(len, 0.0);
+        let mut values = factor_values(len)?;
         let par = faer::get_global_parallelism();
         let req = supernodal::factorize_supernodal_numeric_llt_scratch::<usize, f64>(s, par, Default::default());
         let mut mem = MemBuffer::try_new(req)
@@ -403,18 +415,9 @@ impl SparseCholesky {
             MemStack::new(&mut mem),
             Default::default(),
         )
-        .map_err(|e| match e {
-            LltError::NonPositivePivot { index } => CholeskyError::NotPositiveDefinite { pivot: index, dim },
-        })?;
+        .map_err(|e| not_positive_definite(e, dim))?;
         memory_note("numeric factorisation done");
-        Ok(Self {
-            symbolic: symbolic.clone(),
-            values: Arc::new(values),
-            dim,
-            numeric_s: t.elapsed().as_secs_f64(),
-            counters: SolveCounters::default(),
-            leading: None,
-        })
+        Ok(Self::numeric(symbolic, values, dim, t))
     }
 
     /// [`SparseCholesky::factor`] on a thread of its own (with a rayon pool
@@ -568,16 +571,16 @@ fn solve_leading(inner: &SymbolicCholesky<usize>, values: &[f64], map: &[usize],
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
     use crate::fem::{DofMap, FemModel};
     use crate::material::{IsotropicMaterial, StvkLaw};
     use crate::mesh::{BoundingBox, grid};
     use nalgebra::Vector3;
 
-    /// K0 of a block clamped at z = 0, large enough for a supernodal
-    /// factor, and its nodes' positions.
-    fn clamped_stiffness() -> (SymmetricSparse, Vec<[f64; 3]>) {
+    /// A block clamped at z = 0, large enough for a supernodal factor:
+    /// the model and its clamped vertices (also the leading-block tests').
+    pub(in crate::fem) fn clamped_block() -> (FemModel, Vec<usize>) {
         let bbox = BoundingBox {
             min: Vector3::zeros(),
             max: Vector3::new(0.06, 0.06, 0.1),
@@ -598,6 +601,12 @@ mod tests {
         let clamped: Vec<usize> = (0..model.mesh.num_vertices())
             .filter(|&v| model.mesh.vertices[v].z.abs() < 1e-12)
             .collect();
+        (model, clamped)
+    }
+
+    /// K0 of [`clamped_block`] and its free nodes' positions.
+    fn clamped_stiffness() -> (SymmetricSparse, Vec<[f64; 3]>) {
+        let (model, clamped) = clamped_block();
         let dofs = DofMap::for_mesh(&model.mesh, &clamped);
         let k0 = model.tangent_stiffness(&model.pattern(&dofs), &vec![0.0; model.num_dofs()]);
         let coords = (0..model.mesh.num_vertices())

@@ -73,37 +73,16 @@ impl SparseCholesky {
 
 #[cfg(test)]
 mod tests {
+    use super::super::cholesky::tests::clamped_block;
     use super::*;
-    use crate::fem::{DofMap, FemModel, FillOrdering};
-    use crate::material::{IsotropicMaterial, StvkLaw};
-    use crate::mesh::{BoundingBox, grid};
-    use nalgebra::Vector3;
+    use crate::fem::{DofMap, FillOrdering};
 
     /// K0 of a clamped block through the free body's bordered factor
     /// equals K0's own factor's solves (several right-hand sides), on a
     /// mesh large enough for a supernodal factor.
     #[test]
     fn leading_block_solves_equal_the_clamped_factor() {
-        let bbox = BoundingBox {
-            min: Vector3::zeros(),
-            max: Vector3::new(0.06, 0.06, 0.1),
-        };
-        let mesh = grid(&bbox, [6, 6, 10]);
-        let mat = IsotropicMaterial {
-            youngs_modulus: 1e6,
-            poisson_ratio: 0.3,
-            density: 1000.0,
-        };
-        let n_tets = mesh.num_tets();
-        let model = FemModel::new(
-            mesh,
-            vec![StvkLaw::Isotropic(mat.lame()); n_tets],
-            vec![mat.density; n_tets],
-        )
-        .expect("model");
-        let clamped: Vec<usize> = (0..model.mesh.num_vertices())
-            .filter(|&v| model.mesh.vertices[v].z.abs() < 1e-12)
-            .collect();
+        let (model, clamped) = clamped_block();
         let dofs = DofMap::for_mesh(&model.mesh, &clamped);
         let free = DofMap::for_mesh(&model.mesh, &[]);
         let k0 = model.tangent_stiffness(&model.pattern(&dofs), &vec![0.0; model.num_dofs()]);
