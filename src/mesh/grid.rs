@@ -55,6 +55,36 @@ pub fn grid(bbox: &BoundingBox, cells: [usize; 3]) -> TetMesh {
     TetMesh::new(vertices, tets)
 }
 
+/// Moves every vertex of a [`grid`] over `bbox` with `cells` by up to
+/// `fraction` of its cell along each axis on which it is not on the box's
+/// faces (seeded, uniform), so a scene can have a coarse mesh whose
+/// element faces follow no plane of the fine layout while its boundary is
+/// still the box (a vertex on a face moves within the face). The Kuhn tets'
+/// lowest height is 1/sqrt(2) of a unit cell, and a vertex and the opposite
+/// face move at most sqrt(2) * fraction each along its normal, so fractions
+/// up to 0.2 keep every tet positive; larger ones are clamped to 0.2.
+pub fn jitter_grid(mesh: &mut TetMesh, bbox: &BoundingBox, cells: [usize; 3], fraction: f64, seed: u64) {
+    let fraction = fraction.clamp(0.0, 0.2);
+    let [nx, ny, nz] = cells;
+    let h = bbox
+        .extent()
+        .component_div(&Vector3::new(nx as f64, ny as f64, nz as f64));
+    let mut rng = crate::rng::Rng::new(seed);
+    for k in 0..=nz {
+        for j in 0..=ny {
+            for i in 0..=nx {
+                let v = i + (nx + 1) * (j + (ny + 1) * k);
+                for (axis, (c, n)) in [(i, nx), (j, ny), (k, nz)].into_iter().enumerate() {
+                    let shift = fraction * h[axis] * rng.signed();
+                    if c != 0 && c != n {
+                        mesh.vertices[v][axis] += shift;
+                    }
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -85,5 +115,39 @@ mod tests {
                 assert!(t.contains(&v000) && t.contains(&v111));
             }
         }
+    }
+
+    #[test]
+    fn a_jittered_grid_keeps_its_box_its_volume_and_positive_tets() {
+        let bbox = BoundingBox {
+            min: Vector3::new(0.0, 0.0, 0.0),
+            max: Vector3::new(0.08, 0.08, 0.34),
+        };
+        let straight = grid(&bbox, [3, 3, 13]);
+        let mut moved = straight.clone();
+        jitter_grid(&mut moved, &bbox, [3, 3, 13], 0.5, 7);
+        let volume = |m: &TetMesh| -> f64 {
+            m.tets
+                .iter()
+                .map(|t| {
+                    let [a, b, c, d] = t.map(|x| m.vertices[x]);
+                    let v = signed_volume(&a, &b, &c, &d);
+                    assert!(v > 0.0, "an inverted tet {t:?}");
+                    v
+                })
+                .sum()
+        };
+        assert!((volume(&moved) - volume(&straight)).abs() < 1e-12 * volume(&straight));
+        assert_eq!(moved.bounding_box(), straight.bounding_box());
+        let interior_moves = moved
+            .vertices
+            .iter()
+            .zip(&straight.vertices)
+            .filter(|(a, b)| (*a - *b).norm() > 1e-3)
+            .count();
+        assert!(interior_moves > 50, "only {interior_moves} vertices moved");
+        let mut again = straight.clone();
+        jitter_grid(&mut again, &bbox, [3, 3, 13], 0.5, 7);
+        assert_eq!(again.vertices, moved.vertices, "seeded");
     }
 }

@@ -9,5 +9,5 @@ mod grid;
 mod tet_mesh;
 
 pub use geometry::{BoundingBox, ShapeGradients, median, shape_gradients, signed_volume, tet_edge_lengths};
-pub use grid::grid;
+pub use grid::{grid, jitter_grid};
 pub use tet_mesh::TetMesh;

@@ -12,7 +12,8 @@
 //! `base[/key=value]...`: the base is a built-in scene name, `contrast-N`
 //! (any N > 0) or a Vega mesh with any grid (`turtle-`, `dragon-`,
 //! `beam3-` + `NXxNYxNZ`). Keys of every scene: `coarse` (the coarse grid),
-//! `poisson` (every material's ν) and, on the bars' box, `load` (another
+//! `poisson` (every material's ν), `jitter` (the coarse grid's vertices
+//! moved by up to that fraction of a cell, at most 0.2) and, on the bars' box, `load` (another
 //! bar scene's load case). `oblique-layers` takes `normal`, `contrast`,
 //! `thickness`; `inclusions` `seed`, `contrast`, `fraction`, `radius`;
 //! `density-layers` `rho` (stiff:soft, kg/m³). A key a scene does not take
@@ -22,7 +23,8 @@ use super::inclusions::Inclusions;
 use super::layered::{DENSITY_SOFT, DENSITY_STIFF, ObliqueLayers, contrast_layers, density_layers};
 use super::vega::{VegaMesh, VegaScene};
 use super::{BAR_COARSE_CELLS, BAR_FINE_CELLS, Scene};
-use crate::job::{CoarseGrid, Job};
+use crate::job::{CoarseGrid, Job, MeshSpec};
+use crate::mesh::jitter_grid;
 
 /// Why a scene name does not name a scene.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -80,7 +82,7 @@ impl<'a> Spec<'a> {
     /// Errors on a key outside `own` and the keys every scene takes.
     fn only(&self, own: &[&str], on_bar_box: bool) -> Result<(), SceneError> {
         let mut keys: Vec<&str> = own.to_vec();
-        keys.extend(["coarse", "poisson"]);
+        keys.extend(["coarse", "poisson", "jitter"]);
         if on_bar_box {
             keys.push("load");
         }
@@ -102,6 +104,9 @@ pub fn scene_job(name: &str, fine_cells: Option<[usize; 3]>) -> Result<Job, Scen
     if let Some(c) = coarse {
         job.coarse_mesh = None;
         job.coarse_grid = Some(CoarseGrid { cells: c });
+    }
+    if let Some(fraction) = spec.get("jitter", |v| number(v, 0.0, 0.2))? {
+        jitter_coarse_grid(&mut job, fraction).map_err(|why| spec.error(why))?;
     }
     if let Some(nu) = spec.get("poisson", |v| number(v, -0.999, 0.4999))? {
         for m in &mut job.fine_mesh.materials {
@@ -182,6 +187,27 @@ fn base_job(spec: &Spec, cells: [usize; 3], coarse: Option<[usize; 3]>) -> Resul
     };
     Ok((job, true))
 }
+
+/// Replaces the job's coarse grid by the same grid with its vertices
+/// moved ([`jitter_grid`], a fixed seed): a coarse mesh that is not a grid,
+/// whose faces follow neither the fine layout's planes nor the axes.
+fn jitter_coarse_grid(job: &mut Job, fraction: f64) -> Result<(), String> {
+    let Some(grid) = job.coarse_grid.take() else {
+        return Err("jitter: the scene has no coarse grid to move".into());
+    };
+    let fine_box = crate::job::fine_mesh(job).bounding_box();
+    let mut coarse = crate::mesh::grid(&fine_box, grid.cells);
+    jitter_grid(&mut coarse, &fine_box, grid.cells, fraction, JITTER_SEED);
+    job.coarse_mesh = Some(MeshSpec {
+        vertices: coarse.vertices.iter().map(|p| [p.x, p.y, p.z]).collect(),
+        tets: coarse.tets,
+        ..MeshSpec::default()
+    });
+    Ok(())
+}
+
+/// The seed of every jittered coarse grid (a scene name is one scene).
+const JITTER_SEED: u64 = 0x6a69_7474_6572;
 
 fn bar_scene(name: &str) -> Result<Scene, String> {
     [Scene::BarSwing, Scene::BarTwist, Scene::BarSag]
@@ -280,6 +306,21 @@ mod tests {
             rho.fine_mesh.materials.iter().map(|m| m.density).collect::<Vec<_>>(),
             [8000.0, 500.0]
         );
+        let jittered = scene_job("turtle-4x4x4/jitter=0.2", QUICK).unwrap();
+        let straight = scene_job("turtle-4x4x4", QUICK).unwrap();
+        let mesh = jittered.coarse_mesh.expect("the grid becomes an explicit mesh");
+        assert!(jittered.coarse_grid.is_none());
+        assert_eq!(mesh.tets.len(), 6 * 64);
+        assert_eq!(jittered.fine_mesh, straight.fine_mesh);
+        let fine_box = crate::job::fine_mesh(&straight).bounding_box();
+        let grid = crate::mesh::grid(&fine_box, [4, 4, 4]);
+        let moved = grid
+            .vertices
+            .iter()
+            .zip(&mesh.vertices)
+            .filter(|(a, b)| (**a - nalgebra::Vector3::from(**b)).norm() > 0.0)
+            .count();
+        assert_eq!(moved, grid.vertices.len() - 8, "all but the box's corners move");
     }
 
     #[test]
