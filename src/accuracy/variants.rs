@@ -81,6 +81,11 @@ pub fn variant(label: &str) -> Option<Variant> {
         },
         "nm-no-shape" => corrected(&|c| c.shape_weight = 0.0),
         "nm-no-gravity" => corrected(&|c| c.static_weight = 0.0),
+        // the correction's response rows at weight W: `nm-response-W`
+        _ if label.starts_with("nm-response-") => {
+            let w: f64 = label["nm-response-".len()..].parse().ok().filter(|w: &f64| *w >= 0.0)?;
+            corrected(&|c| c.response_weight = w)
+        }
         "nm-scale" => corrected(&|c| c.basis = CorrectionBasis::Scale),
         "nm-mu-1e-1" => corrected(&|c| c.regularization = 1e-1),
         "nm-mu-1e-3" => corrected(&|c| c.regularization = 1e-3),

@@ -254,6 +254,10 @@ pub struct CorrectionSpec {
     /// response along x, y, z); 0: none.
     #[serde(default = "default_one")]
     pub static_weight: f64,
+    /// Weight of the rows that compare where the coarse responses to unit
+    /// gravity go (projected on the sampled fine modes); 0: none.
+    #[serde(default = "default_response_weight")]
+    pub response_weight: f64,
     /// Most Gauss-Newton iterations; the loop ends sooner once two steps in a
     /// row lower the objective by less than 0.1 % each. Default 100.
     #[serde(default = "default_correction_iterations")]
@@ -266,6 +270,10 @@ fn default_correction_iterations() -> usize {
 
 fn default_correction_regularization() -> f64 {
     crate::fit::DEFAULT_REGULARIZATION
+}
+
+fn default_response_weight() -> f64 {
+    crate::fit::DEFAULT_RESPONSE_WEIGHT
 }
 
 fn default_one() -> f64 {
@@ -281,6 +289,7 @@ impl Default for CorrectionSpec {
             regularization: default_correction_regularization(),
             shape_weight: 1.0,
             static_weight: 1.0,
+            response_weight: default_response_weight(),
             max_iterations: default_correction_iterations(),
         }
     }

@@ -451,6 +451,7 @@ fn check_correction(c: &mut Collector, m: &Method, k: &CorrectionSpec) {
     }
     nonnegative(c, "method.correction.shape_weight", k.shape_weight);
     nonnegative(c, "method.correction.static_weight", k.static_weight);
+    nonnegative(c, "method.correction.response_weight", k.response_weight);
     if !(1..=MAX_CORRECTION_ITERATIONS).contains(&k.max_iterations) {
         c.error(
             "method.correction.max_iterations",

@@ -75,6 +75,7 @@ pub fn run_correction(
         regularization: spec.regularization,
         shape_weight: spec.shape_weight,
         static_weight: spec.static_weight,
+        response_weight: spec.response_weight,
         max_iterations: spec.max_iterations,
     };
     progress("correction", 0.0);

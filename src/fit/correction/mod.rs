@@ -57,6 +57,9 @@ pub struct CorrectionOptions {
     pub shape_weight: f64,
     /// Weight of the unit-gravity terms.
     pub static_weight: f64,
+    /// Weight of the unit-gravity responses' rows projected on the sampled
+    /// fine modes (they need the unit-gravity terms' data).
+    pub response_weight: f64,
     pub max_iterations: usize,
 }
 
@@ -68,12 +71,16 @@ impl Default for CorrectionOptions {
             regularization: DEFAULT_REGULARIZATION,
             shape_weight: 1.0,
             static_weight: 1.0,
+            response_weight: DEFAULT_RESPONSE_WEIGHT,
             max_iterations: DEFAULT_CORRECTION_ITERATIONS,
         }
     }
 }
 
 pub const DEFAULT_REGULARIZATION: f64 = 1e-2;
+
+/// `response_weight` by default (README, "Where the coarse responses go").
+pub const DEFAULT_RESPONSE_WEIGHT: f64 = 0.0;
 
 /// A cap, not the stopping rule (CONVERGED_STEPS steps in a row lowering the
 /// objective by less than CONVERGED_DECREASE end the loop): bar-swing converges in 20 iterations,
@@ -596,9 +603,14 @@ mod tests {
             sampled_modes: &sampled,
             gravity: Some(&gravity),
         };
-        for basis in [CorrectionBasis::Tensor, CorrectionBasis::Scale] {
+        for (basis, response_weight) in [
+            (CorrectionBasis::Tensor, 0.0),
+            (CorrectionBasis::Scale, 0.0),
+            (CorrectionBasis::Tensor, 2.0),
+        ] {
             let options = CorrectionOptions {
                 basis,
+                response_weight,
                 ..CorrectionOptions::default()
             };
             let roots: Vec<Matrix6<f64>> = tensors.iter().map(|c| sym_fn(c, f64::sqrt)).collect();
@@ -623,13 +635,16 @@ mod tests {
             let h = 1e-6;
             let (plus, minus) = (at(h), at(-h));
             let jx = &jacobian * DVector::from_vec(x.clone());
-            assert_eq!(eval.residuals.len(), 3 * 2 + 12);
+            // eigenvalues and Rayleigh quotients, compliance and energy,
+            // with a response weight the 3 loads x 3 sampled modes
+            let response_rows = if response_weight > 0.0 { 9 } else { 0 };
+            assert_eq!(eval.residuals.len(), 3 * 2 + 12 + response_rows);
             for i in 0..eval.residuals.len() {
                 let fd = (plus[i] - minus[i]) / (2.0 * h);
                 let scale = jx.amax().max(1e-12);
                 assert!(
                     (fd - jx[i]).abs() <= 1e-5 * scale,
-                    "{basis:?} residual {i}: analytic {} vs finite difference {fd}",
+                    "{basis:?} (response weight {response_weight}) residual {i}: analytic {} vs finite difference {fd}",
                     jx[i]
                 );
             }

@@ -259,10 +259,10 @@ fn rows_for(
     let compliance_error = match gravity {
         Some(gravity) => gravity_rows(
             problem,
-            &paired.spectrum,
+            paired,
             tensors,
             gravity,
-            options.static_weight,
+            (options.static_weight, options.response_weight),
             &mut out,
         )?,
         None => Vec::new(),
@@ -346,12 +346,13 @@ fn spectral_rows(
 /// the axes.
 fn gravity_rows(
     problem: &CorrectionProblem,
-    spectrum: &CoarseSpectrum,
+    paired: &Paired,
     tensors: &[Matrix6<f64>],
     gravity: &SampledGravity,
-    static_weight: f64,
+    (static_weight, response_weight): (f64, f64),
     out: &mut Rows,
 ) -> Result<Vec<f64>, CorrectionError> {
+    let spectrum = &paired.spectrum;
     let tets = &problem.mesh.tets;
     let solved;
     let factor = match &spectrum.stiffness_factor {
@@ -435,8 +436,78 @@ fn gravity_rows(
             }
         }
     }
+    if response_weight > 0.0 {
+        let responses = Responses {
+            coarse: &ubar,
+            coarse_at: &ubar_at,
+            fine: &sbar,
+        };
+        response_rows(spectrum, factor, paired, &responses, response_weight, out);
+    }
     // reported: |gᵀG_c g / gᵀG_f g − 1| along x, y, z
     Ok((0..3).map(|a| (gc[(a, a)] / gf[(a, a)] - 1.0).abs()).collect())
+}
+
+/// The coarse responses to the unit-gravity combinations (and their field
+/// indices in `Rows`) and the sampled fine ones.
+struct Responses<'a> {
+    coarse: &'a [Vec<f64>],
+    coarse_at: &'a [usize],
+    fine: &'a [Vec<f64>],
+}
+
+/// Where the coarse responses go: r_ik = (M φ̃_k)ᵀ (ū_i − s̄_i) / (‖φ̃_k‖_M
+/// ‖s̄_i‖_M) for the sampled fine modes φ̃_k and the three unit-gravity
+/// combinations (coarse ū_i, sampled fine s̄_i). The compliance and energy
+/// rows match scalars of each load pair, which a response that goes the
+/// wrong way can still satisfy: on a homogeneous bar the correction
+/// unlocks the coarse tets' bending with a pattern of tensors that also
+/// bends the bar under an axial load (README). Projected on the fine
+/// modes, that sideways part is a row of its own. Derivative by the
+/// adjoint: d(wᵀū) = −λᵀ dK ū with λ = K⁻¹ w, one block solve for all
+/// modes.
+fn response_rows(
+    spectrum: &CoarseSpectrum,
+    factor: &crate::fem::SparseCholesky,
+    paired: &Paired,
+    responses: &Responses,
+    weight: f64,
+    out: &mut Rows,
+) {
+    use super::super::coarse_spectrum::dot;
+    let dofs = &spectrum.system.dofs;
+    let n_free = dofs.num_free();
+    let modes = paired.sampled_mass.len();
+    let mut block: Vec<f64> = paired.sampled_mass.iter().flatten().copied().collect();
+    factor.solve_block_in_place(&mut block, modes);
+    let adjoint_at: Vec<usize> = block.chunks(n_free).map(|l| out.field(&dofs.extend(l))).collect();
+    let mode_norm: Vec<f64> = paired
+        .sampled
+        .iter()
+        .zip(&paired.sampled_mass)
+        .map(|(s, ms)| dot(&dofs.restrict(s), ms).sqrt())
+        .collect();
+    let root = weight.sqrt();
+    for i in 0..3 {
+        let fine = dofs.restrict(&responses.fine[i]);
+        let coarse = dofs.restrict(&responses.coarse[i]);
+        let fine_norm = dot(&fine, &spectrum.mass_times(&responses.fine[i])).sqrt();
+        for k in 0..modes {
+            let scale = root / (mode_norm[k] * fine_norm);
+            let gap: f64 = coarse
+                .iter()
+                .zip(&fine)
+                .zip(&paired.sampled_mass[k])
+                .map(|((u, s), w)| w * (u - s))
+                .sum();
+            out.residuals.push(scale * gap);
+            out.rows.push(BilinearRow {
+                a: adjoint_at[k],
+                b: responses.coarse_at[i],
+                scale: -scale,
+            });
+        }
+    }
 }
 
 /// The transposed Jacobian of `eval`'s residuals (rows: element-major
