@@ -8,6 +8,8 @@
 //! the same order whatever the thread count, so results are bit-identical
 //! between serial and parallel runs.
 
+use std::sync::OnceLock;
+
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 use rayon::prelude::*;
 
@@ -18,11 +20,14 @@ use crate::mesh::TetMesh;
 /// value slot of every element block and an element colouring.
 #[derive(Clone, Debug)]
 pub struct SparsePattern {
-    symbolic: SymbolicSparseColMat<usize>,
-    /// For element e, node pair (a, b) and column axis j: the slot in the
-    /// value array of row (a, axis 0) in column (b, j); the rows of axes 1
-    /// and 2 follow contiguously. `NONE` when node a or b is fixed.
-    slots: Vec<[u32; 48]>,
+    /// The matrix structure, built on first use after
+    /// [`SparsePattern::release_matrix`] (see there).
+    matrix: OnceLock<MatrixStructure>,
+    /// Every vertex's first free DOF, or `NONE`: what rebuilds `matrix`.
+    vertex_free: Vec<u32>,
+    /// Free DOFs and entries of the matrix structure.
+    dim: usize,
+    nnz: usize,
     /// Free DOF of node a's axis 0 for every element node, or `NONE`.
     node_free: Vec<[u32; 4]>,
     colors: Vec<Vec<u32>>,
@@ -32,6 +37,16 @@ pub struct SparsePattern {
     /// are public; a caller's mesh may have changed since).
     tets: Vec<[usize; 4]>,
     num_vertices: usize,
+}
+
+/// What matrix assembly needs beyond the vectors' colouring.
+#[derive(Clone, Debug)]
+struct MatrixStructure {
+    symbolic: SymbolicSparseColMat<usize>,
+    /// For element e, node pair (a, b) and column axis j: the slot in the
+    /// value array of row (a, axis 0) in column (b, j); the rows of axes 1
+    /// and 2 follow contiguously. `NONE` when node a or b is fixed.
+    slots: Vec<[u32; 48]>,
 }
 
 /// `assemble_vector` was handed a mesh other than the pattern's.
@@ -49,68 +64,18 @@ impl SparsePattern {
     /// which `DofMap::with_fixed_vertices` guarantees.
     pub fn new(mesh: &TetMesh, dofs: &DofMap) -> Self {
         let nv = mesh.num_vertices();
-        let vertex_free = |v: usize| dofs.free_index(3 * v);
-        // vertex adjacency (including itself), sorted
-        let mut adjacency: Vec<Vec<usize>> = vec![Vec::new(); nv];
-        for tet in &mesh.tets {
-            for &a in tet {
-                for &b in tet {
-                    adjacency[a].push(b);
-                }
-            }
-        }
-        for list in &mut adjacency {
-            list.sort_unstable();
-            list.dedup();
-        }
-        let n = dofs.num_free();
-        let mut col_ptr = Vec::with_capacity(n + 1);
-        let mut row_idx = Vec::new();
-        col_ptr.push(0);
-        // free columns are ordered like vertices, three per free vertex
-        for v in 0..nv {
-            if vertex_free(v).is_none() {
-                continue;
-            }
-            for _axis in 0..3 {
-                for &w in &adjacency[v] {
-                    if let Some(r) = vertex_free(w) {
-                        row_idx.extend([r, r + 1, r + 2]);
-                    }
-                }
-                col_ptr.push(row_idx.len());
-            }
-        }
-        assert!(row_idx.len() < NONE as usize, "sparse pattern exceeds u32 slots");
-        let node_free: Vec<[u32; 4]> = mesh
-            .tets
-            .iter()
-            .map(|tet| tet.map(|v| vertex_free(v).map_or(NONE, |f| f as u32)))
+        assert!(dofs.num_free() < NONE as usize, "sparse pattern exceeds u32 DOFs");
+        let vertex_free: Vec<u32> = (0..nv)
+            .map(|v| dofs.free_index(3 * v).map_or(NONE, |f| f as u32))
             .collect();
-        let slots = node_free
-            .iter()
-            .map(|nf| {
-                let mut s = [NONE; 48];
-                for a in 0..4 {
-                    for b in 0..4 {
-                        if nf[a] == NONE || nf[b] == NONE {
-                            continue;
-                        }
-                        for j in 0..3 {
-                            let col = nf[b] as usize + j;
-                            let rows = &row_idx[col_ptr[col]..col_ptr[col + 1]];
-                            let pos = rows.binary_search(&(nf[a] as usize)).expect("row in pattern");
-                            s[12 * a + 3 * b + j] = (col_ptr[col] + pos) as u32;
-                        }
-                    }
-                }
-                s
-            })
-            .collect();
-        let symbolic = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
+        let node_free: Vec<[u32; 4]> = mesh.tets.iter().map(|tet| tet.map(|v| vertex_free[v])).collect();
+        let matrix = MatrixStructure::new(&mesh.tets, &vertex_free, &node_free, dofs.num_free());
+        let nnz = matrix.symbolic.row_idx().len();
         Self {
-            symbolic,
-            slots,
+            matrix: OnceLock::from(matrix),
+            vertex_free,
+            dim: dofs.num_free(),
+            nnz,
             node_free,
             colors: color_elements(mesh),
             tets: mesh.tets.clone(),
@@ -118,17 +83,32 @@ impl SparsePattern {
         }
     }
 
+    /// Frees the matrix structure (the CSC pattern and the element slots:
+    /// at 1M fine tets 0.36 GiB, beside the matrices' own copies of the
+    /// structure) where no matrix is assembled for a while: the fine
+    /// stage, whose vectors (the modal derivatives' forces) need only the
+    /// colouring. The next matrix assembly or [`SparsePattern::zeros`]
+    /// rebuilds it, the same to the last index.
+    pub fn release_matrix(&mut self) {
+        self.matrix = OnceLock::new();
+    }
+
+    fn matrix(&self) -> &MatrixStructure {
+        self.matrix
+            .get_or_init(|| MatrixStructure::new(&self.tets, &self.vertex_free, &self.node_free, self.dim))
+    }
+
     pub fn dim(&self) -> usize {
-        self.symbolic.nrows()
+        self.dim
     }
 
     pub fn nnz(&self) -> usize {
-        self.symbolic.row_idx().len()
+        self.nnz
     }
 
     /// A matrix of zeros on this pattern.
     pub fn zeros(&self) -> SymmetricSparse {
-        SparseColMat::new(self.symbolic.clone(), vec![0.0; self.nnz()])
+        SparseColMat::new(self.matrix().symbolic.clone(), vec![0.0; self.nnz()])
     }
 
     /// Overwrites `out`'s values with Σ_e kernel(e), free rows/columns only.
@@ -137,6 +117,7 @@ impl SparsePattern {
         K: Fn(usize) -> Matrix12 + Sync,
     {
         assert_eq!(out.val().len(), self.nnz(), "matrix is not on this pattern");
+        let matrix = self.matrix();
         let values = out.val_mut();
         values.fill(0.0);
         let shared = SharedSlice(values.as_mut_ptr());
@@ -144,7 +125,7 @@ impl SparsePattern {
             color.par_iter().for_each(|&e| {
                 let e = e as usize;
                 let ke = kernel(e);
-                let slots = &self.slots[e];
+                let slots = &matrix.slots[e];
                 for a in 0..4 {
                     for b in 0..4 {
                         for j in 0..3 {
@@ -213,6 +194,68 @@ impl SparsePattern {
     }
 }
 
+impl MatrixStructure {
+    /// The CSC pattern (free columns in vertex order, three per free
+    /// vertex; rows sorted) and every element's slots.
+    fn new(tets: &[[usize; 4]], vertex_free: &[u32], node_free: &[[u32; 4]], n: usize) -> Self {
+        let nv = vertex_free.len();
+        let free = |v: usize| (vertex_free[v] != NONE).then_some(vertex_free[v] as usize);
+        // vertex adjacency (including itself), sorted
+        let mut adjacency: Vec<Vec<usize>> = vec![Vec::new(); nv];
+        for tet in tets {
+            for &a in tet {
+                for &b in tet {
+                    adjacency[a].push(b);
+                }
+            }
+        }
+        for list in &mut adjacency {
+            list.sort_unstable();
+            list.dedup();
+        }
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        let mut row_idx = Vec::new();
+        col_ptr.push(0);
+        for v in 0..nv {
+            if free(v).is_none() {
+                continue;
+            }
+            for _axis in 0..3 {
+                for &w in &adjacency[v] {
+                    if let Some(r) = free(w) {
+                        row_idx.extend([r, r + 1, r + 2]);
+                    }
+                }
+                col_ptr.push(row_idx.len());
+            }
+        }
+        drop(adjacency);
+        assert!(row_idx.len() < NONE as usize, "sparse pattern exceeds u32 slots");
+        let slots = node_free
+            .iter()
+            .map(|nf| {
+                let mut s = [NONE; 48];
+                for a in 0..4 {
+                    for b in 0..4 {
+                        if nf[a] == NONE || nf[b] == NONE {
+                            continue;
+                        }
+                        for j in 0..3 {
+                            let col = nf[b] as usize + j;
+                            let rows = &row_idx[col_ptr[col]..col_ptr[col + 1]];
+                            let pos = rows.binary_search(&(nf[a] as usize)).expect("row in pattern");
+                            s[12 * a + 3 * b + j] = (col_ptr[col] + pos) as u32;
+                        }
+                    }
+                }
+                s
+            })
+            .collect();
+        let symbolic = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
+        Self { symbolic, slots }
+    }
+}
+
 /// A raw pointer that rayon tasks may share; see the SAFETY notes.
 #[derive(Clone, Copy)]
 struct SharedSlice(*mut f64);
@@ -270,5 +313,54 @@ pub fn sym_matvec(a: &SymmetricSparse, x: &[f64], y: &mut [f64]) {
         for k in col_ptr[j]..col_ptr[j + 1] {
             y[row_idx[k]] += val[k] * xj;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fem::FemModel;
+    use crate::material::{IsotropicMaterial, StvkLaw};
+    use crate::mesh::{BoundingBox, grid};
+    use nalgebra::Vector3;
+
+    /// A released matrix structure is rebuilt to the last index: the
+    /// matrices assembled after it are those of before, bit for bit.
+    #[test]
+    fn a_released_structure_assembles_the_same_matrices() {
+        let bbox = BoundingBox {
+            min: Vector3::zeros(),
+            max: Vector3::new(0.03, 0.02, 0.05),
+        };
+        let mesh = grid(&bbox, [3, 2, 5]);
+        let law = StvkLaw::Isotropic(
+            IsotropicMaterial {
+                youngs_modulus: 1e6,
+                poisson_ratio: 0.3,
+                density: 1000.0,
+            }
+            .lame(),
+        );
+        let n_tets = mesh.num_tets();
+        let model = FemModel::new(mesh, vec![law; n_tets], vec![1000.0; n_tets]).expect("model");
+        let fixed: Vec<usize> = (0..model.mesh.num_vertices())
+            .filter(|&v| model.mesh.vertices[v].z.abs() < 1e-12)
+            .collect();
+        let dofs = DofMap::for_mesh(&model.mesh, &fixed);
+        let u: Vec<f64> = (0..model.num_dofs()).map(|i| 1e-3 * ((i * 13) % 7) as f64).collect();
+        let pattern = model.pattern(&dofs);
+        let (k, m) = (model.tangent_stiffness(&pattern, &u), model.mass_matrix(&pattern));
+        let mut released = pattern.clone();
+        released.release_matrix();
+        assert!(released.matrix.get().is_none());
+        assert_eq!((released.dim(), released.nnz()), (pattern.dim(), pattern.nnz()));
+        let (k2, m2) = (model.tangent_stiffness(&released, &u), model.mass_matrix(&released));
+        for (a, b) in [(&k, &k2), (&m, &m2)] {
+            assert_eq!(a.symbolic().col_ptr(), b.symbolic().col_ptr());
+            assert_eq!(a.symbolic().row_idx(), b.symbolic().row_idx());
+            assert_eq!(a.val(), b.val());
+        }
+        let f = model.internal_forces(&released, &u);
+        assert_eq!(f, model.internal_forces(&pattern, &u));
     }
 }

@@ -55,7 +55,12 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         });
     }
     let fixed = job::fixed_vertices(job);
-    let system = FineSystem::new_cancellable(model, &fixed, cancelled).map_err(cancel_in("fem"))?;
+    let mut system = FineSystem::new_cancellable(model, &fixed, cancelled).map_err(cancel_in("fem"))?;
+    // K0 and M hold the structure themselves, and nothing below assembles
+    // a matrix on the pattern (the derivatives' forces are vectors): its
+    // CSC structure and element slots (0.36 GiB at 1M fine tets) would sit
+    // beside the fine factor to the end
+    system.pattern.release_matrix();
     progress("fem", 1.0);
     let fem = t.elapsed().as_secs_f64();
 
