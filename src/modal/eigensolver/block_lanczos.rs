@@ -123,15 +123,38 @@ impl Basis {
         (0..b).all(|_| self.push_random(op, rng))
     }
 
-    /// Linear combinations `sum_j s[j] v_j` and the matching `M`-products.
-    fn combine(&self, s: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    /// Overwrites the first `coefs.len()` vectors (and their `M`-products)
+    /// with the combinations `sum_{j < m} c[j] v_j`, `m = c.len()`, in place:
+    /// row block by row block, each block's old entries copied aside
+    /// first. A second basis of the kept vectors (formerly made beside
+    /// this one at every restart: at 1M fine tets 28 pairs of 4 MiB
+    /// vectors, with the Ritz vectors 0.3 GiB) is never allocated. Every
+    /// entry is summed as `sum_j` was, from 0 in rising j: the same to
+    /// the last bit.
+    fn rotate(&mut self, coefs: &[Vec<f64>]) {
+        const ROWS: usize = 2048;
+        let Some(m) = coefs.first().map(Vec::len) else {
+            return;
+        };
+        assert!(coefs.iter().all(|c| c.len() == m) && coefs.len() <= m && m <= self.v.len());
         let n = self.v[0].len();
-        let (mut x, mut mx) = (vec![0.0; n], vec![0.0; n]);
-        for ((v, w), &c) in self.v.iter().zip(&self.mv).zip(s) {
-            x.iter_mut().zip(v).for_each(|(a, b)| *a += c * b);
-            mx.iter_mut().zip(w).for_each(|(a, b)| *a += c * b);
+        let mut old = vec![0.0; m * ROWS];
+        for vectors in [&mut self.v, &mut self.mv] {
+            for start in (0..n).step_by(ROWS) {
+                let rows = ROWS.min(n - start);
+                for (j, v) in vectors[..m].iter().enumerate() {
+                    old[j * ROWS..j * ROWS + rows].copy_from_slice(&v[start..start + rows]);
+                }
+                for (v, c) in vectors.iter_mut().zip(coefs) {
+                    let out = &mut v[start..start + rows];
+                    out.fill(0.0);
+                    for (j, &cj) in c.iter().enumerate() {
+                        let col = &old[j * ROWS..j * ROWS + rows];
+                        out.iter_mut().zip(col).for_each(|(a, b)| *a += cj * b);
+                    }
+                }
+            }
         }
-        (x, mx)
     }
 }
 
@@ -212,11 +235,12 @@ impl State<'_, '_> {
         rows.map(|r| r * r).sum::<f64>().sqrt()
     }
 
-    /// Restarts from the vectors `kept` (M-orthonormal Ritz vectors with
-    /// their values `thetas` and their residual couplings `coupling[i][j]`
-    /// to residual block vector j) followed by `tail`.
-    fn restart(&mut self, kept: Vec<(Vec<f64>, Vec<f64>)>, thetas: &[f64], coupling: &[Vec<f64>], tail: Basis) {
-        let keep = kept.len();
+    /// Restarts from the basis' first `thetas.len()` vectors (M-orthonormal
+    /// Ritz vectors, rotated in place, with their values `thetas` and their
+    /// residual couplings `coupling[i][j]` to residual block vector j)
+    /// followed by the rest of the basis (the tail).
+    fn restart(&mut self, thetas: &[f64], coupling: &[Vec<f64>]) {
+        let keep = thetas.len();
         self.t.fill(0.0);
         for (i, &theta) in thetas.iter().enumerate() {
             self.t[(i, i)] = theta;
@@ -225,9 +249,6 @@ impl State<'_, '_> {
                 self.t[(keep + j, i)] = c;
             }
         }
-        (self.basis.v, self.basis.mv) = kept.into_iter().unzip();
-        self.basis.v.extend(tail.v);
-        self.basis.mv.extend(tail.mv);
         self.m = keep;
         self.profile.restarts += 1;
     }
@@ -314,25 +335,34 @@ pub(super) fn lanczos(
         }
 
         let converged = (0..count).all(|i| s.ritz_residual(&coef(i)) <= ritz_tol * theta(i).abs());
-        let ritz: Vec<(Vec<f64>, Vec<f64>)> = (0..count).map(|i| s.basis.combine(&coef(i)[..m])).collect();
+        // The Ritz vectors in place of the basis' first `keep` (those of a
+        // thick restart; the first `count` the wanted ones, also where the
+        // iteration ends or verifies), the residual block after them kept
+        let keep = count + (dim - count) / 2;
+        let coefs: Vec<Vec<f64>> = (0..keep).map(|i| coef(i)[..m].to_vec()).collect();
+        s.basis.rotate(&coefs);
+        s.basis.v.drain(keep..m);
+        s.basis.mv.drain(keep..m);
         s.profile.rayleigh_ritz_s += clock.elapsed().as_secs_f64();
         let clock = Instant::now();
         let lambda = |i: usize| sigma + 1.0 / theta(i);
-        let residuals: Vec<f64> = (ritz.iter().enumerate())
-            .map(|(i, (x, mx))| true_residual(op.k, lambda(i), x, mx, lambda_scale))
+        let residuals: Vec<f64> = (0..count)
+            .map(|i| true_residual(op.k, lambda(i), &s.basis.v[i], &s.basis.mv[i], lambda_scale))
             .collect();
         s.profile.residual_s += clock.elapsed().as_secs_f64();
         if converged {
             if residuals.iter().all(|&r| r <= tol) {
                 if largest_cluster(&wanted) < b {
-                    let vectors = ritz.into_iter().map(|(x, _)| x).collect();
-                    return Ok(((wanted, vectors), restarts, s.profile));
+                    s.basis.v.truncate(count);
+                    return Ok(((wanted, std::mem::take(&mut s.basis.v)), restarts, s.profile));
                 }
                 // Verification restart: converged vectors plus fresh random vectors.
                 restarts += 1;
                 s.profile.verification_restarts += 1;
-                candidate = Some((wanted.clone(), ritz.iter().map(|(x, _)| x.clone()).collect()));
-                s.restart(ritz, &wanted, &[], Basis::default());
+                s.basis.v.truncate(count);
+                s.basis.mv.truncate(count);
+                candidate = Some((wanted.clone(), s.basis.v.clone()));
+                s.restart(&wanted, &[]);
                 if !s.basis.push_random_block(op, &mut s.rng, b) {
                     return Err(stuck(restarts, residuals));
                 }
@@ -346,24 +376,16 @@ pub(super) fn lanczos(
             return Err(stuck(restarts, residuals));
         }
 
-        // Thick restart: keep the best `keep` Ritz vectors plus the residual block.
+        // Thick restart: the best `keep` Ritz vectors (made above) plus the residual block.
         restarts += 1;
         let clock = Instant::now();
-        let keep = count + (dim - count) / 2;
-        let mut kept = Vec::with_capacity(keep);
         let mut coupling = Vec::with_capacity(keep);
-        for i in 0..keep {
-            let c = coef(i);
-            kept.push(s.basis.combine(&c[..m]));
+        for c in &coefs {
             let row = |j: usize| (0..b).fold(0.0, |acc, l| acc + s.t[(m + j, m - b + l)] * c[m - b + l]);
             coupling.push((0..b).map(row).collect::<Vec<f64>>());
         }
-        let tail = Basis {
-            v: s.basis.v.split_off(m),
-            mv: s.basis.mv.split_off(m),
-        };
         let thetas: Vec<f64> = (0..keep).map(theta).collect();
-        s.restart(kept, &thetas, &coupling, tail);
+        s.restart(&thetas, &coupling);
         s.profile.rayleigh_ritz_s += clock.elapsed().as_secs_f64();
     }
 }
