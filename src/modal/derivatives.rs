@@ -4,8 +4,8 @@
 use rayon::prelude::*;
 
 use super::analysis::{FineSystem, ModalBasis, ModalError};
-use super::free_body::RigidMass;
-use crate::fem::{SparseCholesky, SymmetricSparse, sym_matvec};
+use super::free_body::{RigidMass, Stiffness};
+use crate::fem::SparseCholesky;
 use crate::linalg::{dot, norm};
 
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
@@ -125,9 +125,9 @@ pub fn modal_derivatives_cancellable(
 }
 
 /// ‖K0 x − b‖ / ‖b‖.
-fn residual(stiffness: &SymmetricSparse, x: &[f64], b: &[f64]) -> f64 {
+fn residual<S: Stiffness + ?Sized>(stiffness: &S, x: &[f64], b: &[f64]) -> f64 {
     let mut kx = vec![0.0; x.len()];
-    sym_matvec(stiffness, x, &mut kx);
+    stiffness.apply(x, &mut kx);
     let r: Vec<f64> = kx.iter().zip(b).map(|(a, b)| a - b).collect();
     norm(&r) / norm(b).max(f64::MIN_POSITIVE)
 }
@@ -157,8 +157,8 @@ fn project_solution(mass: RigidMass<'_>, rigid: &[Vec<f64>], x: &mut [f64]) {
 /// gradients preconditioned by `factor` = (K0 − σM)⁻¹, σ < 0 (or another
 /// definite regularisation of K0). Returns x and ‖K0 x − Pᵀb‖ / ‖Pᵀb‖;
 /// `cancelled` is polled at every iteration (`ModalError::Cancelled`).
-pub fn solve_projected(
-    stiffness: &SymmetricSparse,
+pub fn solve_projected<S: Stiffness + ?Sized>(
+    stiffness: &S,
     mass: RigidMass<'_>,
     factor: &SparseCholesky,
     rigid: &[Vec<f64>],
@@ -187,7 +187,7 @@ pub fn solve_projected(
         if cancelled() {
             return Err(ModalError::Cancelled);
         }
-        sym_matvec(stiffness, &p, &mut kp);
+        stiffness.apply(&p, &mut kp);
         let pkp = dot(&p, &kp);
         if !(pkp > 0.0) {
             break;

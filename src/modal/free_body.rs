@@ -6,6 +6,12 @@
 //! (`Pᵀb = b − M R Rᵀ b`, `P x = x − R (M R)ᵀ x`), so a large free body
 //! can keep those six vectors instead of its mass matrix (at 1M fine tets
 //! 0.35 GiB, alive beside the fine factor: `super::shared_factor`).
+//!
+//! The shared factorisation's free body does not keep its K either: its
+//! free-free block is the clamped body's K0 to the last bit (the same
+//! element matrices summed in the same colour order), so
+//! [`FreeStiffness::Bordered`] multiplies with K0 and the few entries in a
+//! clamped row or column (at 1M fine tets 0.35 GiB less beside the factor).
 
 use super::analysis::{FineSystem, ModalError, eigenvalue_scale};
 use super::rigid::rigid_body_modes;
@@ -62,11 +68,114 @@ impl RigidMass<'_> {
     }
 }
 
+/// `y = A x` for the symmetric matrix of a projected CG
+/// (`super::solve_projected`): K0, or a free body's [`FreeStiffness`].
+pub trait Stiffness: Sync {
+    fn apply(&self, x: &[f64], y: &mut [f64]);
+}
+
+impl Stiffness for SymmetricSparse {
+    fn apply(&self, x: &[f64], y: &mut [f64]) {
+        sym_matvec(self, x, y);
+    }
+}
+
+/// The free body's stiffness K.
+pub enum FreeStiffness<'a> {
+    /// K itself.
+    Whole(SymmetricSparse),
+    /// K as the clamped body's K0 (its free-free block) and the rest.
+    Bordered(Bordered<'a>),
+}
+
+/// K as K0 (whose unknown i is the free body's `outer[i]`) and `border`:
+/// K's entries in a clamped row or column, column by column (CSC, the
+/// free body's numbering).
+pub struct Bordered<'a> {
+    k0: &'a SymmetricSparse,
+    outer: Vec<usize>,
+    /// K0's unknown of each of the free body's, `usize::MAX` where clamped.
+    inner: Vec<usize>,
+    border_ptr: Vec<usize>,
+    border_rows: Vec<usize>,
+    border_values: Vec<f64>,
+}
+
+impl<'a> FreeStiffness<'a> {
+    /// K as K0 (`map`: K0's unknown i is K's `map[i]`) and its clamped
+    /// rows and columns, K dropped; K whole where K's free-free block is
+    /// not K0's to the last bit (in the same order), which the
+    /// multiplication's equality to K's own needs.
+    pub fn bordered(k: SymmetricSparse, k0: &'a SymmetricSparse, map: &[usize]) -> Self {
+        let n = k.nrows();
+        let mut inner = vec![usize::MAX; n];
+        map.iter().enumerate().for_each(|(i, &j)| inner[j] = i);
+        let (col_ptr, rows, values) = (k.symbolic().col_ptr(), k.symbolic().row_idx(), k.val());
+        let (k0_ptr, k0_rows, k0_values) = (k0.symbolic().col_ptr(), k0.symbolic().row_idx(), k0.val());
+        let mut border_ptr = Vec::with_capacity(n + 1);
+        let (mut border_rows, mut border_values) = (Vec::new(), Vec::new());
+        border_ptr.push(0);
+        for j in 0..n {
+            let mut block = k0_ptr.get(inner[j]).map_or(0..0, |&p| p..k0_ptr[inner[j] + 1]);
+            for p in col_ptr[j]..col_ptr[j + 1] {
+                let r = rows[p];
+                if inner[j] == usize::MAX || inner[r] == usize::MAX {
+                    border_rows.push(r);
+                    border_values.push(values[p]);
+                } else {
+                    let same = block
+                        .next()
+                        .is_some_and(|q| k0_rows[q] == inner[r] && k0_values[q].to_bits() == values[p].to_bits());
+                    if !same {
+                        return FreeStiffness::Whole(k);
+                    }
+                }
+            }
+            if block.next().is_some() {
+                return FreeStiffness::Whole(k);
+            }
+            border_ptr.push(border_rows.len());
+        }
+        FreeStiffness::Bordered(Bordered {
+            k0,
+            outer: map.to_vec(),
+            inner,
+            border_ptr,
+            border_rows,
+            border_values,
+        })
+    }
+}
+
+impl Stiffness for FreeStiffness<'_> {
+    /// K x as [`sym_matvec`] of K makes it, to the last bit: column by
+    /// column in K's order, so every entry of y receives its products in
+    /// the same order (a column adds to each row once).
+    fn apply(&self, x: &[f64], y: &mut [f64]) {
+        let b = match self {
+            FreeStiffness::Whole(k) => return sym_matvec(k, x, y),
+            FreeStiffness::Bordered(b) => b,
+        };
+        let (k0_ptr, k0_rows, k0_values) = (b.k0.symbolic().col_ptr(), b.k0.symbolic().row_idx(), b.k0.val());
+        y.fill(0.0);
+        for (j, &xj) in x.iter().enumerate() {
+            if let Some(&p) = k0_ptr.get(b.inner[j]) {
+                for q in p..k0_ptr[b.inner[j] + 1] {
+                    y[b.outer[k0_rows[q]]] += k0_values[q] * xj;
+                }
+            }
+            for q in b.border_ptr[j]..b.border_ptr[j + 1] {
+                y[b.border_rows[q]] += b.border_values[q] * xj;
+            }
+        }
+    }
+}
+
 /// The free body's matrices for its harmonic fields.
-pub struct FreeBody {
+pub struct FreeBody<'a> {
     pub dofs: DofMap,
     /// K of the free body (singular: the rigid motions are its null space).
-    pub stiffness: SymmetricSparse,
+    pub stiffness: FreeStiffness<'a>,
     /// The rigid motions, M-orthonormal ([`rigid_body_modes`]).
     pub rigid: Vec<Vec<f64>>,
     mass: Mass,
@@ -77,14 +186,14 @@ enum Mass {
     Products(Vec<Vec<f64>>),
 }
 
-impl FreeBody {
+impl<'a> FreeBody<'a> {
     /// With the mass matrix kept (the projections as the modal
     /// derivatives' solves make them).
     pub fn new(mesh: &TetMesh, dofs: DofMap, stiffness: SymmetricSparse, mass: SymmetricSparse) -> Self {
         let rigid = rigid_body_modes(mesh, &dofs, &mass);
         Self {
             dofs,
-            stiffness,
+            stiffness: FreeStiffness::Whole(stiffness),
             rigid,
             mass: Mass::Matrix(mass),
         }
@@ -94,7 +203,7 @@ impl FreeBody {
     pub fn with_rigid_products(
         mesh: &TetMesh,
         dofs: DofMap,
-        stiffness: SymmetricSparse,
+        stiffness: FreeStiffness<'a>,
         mass: &SymmetricSparse,
     ) -> Self {
         let rigid = rigid_body_modes(mesh, &dofs, mass);
@@ -143,7 +252,7 @@ impl FreeBody {
             a
         });
         let free = if dofs.num_free() >= RIGID_PRODUCTS_MIN_DOFS {
-            let free = Self::with_rigid_products(&model.mesh, dofs, stiffness, &mass);
+            let free = Self::with_rigid_products(&model.mesh, dofs, FreeStiffness::Whole(stiffness), &mass);
             drop(mass);
             free
         } else {
@@ -215,7 +324,10 @@ mod tests {
             factor.solve_in_place(&mut x);
             reference.solve_in_place(&mut y);
             assert_eq!(x, y, "{cells:?}");
-            assert_eq!(free.stiffness.val(), system.stiffness.val());
+            let FreeStiffness::Whole(k) = &free.stiffness else {
+                panic!("the lean factorisation keeps K whole")
+            };
+            assert_eq!(k.val(), system.stiffness.val());
             kinds.push(factor.symbolic_profile().supernodal);
             assert!(matches!(free.rigid_mass(), RigidMass::Matrix(_)));
             assert_eq!(free.rigid.len(), 6);
@@ -233,7 +345,7 @@ mod tests {
         let stiffness = model.tangent_stiffness(&pattern, &vec![0.0; model.num_dofs()]);
         let mass = model.mass_matrix(&pattern);
         let with_matrix = FreeBody::new(&model.mesh, dofs.clone(), stiffness.clone(), mass.clone());
-        let with_products = FreeBody::with_rigid_products(&model.mesh, dofs, stiffness, &mass);
+        let with_products = FreeBody::with_rigid_products(&model.mesh, dofs, FreeStiffness::Whole(stiffness), &mass);
         assert_eq!(with_matrix.rigid, with_products.rigid);
         assert_eq!(with_matrix.rigid.len(), 6);
         let (a, b) = (with_matrix.rigid_mass(), with_products.rigid_mass());

@@ -29,7 +29,7 @@ pub use deformations::{
     derivative_pairs, eigenvalue_clusters, max_element_strain,
 };
 pub use derivatives::{ModalDerivative, modal_derivatives, modal_derivatives_cancellable, solve_projected};
-pub use free_body::{FreeBody, RigidMass};
+pub use free_body::{Bordered, FreeBody, FreeStiffness, RigidMass, Stiffness};
 pub use rigid::{expected_rigid_modes, rigid_body_modes};
 pub use scene::{
     PARTICIPATION_THRESHOLD, SceneLoad, participation, scene_response, select_by_participation, static_response,

@@ -20,13 +20,15 @@
 //! free body is alive while it is computed but its stiffness and the
 //! regularised matrix's permuted lower triangle (half a matrix): no copy
 //! of the model, its pattern and mass are dropped once the rigid motions'
-//! `M r` are kept ([`FreeBody::with_rigid_products`]), and `τ M_CC` is
-//! added to the stiffness only while that triangle is made.
+//! `M r` are kept ([`FreeBody::with_rigid_products`]), `τ M_CC` is added
+//! to the stiffness only while that triangle is made, and the stiffness
+//! itself is kept as K0's reference and its clamped rows and columns
+//! ([`FreeStiffness::bordered`]) before the factor is allocated.
 
 use std::time::Instant;
 
 use super::analysis::{FineSystem, ModalError, eigenvalue_scale};
-use super::free_body::FreeBody;
+use super::free_body::{FreeBody, FreeStiffness};
 use super::rigid::expected_rigid_modes;
 use crate::fem::{CholeskyError, CholeskySymbolic, DofMap, SparseCholesky, SymmetricSparse, memory_note};
 
@@ -40,9 +42,10 @@ pub const SHARED_FACTOR_MIN_DOFS: usize = 20_000;
 const REGULARISATION: f64 = 1e-6;
 
 /// The factorisation and what was built for it.
-pub struct SharedFactor {
-    /// The free body, as its harmonic fields need it.
-    pub free: FreeBody,
+pub struct SharedFactor<'a> {
+    /// The free body, as its harmonic fields need it (its K as the
+    /// clamped body's K0 and the clamped rows and columns).
+    pub free: FreeBody<'a>,
     /// The factor of the free body's `K + τ M_CC`.
     pub factor: SparseCholesky,
     /// K0's factor: a view of `factor`'s leading block (the values shared).
@@ -55,7 +58,10 @@ pub struct SharedFactor {
 /// The shared factorisation of `system` (the clamped body). `Ok(None)`
 /// where it does not apply (K0 singular, a simplicial factor, or `A` not
 /// definite after all): the caller then factors K0 alone.
-pub fn shared_factor(system: &FineSystem, cancelled: &dyn Fn() -> bool) -> Result<Option<SharedFactor>, ModalError> {
+pub fn shared_factor<'a>(
+    system: &'a FineSystem,
+    cancelled: &dyn Fn() -> bool,
+) -> Result<Option<SharedFactor<'a>>, ModalError> {
     let model = &system.model;
     if expected_rigid_modes(&model.mesh, &system.dofs) > 0 || !system.symbolic.profile().supernodal {
         return Ok(None);
@@ -102,6 +108,13 @@ pub fn shared_factor(system: &FineSystem, cancelled: &dyn Fn() -> bool) -> Resul
     let Some(lower) = lower else {
         return Ok(None);
     };
+    // K goes before the factor is allocated: K0 and K's clamped rows and
+    // columns multiply as it did
+    let stiffness = FreeStiffness::bordered(stiffness, &system.stiffness, &map);
+    memory_note(match &stiffness {
+        FreeStiffness::Bordered(_) => "shared factorisation: the free body's K kept as K0 and its border",
+        FreeStiffness::Whole(_) => "shared factorisation: the free body's K kept whole",
+    });
     let free = FreeBody::with_rigid_products(&model.mesh, dofs, stiffness, &mass);
     drop(mass);
     let setup_s = t.elapsed().as_secs_f64();
@@ -246,6 +259,29 @@ mod tests {
                 max_relative(a, b)
             );
         }
+    }
+
+    /// The free body's K kept as K0 and its clamped rows and columns
+    /// multiplies as K itself, to the last bit.
+    #[test]
+    fn the_bordered_stiffness_multiplies_as_the_free_bodys_k() {
+        use super::super::free_body::Stiffness;
+        let system = clamped_bar();
+        let model = &system.model;
+        let dofs = DofMap::for_mesh(&model.mesh, &[]);
+        let map: Vec<usize> = (0..system.dofs.num_free())
+            .map(|i| dofs.free_index(system.dofs.full_index(i)).expect("free"))
+            .collect();
+        let k = model.tangent_stiffness(&model.pattern(&dofs), &vec![0.0; model.num_dofs()]);
+        let n = k.nrows();
+        let x: Vec<f64> = (0..n).map(|i| ((i * 7919) % 1000) as f64 / 500.0 - 1.0).collect();
+        let mut want = vec![0.0; n];
+        crate::fem::sym_matvec(&k, &x, &mut want);
+        let bordered = FreeStiffness::bordered(k, &system.stiffness, &map);
+        assert!(matches!(bordered, FreeStiffness::Bordered(_)));
+        let mut got = vec![1.0; n];
+        bordered.apply(&x, &mut got);
+        assert_eq!(want, got);
     }
 
     /// A free body (K0 singular) does not share: the caller factors K0 − σM.
