@@ -18,6 +18,23 @@ use super::SymmetricSparse;
 use super::cholesky::{CholeskyError, CholeskySymbolic, SparseCholesky};
 
 impl CholeskySymbolic {
+    /// MiB of the analysis' index arrays (the permutation and a supernodal
+    /// factor's structure; 0 for a simplicial one's), for the memory profile.
+    pub fn index_mib(&self) -> f64 {
+        let perm = self.inner.perm().map_or(0, |p| 2 * p.arrays().0.len());
+        let structure = match self.inner.raw() {
+            SymbolicCholeskyRaw::Supernodal(s) => {
+                s.supernode_begin().len()
+                    + s.col_ptr_for_row_idx().len()
+                    + s.col_ptr_for_val().len()
+                    + s.row_idx().len()
+                    + s.nnz_per_super().len()
+            }
+            SymbolicCholeskyRaw::Simplicial(_) => 0,
+        };
+        ((perm + structure) * std::mem::size_of::<usize>()) as f64 / (1024.0 * 1024.0)
+    }
+
     /// The elimination order: `order[i]` is the unknown eliminated i-th.
     pub fn elimination_order(&self) -> Vec<usize> {
         match self.inner.perm() {

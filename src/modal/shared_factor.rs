@@ -97,7 +97,11 @@ pub fn shared_factor<'a>(
     };
     let symbolic =
         CholeskySymbolic::analyse_bordered(&stiffness, &order, &system.symbolic.profile().ordering).map_err(fail)?;
-    memory_note("shared factorisation: free body assembled and analysed");
+    memory_note(&format!(
+        "shared factorisation: free body assembled and analysed (index arrays of K0's analysis {:.0} MiB, of the bordered one {:.0} MiB)",
+        system.symbolic.index_mib(),
+        symbolic.index_mib()
+    ));
     let lower = {
         let scale = eigenvalue_scale(&stiffness, &mass);
         let saved = regularise(&mut stiffness, &mass, &map, scale);

@@ -78,6 +78,7 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         job.method.modes
     };
     let (modal_basis, harmonic) = modes_and_harmonic_fields(job, &system, modes, cancelled)?;
+    crate::fem::memory_note("modal analysis done");
     let (mut basis, factor) = modal_basis.map_err(cancel_in("modes"))?;
     // before the derivatives: everything downstream then depends on the
     // degenerate eigenspaces, not on the basis the solver returned in them
@@ -165,6 +166,7 @@ fn modes_and_harmonic_fields(
         } = shared;
         let harmonic = crate::fit::harmonic_displacements_with(&system.model.mesh, &free, &factor, cancelled).ok();
         drop((free, factor));
+        crate::fem::memory_note("harmonic fields done, the free body dropped");
         let options = ModalOptions { modes, tol };
         let cost = (1, setup_s + numeric_s);
         (
