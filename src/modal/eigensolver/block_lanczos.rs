@@ -389,3 +389,36 @@ pub(super) fn lanczos(
         s.profile.rayleigh_ritz_s += clock.elapsed().as_secs_f64();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The in-place rotation gives the combinations summed from 0 in
+    /// rising j, bit for bit, across several row blocks.
+    #[test]
+    fn rotation_in_place_equals_the_combinations() {
+        let (n, m, keep, b) = (5000, 7, 4, 2);
+        let mut rng = Lcg(SEED);
+        let mut basis = Basis::default();
+        for _ in 0..m + b {
+            basis.v.push(rng.vector(n));
+            basis.mv.push(rng.vector(n));
+        }
+        let coefs: Vec<Vec<f64>> = (0..keep).map(|_| rng.vector(m)).collect();
+        let combine = |vectors: &[Vec<f64>], c: &[f64]| {
+            let mut x = vec![0.0; n];
+            for (v, &cj) in vectors.iter().zip(c) {
+                x.iter_mut().zip(v).for_each(|(a, b)| *a += cj * b);
+            }
+            x
+        };
+        let want_v: Vec<Vec<f64>> = coefs.iter().map(|c| combine(&basis.v, c)).collect();
+        let want_mv: Vec<Vec<f64>> = coefs.iter().map(|c| combine(&basis.mv, c)).collect();
+        let tail = basis.v[m..].to_vec();
+        basis.rotate(&coefs);
+        assert_eq!(basis.v[..keep], want_v[..]);
+        assert_eq!(basis.mv[..keep], want_mv[..]);
+        assert_eq!(basis.v[m..], tail[..], "the residual block is left alone");
+    }
+}
