@@ -55,7 +55,12 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         });
     }
     let fixed = job::fixed_vertices(job);
-    let system = FineSystem::new_cancellable(model, &fixed, cancelled).map_err(cancel_in("fem"))?;
+    let mut system = FineSystem::new_cancellable(model, &fixed, cancelled).map_err(cancel_in("fem"))?;
+    // K0 and M hold the structure themselves, and nothing below assembles
+    // a matrix on the pattern (the derivatives' forces are vectors): its
+    // CSC structure and element slots (0.36 GiB at 1M fine tets) would sit
+    // beside the fine factor to the end
+    system.pattern.release_matrix();
     progress("fem", 1.0);
     let fem = t.elapsed().as_secs_f64();
 
@@ -73,6 +78,7 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         job.method.modes
     };
     let (modal_basis, harmonic) = modes_and_harmonic_fields(job, &system, modes, cancelled)?;
+    crate::fem::memory_note("modal analysis done");
     let (mut basis, factor) = modal_basis.map_err(cancel_in("modes"))?;
     // before the derivatives: everything downstream then depends on the
     // degenerate eigenspaces, not on the basis the solver returned in them
@@ -160,6 +166,7 @@ fn modes_and_harmonic_fields(
         } = shared;
         let harmonic = crate::fit::harmonic_displacements_with(&system.model.mesh, &free, &factor, cancelled).ok();
         drop((free, factor));
+        crate::fem::memory_note("harmonic fields done, the free body dropped");
         let options = ModalOptions { modes, tol };
         let cost = (1, setup_s + numeric_s);
         (
