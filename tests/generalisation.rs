@@ -232,3 +232,30 @@ fn fidelity_rows_are_the_labelled_variants() {
     assert_eq!(variants(&[]).unwrap().len(), DEFAULT_VARIANTS.len());
     assert!(variants(&["nope".to_string()]).unwrap_err().contains("nope"));
 }
+
+/// The correction's response rows (`response_weight`, README "Where the
+/// coarse responses go"): on a homogeneous bar the tensor pattern that
+/// unlocks the coarse tets' bending also bends the bar under gravity along
+/// its axis; with the rows the axial loads' static_err drops and the
+/// frequencies stay.
+#[test]
+fn response_rows_keep_an_axial_load_from_bending_a_homogeneous_bar() {
+    let mut job = scene_job("contrast-1", Some([4, 4, 16])).unwrap();
+    job.coarse_grid = Some(CoarseGrid { cells: [2, 2, 8] });
+    let vs = variants(&["nonlinear-modal".to_string(), "nm-response-0".to_string()]).unwrap();
+    let r = fidelity("contrast-1", &job, &vs, true, &|_, _| {}).unwrap();
+    let (with, without) = (&r.rows[0], &r.rows[1]);
+    let axial = |row: &homogenizer::accuracy::fidelity::FidelityRow, label: &str| {
+        row.loads
+            .iter()
+            .find(|l| l.label == label)
+            .and_then(|l| l.static_err)
+            .unwrap()
+    };
+    for label in ["g+z", "g-z"] {
+        let (a, b) = (axial(with, label), axial(without, label));
+        assert!(a < 0.8 * b, "{label}: {a} with the rows, {b} without");
+    }
+    let (fa, fb) = (with.freq_err_mean.unwrap(), without.freq_err_mean.unwrap());
+    assert!(fa < fb + 0.005, "freq_err mean {fa} with the rows, {fb} without");
+}

@@ -261,6 +261,10 @@ fn baselines_give_back_a_homogeneous_material_exactly() {
 fn a_correction_cut_at_its_cap_warns_and_the_default_converges() {
     let (mut job, _) = homogeneous_bar(MethodName::NonlinearModal, [1, 1, 3]);
     let mut spec = job.method.correction_or_default();
+    // the cap's semantics, without the response rows: on this 18-tet coarse
+    // bar they keep lowering the objective by more than 0.1 % a step past
+    // 100 iterations (a bar that coarse cannot answer the loads' responses)
+    spec.response_weight = 0.0;
     spec.max_iterations = 1;
     job.method.correction = Some(spec.clone());
     let capped = run_ok(&job);

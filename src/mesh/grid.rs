@@ -63,19 +63,26 @@ pub fn grid(bbox: &BoundingBox, cells: [usize; 3]) -> TetMesh {
 /// lowest height is 1/sqrt(2) of a unit cell, and a vertex and the opposite
 /// face move at most sqrt(2) * fraction each along its normal, so fractions
 /// up to 0.2 keep every tet positive; larger ones are clamped to 0.2.
-pub fn jitter_grid(mesh: &mut TetMesh, bbox: &BoundingBox, cells: [usize; 3], fraction: f64, seed: u64) {
+/// `signed` draws the moves, uniform in [-1, 1) (the caller's seeded
+/// generator: meshes sit below the crate's `rng` in the layering).
+pub fn jitter_grid(
+    mesh: &mut TetMesh,
+    bbox: &BoundingBox,
+    cells: [usize; 3],
+    fraction: f64,
+    signed: &mut dyn FnMut() -> f64,
+) {
     let fraction = fraction.clamp(0.0, 0.2);
     let [nx, ny, nz] = cells;
     let h = bbox
         .extent()
         .component_div(&Vector3::new(nx as f64, ny as f64, nz as f64));
-    let mut rng = crate::rng::Rng::new(seed);
     for k in 0..=nz {
         for j in 0..=ny {
             for i in 0..=nx {
                 let v = i + (nx + 1) * (j + (ny + 1) * k);
                 for (axis, (c, n)) in [(i, nx), (j, ny), (k, nz)].into_iter().enumerate() {
-                    let shift = fraction * h[axis] * rng.signed();
+                    let shift = fraction * h[axis] * signed();
                     if c != 0 && c != n {
                         mesh.vertices[v][axis] += shift;
                     }
@@ -117,6 +124,17 @@ mod tests {
         }
     }
 
+    /// A seeded sequence in [-1, 1) (xorshift64).
+    fn sequence(seed: u64) -> impl FnMut() -> f64 {
+        let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+        }
+    }
+
     #[test]
     fn a_jittered_grid_keeps_its_box_its_volume_and_positive_tets() {
         let bbox = BoundingBox {
@@ -125,7 +143,7 @@ mod tests {
         };
         let straight = grid(&bbox, [3, 3, 13]);
         let mut moved = straight.clone();
-        jitter_grid(&mut moved, &bbox, [3, 3, 13], 0.5, 7);
+        jitter_grid(&mut moved, &bbox, [3, 3, 13], 0.5, &mut sequence(7));
         let volume = |m: &TetMesh| -> f64 {
             m.tets
                 .iter()
@@ -147,7 +165,7 @@ mod tests {
             .count();
         assert!(interior_moves > 50, "only {interior_moves} vertices moved");
         let mut again = straight.clone();
-        jitter_grid(&mut again, &bbox, [3, 3, 13], 0.5, 7);
+        jitter_grid(&mut again, &bbox, [3, 3, 13], 0.5, &mut sequence(7));
         assert_eq!(again.vertices, moved.vertices, "seeded");
     }
 }

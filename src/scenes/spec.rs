@@ -197,7 +197,8 @@ fn jitter_coarse_grid(job: &mut Job, fraction: f64) -> Result<(), String> {
     };
     let fine_box = crate::job::fine_mesh(job).bounding_box();
     let mut coarse = crate::mesh::grid(&fine_box, grid.cells);
-    jitter_grid(&mut coarse, &fine_box, grid.cells, fraction, JITTER_SEED);
+    let mut rng = crate::rng::Rng::new(JITTER_SEED);
+    jitter_grid(&mut coarse, &fine_box, grid.cells, fraction, &mut || rng.signed());
     job.coarse_mesh = Some(MeshSpec {
         vertices: coarse.vertices.iter().map(|p| [p.x, p.y, p.z]).collect(),
         tets: coarse.tets,

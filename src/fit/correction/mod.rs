@@ -80,7 +80,7 @@ impl Default for CorrectionOptions {
 pub const DEFAULT_REGULARIZATION: f64 = 1e-2;
 
 /// `response_weight` by default (README, "Where the coarse responses go").
-pub const DEFAULT_RESPONSE_WEIGHT: f64 = 0.0;
+pub const DEFAULT_RESPONSE_WEIGHT: f64 = 1.0;
 
 /// A cap, not the stopping rule (CONVERGED_STEPS steps in a row lowering the
 /// objective by less than CONVERGED_DECREASE end the loop): bar-swing converges in 20 iterations,

@@ -439,7 +439,6 @@ fn gravity_rows(
     if response_weight > 0.0 {
         let responses = Responses {
             coarse: &ubar,
-            coarse_at: &ubar_at,
             fine: &sbar,
         };
         response_rows(spectrum, factor, paired, &responses, response_weight, out);
@@ -448,24 +447,28 @@ fn gravity_rows(
     Ok((0..3).map(|a| (gc[(a, a)] / gf[(a, a)] - 1.0).abs()).collect())
 }
 
-/// The coarse responses to the unit-gravity combinations (and their field
-/// indices in `Rows`) and the sampled fine ones.
+/// The coarse responses to the unit-gravity combinations and the sampled
+/// fine ones.
 struct Responses<'a> {
     coarse: &'a [Vec<f64>],
-    coarse_at: &'a [usize],
     fine: &'a [Vec<f64>],
 }
 
-/// Where the coarse responses go: r_ik = (M φ̃_k)ᵀ (ū_i − s̄_i) / (‖φ̃_k‖_M
-/// ‖s̄_i‖_M) for the sampled fine modes φ̃_k and the three unit-gravity
-/// combinations (coarse ū_i, sampled fine s̄_i). The compliance and energy
-/// rows match scalars of each load pair, which a response that goes the
-/// wrong way can still satisfy: on a homogeneous bar the correction
-/// unlocks the coarse tets' bending with a pattern of tensors that also
-/// bends the bar under an axial load (README). Projected on the fine
-/// modes, that sideways part is a row of its own. Derivative by the
-/// adjoint: d(wᵀū) = −λᵀ dK ū with λ = K⁻¹ w, one block solve for all
-/// modes.
+/// Where the coarse responses go: r_ik = (M φ̃_k)ᵀ (ũ_i − s̃_i) for the
+/// sampled fine modes φ̃_k and three combinations of the unit-gravity
+/// loads whose sampled fine responses s̃_i are M-orthonormal (ũ_i the
+/// coarse responses to the same loads). The compliance and energy rows
+/// match scalars of each load pair, which a response that goes the wrong
+/// way can still satisfy: on a homogeneous bar the correction unlocks the
+/// coarse tets' bending with a pattern of tensors that also bends the bar
+/// under an axial load (README). Projected on the fine modes, that
+/// sideways part is a row of its own, relative to the size of the fine
+/// response to the same load. The M-orthonormal combinations (V =
+/// (S̄ᵀ M S̄)^-½ on the combinations the gravity rows use) and the fine
+/// modes as they are (M-orthonormal on the fine mesh) keep the sum of
+/// squares unchanged when a rotated frame mixes the loads or a solver
+/// mixes a degenerate cluster. Derivative by the adjoint: d(wᵀũ) = −λᵀ dK
+/// ũ with λ = K⁻¹ w, one block solve for all modes.
 fn response_rows(
     spectrum: &CoarseSpectrum,
     factor: &crate::fem::SparseCholesky,
@@ -477,34 +480,45 @@ fn response_rows(
     use super::super::coarse_spectrum::dot;
     let dofs = &spectrum.system.dofs;
     let n_free = dofs.num_free();
+    let fine: Vec<Vec<f64>> = responses.fine.iter().map(|u| dofs.restrict(u)).collect();
+    let fine_mass: Vec<Vec<f64>> = responses.fine.iter().map(|u| spectrum.mass_times(u)).collect();
+    let gram = nalgebra::Matrix3::from_fn(|a, b| dot(&fine[a], &fine_mass[b]));
+    let eig = nalgebra::SymmetricEigen::new((gram + gram.transpose()) * 0.5);
+    if eig.eigenvalues.min() <= 0.0 {
+        return; // the fine responses span fewer than three directions
+    }
+    let v = eig.eigenvectors
+        * nalgebra::Matrix3::from_diagonal(&eig.eigenvalues.map(|l| 1.0 / l.sqrt()))
+        * eig.eigenvectors.transpose();
+    let mix = |fields: &[Vec<f64>], i: usize| -> Vec<f64> {
+        let mut out = vec![0.0; fields[0].len()];
+        for (j, f) in fields.iter().enumerate() {
+            out.iter_mut().zip(f).for_each(|(o, x)| *o += v[(j, i)] * x);
+        }
+        out
+    };
     let modes = paired.sampled_mass.len();
     let mut block: Vec<f64> = paired.sampled_mass.iter().flatten().copied().collect();
     factor.solve_block_in_place(&mut block, modes);
     let adjoint_at: Vec<usize> = block.chunks(n_free).map(|l| out.field(&dofs.extend(l))).collect();
-    let mode_norm: Vec<f64> = paired
-        .sampled
-        .iter()
-        .zip(&paired.sampled_mass)
-        .map(|(s, ms)| dot(&dofs.restrict(s), ms).sqrt())
-        .collect();
     let root = weight.sqrt();
     for i in 0..3 {
-        let fine = dofs.restrict(&responses.fine[i]);
-        let coarse = dofs.restrict(&responses.coarse[i]);
-        let fine_norm = dot(&fine, &spectrum.mass_times(&responses.fine[i])).sqrt();
+        let coarse_full = mix(responses.coarse, i);
+        let coarse = dofs.restrict(&coarse_full);
+        let fine_i = mix(&fine, i);
+        let coarse_at = out.field(&coarse_full);
         for k in 0..modes {
-            let scale = root / (mode_norm[k] * fine_norm);
             let gap: f64 = coarse
                 .iter()
-                .zip(&fine)
+                .zip(&fine_i)
                 .zip(&paired.sampled_mass[k])
                 .map(|((u, s), w)| w * (u - s))
                 .sum();
-            out.residuals.push(scale * gap);
+            out.residuals.push(root * gap);
             out.rows.push(BilinearRow {
                 a: adjoint_at[k],
-                b: responses.coarse_at[i],
-                scale: -scale,
+                b: coarse_at,
+                scale: -root,
             });
         }
     }
