@@ -490,12 +490,13 @@ fn response_rows(
     let v = eig.eigenvectors
         * nalgebra::Matrix3::from_diagonal(&eig.eigenvalues.map(|l| 1.0 / l.sqrt()))
         * eig.eigenvectors.transpose();
+    // the i-th M-orthonormal combination of three fields
     let mix = |fields: &[Vec<f64>], i: usize| -> Vec<f64> {
-        let mut out = vec![0.0; fields[0].len()];
+        let mut mixed = vec![0.0; fields[0].len()];
         for (j, f) in fields.iter().enumerate() {
-            out.iter_mut().zip(f).for_each(|(o, x)| *o += v[(j, i)] * x);
+            mixed.iter_mut().zip(f).for_each(|(m, x)| *m += v[(j, i)] * x);
         }
-        out
+        mixed
     };
     let modes = paired.sampled_mass.len();
     let mut block: Vec<f64> = paired.sampled_mass.iter().flatten().copied().collect();
