@@ -244,6 +244,16 @@ fn mass_matrix_is_vega_consistent_mass_and_integrates_total_mass() {
         }
     }
     assert!((&m - &reference).norm_max() <= 1e-14 * reference.norm_max());
+    // the pattern-free product is the same matrix
+    let u: Vec<f64> = (0..mesh.num_dofs()).map(|_| rng.range(-1.0, 1.0)).collect();
+    let mu = model.mass_times(&u);
+    for (i, got) in mu.iter().enumerate() {
+        let want: f64 = (0..mesh.num_dofs()).map(|j| reference[(i, j)] * u[j]).sum();
+        assert!(
+            (got - want).abs() <= 1e-13 * reference.norm_max(),
+            "dof {i}: {got} vs {want}"
+        );
+    }
     // 1ᵀ M 1 along one axis = total mass
     let ones_x: Vec<f64> = (0..mesh.num_vertices()).flat_map(|_| [1.0, 0.0, 0.0]).collect();
     let total: f64 = (0..mesh.num_dofs())

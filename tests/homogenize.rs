@@ -118,6 +118,14 @@ fn identity_coarse_mesh_gives_back_every_fine_tensor() {
             "{constraint:?}: {b:?}"
         );
         assert_eq!(b.overly_stiff, 0);
+        // the coarse model is the fine one: its unit-gravity responses
+        // project on the fine modes exactly as the fine responses do
+        if constraint == Constraint::Spd {
+            let c = result.diagnostics.correction.as_ref().expect("the default corrects");
+            let before = c.response_error_before.expect("response rows on by default");
+            assert!(before <= 1e-5, "response error {before:e} on the identity coarse mesh");
+            assert!(c.response_error_after.unwrap() <= before.max(1e-9));
+        }
     }
 }
 

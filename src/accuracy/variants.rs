@@ -86,6 +86,14 @@ pub fn variant(label: &str) -> Option<Variant> {
             let w: f64 = label["nm-response-".len()..].parse().ok().filter(|w: &f64| *w >= 0.0)?;
             corrected(&|c| c.response_weight = w)
         }
+        // the correction's iteration cap at N: `nm-iterations-N`
+        _ if label.starts_with("nm-iterations-") => {
+            let n: usize = label["nm-iterations-".len()..]
+                .parse()
+                .ok()
+                .filter(|n: &usize| *n >= 1)?;
+            corrected(&|c| c.max_iterations = n)
+        }
         "nm-scale" => corrected(&|c| c.basis = CorrectionBasis::Scale),
         "nm-mu-1e-1" => corrected(&|c| c.regularization = 1e-1),
         "nm-mu-1e-3" => corrected(&|c| c.regularization = 1e-3),

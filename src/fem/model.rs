@@ -82,6 +82,23 @@ impl FemModel {
             .sum()
     }
 
+    /// M u for a full DOF vector, element by element with the consistent
+    /// mass of [`FemModel::mass_matrix`] (no pattern needed; every DOF,
+    /// fixed ones included, as a full-vector mass inner product needs).
+    pub fn mass_times(&self, u: &[f64]) -> Vec<f64> {
+        let mut out = vec![0.0; u.len()];
+        for (e, tet) in self.mesh.tets.iter().enumerate() {
+            let scale = self.densities[e] * self.shape[e].volume / 20.0;
+            for axis in 0..3 {
+                let sum: f64 = tet.iter().map(|&v| u[3 * v + axis]).sum();
+                for &v in tet {
+                    out[3 * v + axis] += scale * (u[3 * v + axis] + sum);
+                }
+            }
+        }
+        out
+    }
+
     /// Total strain energy W(u) = Σ_e V_e Ψ_e. Summed in fixed chunks so the
     /// value does not depend on the thread count.
     pub fn energy(&self, u: &[f64]) -> f64 {

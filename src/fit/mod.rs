@@ -23,7 +23,8 @@ pub use bounds::{STIFFNESS_WARNING_FACTOR, TensorBounds, tensor_bounds};
 pub use coarse_spectrum::pair_by_mac;
 pub use correction::{
     CorrectionBasis, CorrectionError, CorrectionOptions, CorrectionProblem, CorrectionReport,
-    DEFAULT_CORRECTION_ITERATIONS, DEFAULT_REGULARIZATION, DEFAULT_RESPONSE_WEIGHT, SampledGravity, correct,
+    DEFAULT_CORRECTION_ITERATIONS, DEFAULT_REGULARIZATION, DEFAULT_RESPONSE_WEIGHT, ModeProjections, SampledGravity,
+    correct,
 };
 pub use design::energy_row;
 pub use element_fit::{FitReport, TIKHONOV_RELATIVE, fit_element, spectrum};

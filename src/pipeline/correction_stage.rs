@@ -5,8 +5,8 @@ use nalgebra::Matrix6;
 
 use crate::fem::FemModel;
 use crate::fit::{
-    CorrectionError, CorrectionOptions, CorrectionProblem, CorrectionReport, Homogenized, SampledGravity, correct,
-    spectrum,
+    CorrectionError, CorrectionOptions, CorrectionProblem, CorrectionReport, Homogenized, ModeProjections,
+    SampledGravity, correct, spectrum,
 };
 use crate::job::{self, CorrectionKind, Job};
 use crate::material::ElasticityTensor;
@@ -52,6 +52,7 @@ pub fn run_correction(
     let sampled_gravity = gravity.filter(|_| spec.static_weight > 0.0).map(|g| SampledGravity {
         sampled: g.displacements.iter().map(|u| transfer.apply(u)).collect(),
         compliance: nalgebra::Matrix3::from_fn(|a, b| g.compliance[a][b]),
+        projections: mode_projections(fine, coarse, &basis.modes[..modes], g, spec.response_weight),
     });
     let densities: Vec<f64> = homogenized.elements.iter().map(|e| e.density).collect();
     let fixed = job::coarse_fixed_vertices(job, coarse);
@@ -115,4 +116,41 @@ pub fn run_correction(
         e.fit.condition_number = condition_number;
     }
     Ok(Some(report))
+}
+
+/// The response rows' fine-side data ([`ModeProjections`]): q_k = Pᵀ M_f φ_k
+/// with P the coarse mesh's interpolation at the fine vertices, φ_kᵀ M_f u_a
+/// and u_aᵀ M_f u_b. Empty when the rows are off (weight 0), so a job
+/// without them pays nothing.
+fn mode_projections(
+    fine: &FemModel,
+    coarse: &TetMesh,
+    modes: &[Vec<f64>],
+    gravity: &GravityResponses,
+    response_weight: f64,
+) -> ModeProjections {
+    use crate::linalg::dot;
+    if response_weight <= 0.0 {
+        return ModeProjections {
+            mode_loads: Vec::new(),
+            fine: Vec::new(),
+            gram: nalgebra::Matrix3::zeros(),
+        };
+    }
+    let mass_u: Vec<Vec<f64>> = gravity.displacements.iter().map(|u| fine.mass_times(u)).collect();
+    let gram = nalgebra::Matrix3::from_fn(|a, b| dot(&gravity.displacements[a], &mass_u[b]));
+    let to_fine = TransferMap::new(coarse, &fine.mesh.vertices);
+    let (mode_loads, projected) = modes
+        .iter()
+        .map(|phi| {
+            let mass_phi = fine.mass_times(phi);
+            let fine_k: [f64; 3] = std::array::from_fn(|a| dot(&mass_phi, &gravity.displacements[a]));
+            (to_fine.apply_transposed(&mass_phi), fine_k)
+        })
+        .unzip();
+    ModeProjections {
+        mode_loads,
+        fine: projected,
+        gram,
+    }
 }

@@ -74,6 +74,27 @@ impl TransferMap {
         out
     }
 
+    /// The transpose of [`TransferMap::apply`]: point DOF values (3 per
+    /// point) scattered back to the mesh's vertices with the same weights,
+    /// so that `dot(apply(u), y) == dot(u, apply_transposed(y))`.
+    pub fn apply_transposed(&self, y_points: &[f64]) -> Vec<f64> {
+        assert_eq!(
+            y_points.len(),
+            3 * self.num_points(),
+            "TransferMap::apply_transposed: expected 3 DOFs per point"
+        );
+        let mut out = vec![0.0; 3 * self.num_fine_vertices];
+        for (i, y) in y_points.chunks(3).enumerate() {
+            for (a, &v) in self.vertices[i].iter().enumerate() {
+                let w = self.weights[i][a];
+                for axis in 0..3 {
+                    out[3 * v + axis] += w * y[axis];
+                }
+            }
+        }
+        out
+    }
+
     /// Number of points outside the fine mesh (extrapolated).
     pub fn outside_count(&self) -> usize {
         self.outside.iter().filter(|&&o| o).count()
@@ -144,6 +165,24 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn the_transposed_map_is_the_adjoint_of_the_map() {
+        let b = bbox([0.0, 0.0, 0.0], [0.3, 0.2, 0.5]);
+        let mesh = grid(&b, [2, 2, 3]);
+        let mut rng = Rng::new(5);
+        let big = BoundingBox {
+            min: b.min - 0.2 * b.extent(),
+            max: b.max + 0.2 * b.extent(),
+        };
+        let points: Vec<Vector3<f64>> = (0..200).map(|_| rng.in_box(&big)).collect();
+        let map = TransferMap::new(&mesh, &points);
+        let u: Vec<f64> = (0..3 * mesh.num_vertices()).map(|_| rng.range(-1.0, 1.0)).collect();
+        let y: Vec<f64> = (0..3 * points.len()).map(|_| rng.range(-1.0, 1.0)).collect();
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, z)| x * z).sum::<f64>();
+        let (left, right) = (dot(&map.apply(&u), &y), dot(&u, &map.apply_transposed(&y)));
+        assert!((left - right).abs() <= 1e-12 * left.abs().max(1.0), "{left} vs {right}");
     }
 
     #[test]

@@ -138,6 +138,14 @@ pub struct CorrectionReport {
     /// before and after.
     pub compliance_error_before: Vec<f64>,
     pub compliance_error_after: Vec<f64>,
+    /// With response rows: the RMS over three M-orthonormal unit-gravity
+    /// loads of their coarse-minus-fine response projected on the trained
+    /// fine modes, relative to the fine response (0: the coarse responses
+    /// project on the fine modes exactly as the fine ones), before/after.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub response_error_before: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub response_error_after: Option<f64>,
     /// Affine-invariant distance of each element's tensor from its local
     /// fit: median and max over elements.
     pub log_change_median: f64,
@@ -177,6 +185,23 @@ pub struct SampledGravity {
     pub sampled: Vec<Vec<f64>>,
     /// The fine compliance matrix G_ab = f_aᵀ u_b.
     pub compliance: nalgebra::Matrix3<f64>,
+    /// What the response rows compare, taken on the fine mesh.
+    pub projections: ModeProjections,
+}
+
+/// The fine unit-gravity responses u_a projected on the fine modes φ_k,
+/// all on the fine mesh: a coarse field enters through its interpolation P
+/// at the fine vertices, so coarse vertices outside the body (an embedded
+/// grid's) carry no extrapolated target. With q_k = Pᵀ M_f φ_k the
+/// projection of a coarse response ũ is q_kᵀ ũ = φ_kᵀ M_f (P ũ), exactly
+/// the fine inner product.
+pub struct ModeProjections {
+    /// q_k = Pᵀ M_f φ_k for the trained modes, full coarse DOF vectors.
+    pub mode_loads: Vec<Vec<f64>>,
+    /// φ_kᵀ M_f u_a, per trained mode k, for a = x, y, z.
+    pub fine: Vec<[f64; 3]>,
+    /// u_aᵀ M_f u_b: the responses' mass Gram, which whitens the loads.
+    pub gram: nalgebra::Matrix3<f64>,
 }
 
 fn unknowns(basis: CorrectionBasis) -> usize {
@@ -271,6 +296,7 @@ pub fn correct(
         frequency_error_before: current.eval.frequency_error.clone(),
         shape_error_before: current.eval.shape_error.clone(),
         compliance_error_before: current.eval.compliance_error.clone(),
+        response_error_before: current.eval.response_error,
         evaluations: 1,
         ..CorrectionReport::default()
     };
@@ -534,6 +560,7 @@ impl Lm<'_> {
         report.mac_after = last.mac;
         report.shape_error_after = last.shape_error;
         report.compliance_error_after = last.compliance_error;
+        report.response_error_after = last.response_error;
         report.stop = stop;
         Ok((report, current.tensors))
     }
@@ -593,6 +620,14 @@ mod tests {
                 .map(|i| own.modes[i].iter().map(|x| x * 1e-3).collect())
                 .collect(),
             compliance: nalgebra::Matrix3::new(2.0, 0.1, 0.0, 0.1, 1.5, 0.2, 0.0, 0.2, 1.0) * 1e-6,
+            projections: ModeProjections {
+                mode_loads: sampled
+                    .iter()
+                    .map(|u| own.system.dofs.extend(&own.mass_times(u)))
+                    .collect(),
+                fine: (0..3).map(|k| [1e-4 * k as f64, -2e-4, 3e-4]).collect(),
+                gram: nalgebra::Matrix3::new(3.0, 0.2, 0.1, 0.2, 2.0, 0.0, 0.1, 0.0, 1.0) * 1e-7,
+            },
         };
         let problem = CorrectionProblem {
             mesh: &mesh,

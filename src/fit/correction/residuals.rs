@@ -33,6 +33,9 @@ pub(super) struct Evaluation {
     pub(super) mac: Vec<f64>,
     pub(super) shape_error: Vec<f64>,
     pub(super) compliance_error: Vec<f64>,
+    /// RMS over the three load combinations of the response rows' gaps
+    /// (unweighted), when the rows are on.
+    pub(super) response_error: Option<f64>,
     /// Per fine mode, the index of the coarse mode its rows use.
     pub(super) partners: Vec<usize>,
     /// The same point with the MAC pairing of its own spectrum, where the
@@ -256,7 +259,7 @@ fn rows_for(
     let mut out = Rows::default();
     let (frequency_error, mac, shape_error) =
         spectral_rows(problem, paired, pairs, tensors, options.shape_weight, &mut out);
-    let compliance_error = match gravity {
+    let (compliance_error, response_error) = match gravity {
         Some(gravity) => gravity_rows(
             problem,
             paired,
@@ -265,7 +268,7 @@ fn rows_for(
             (options.static_weight, options.response_weight),
             &mut out,
         )?,
-        None => Vec::new(),
+        None => (Vec::new(), None),
     };
     Ok(Evaluation {
         residuals: out.residuals,
@@ -275,6 +278,7 @@ fn rows_for(
         mac,
         shape_error,
         compliance_error,
+        response_error,
         partners: pairs.iter().map(|&(j, _)| j).collect(),
         repaired: None,
     })
@@ -351,7 +355,7 @@ fn gravity_rows(
     gravity: &SampledGravity,
     (static_weight, response_weight): (f64, f64),
     out: &mut Rows,
-) -> Result<Vec<f64>, CorrectionError> {
+) -> Result<(Vec<f64>, Option<f64>), CorrectionError> {
     let spectrum = &paired.spectrum;
     let tets = &problem.mesh.tets;
     let solved;
@@ -436,85 +440,70 @@ fn gravity_rows(
             }
         }
     }
-    if response_weight > 0.0 {
-        let responses = Responses {
-            coarse: &ubar,
-            fine: &sbar,
-        };
-        response_rows(spectrum, factor, paired, &responses, response_weight, out);
-    }
+    let response_error = (response_weight > 0.0)
+        .then(|| response_rows(spectrum, factor, &gravity.projections, &responses, response_weight, out))
+        .flatten();
     // reported: |gᵀG_c g / gᵀG_f g − 1| along x, y, z
-    Ok((0..3).map(|a| (gc[(a, a)] / gf[(a, a)] - 1.0).abs()).collect())
+    let compliance_error = (0..3).map(|a| (gc[(a, a)] / gf[(a, a)] - 1.0).abs()).collect();
+    Ok((compliance_error, response_error))
 }
 
-/// The coarse responses to the unit-gravity combinations and the sampled
-/// fine ones.
-struct Responses<'a> {
-    coarse: &'a [Vec<f64>],
-    fine: &'a [Vec<f64>],
-}
-
-/// Where the coarse responses go: r_ik = (M φ̃_k)ᵀ (ũ_i − s̃_i) for the
-/// sampled fine modes φ̃_k and three combinations of the unit-gravity
-/// loads whose sampled fine responses s̃_i are M-orthonormal (ũ_i the
-/// coarse responses to the same loads). The compliance and energy rows
-/// match scalars of each load pair, which a response that goes the wrong
-/// way can still satisfy: on a homogeneous bar the correction unlocks the
-/// coarse tets' bending with a pattern of tensors that also bends the bar
-/// under an axial load (README). Projected on the fine modes, that
-/// sideways part is a row of its own, relative to the size of the fine
-/// response to the same load. The M-orthonormal combinations (V =
-/// (S̄ᵀ M S̄)^-½ on the combinations the gravity rows use) and the fine
-/// modes as they are (M-orthonormal on the fine mesh) keep the sum of
-/// squares unchanged when a rotated frame mixes the loads or a solver
-/// mixes a degenerate cluster. Derivative by the adjoint: d(wᵀũ) = −λᵀ dK
-/// ũ with λ = K⁻¹ w, one block solve for all modes.
+/// Where the coarse responses go: r_ik = q_kᵀ ũ_i − φ_kᵀ M_f u_i for the
+/// fine modes φ_k (q_k = Pᵀ M_f φ_k, [`super::ModeProjections`]) and
+/// three combinations of the unit-gravity loads whose fine responses u_i
+/// are M_f-orthonormal (ũ_i the coarse responses to the same loads). The
+/// compliance and energy rows match scalars of each load pair, which a
+/// response that goes the wrong way can still satisfy: on a homogeneous
+/// bar the correction unlocks the coarse tets' bending with a pattern of
+/// tensors that also bends the bar under an axial load (README). Projected
+/// on the fine modes, that sideways part is a row of its own, relative to
+/// the size of the fine response to the same load. Everything is taken on
+/// the fine mesh: the first version sampled the fine responses and modes
+/// at the coarse vertices, where an embedded grid's outside vertices carry
+/// extrapolated values that no coarse model reproduces (they cost the
+/// embedded dragon its frequencies). The orthonormal combinations (V =
+/// H^-½, H the responses' mass Gram) and the fine modes as they are keep
+/// the sum of squares unchanged when a rotated frame mixes the loads or a
+/// solver mixes a degenerate cluster. Derivative by the adjoint: d(q_kᵀũ)
+/// = −λ_kᵀ dK ũ with λ_k = K⁻¹ q_k, one block solve for all modes.
 fn response_rows(
     spectrum: &CoarseSpectrum,
     factor: &crate::fem::SparseCholesky,
-    paired: &Paired,
-    responses: &Responses,
+    projections: &super::ModeProjections,
+    coarse_responses: &[Vec<f64>],
     weight: f64,
     out: &mut Rows,
-) {
+) -> Option<f64> {
     use super::super::coarse_spectrum::dot;
     let dofs = &spectrum.system.dofs;
     let n_free = dofs.num_free();
-    let fine: Vec<Vec<f64>> = responses.fine.iter().map(|u| dofs.restrict(u)).collect();
-    let fine_mass: Vec<Vec<f64>> = responses.fine.iter().map(|u| spectrum.mass_times(u)).collect();
-    let gram = nalgebra::Matrix3::from_fn(|a, b| dot(&fine[a], &fine_mass[b]));
+    let gram = projections.gram;
     let eig = nalgebra::SymmetricEigen::new((gram + gram.transpose()) * 0.5);
-    if eig.eigenvalues.min() <= 0.0 {
-        return; // the fine responses span fewer than three directions
+    if !(eig.eigenvalues.min() > 0.0) || projections.mode_loads.is_empty() {
+        return None; // the fine responses span fewer than three directions
     }
     let v = eig.eigenvectors
         * nalgebra::Matrix3::from_diagonal(&eig.eigenvalues.map(|l| 1.0 / l.sqrt()))
         * eig.eigenvectors.transpose();
-    // the i-th M-orthonormal combination of three fields
-    let mix = |fields: &[Vec<f64>], i: usize| -> Vec<f64> {
-        let mut mixed = vec![0.0; fields[0].len()];
-        for (j, f) in fields.iter().enumerate() {
-            mixed.iter_mut().zip(f).for_each(|(m, x)| *m += v[(j, i)] * x);
-        }
-        mixed
-    };
-    let modes = paired.sampled_mass.len();
-    let mut block: Vec<f64> = paired.sampled_mass.iter().flatten().copied().collect();
+    let modes = projections.mode_loads.len();
+    let loads: Vec<Vec<f64>> = projections.mode_loads.iter().map(|q| dofs.restrict(q)).collect();
+    let mut block: Vec<f64> = loads.iter().flatten().copied().collect();
     factor.solve_block_in_place(&mut block, modes);
     let adjoint_at: Vec<usize> = block.chunks(n_free).map(|l| out.field(&dofs.extend(l))).collect();
     let root = weight.sqrt();
+    let mut squares = 0.0;
     for i in 0..3 {
-        let coarse_full = mix(responses.coarse, i);
+        // the i-th M_f-orthonormal combination of the three loads
+        let mut coarse_full = vec![0.0; coarse_responses[0].len()];
+        for (a, u) in coarse_responses.iter().enumerate() {
+            coarse_full.iter_mut().zip(u).for_each(|(m, x)| *m += v[(a, i)] * x);
+        }
         let coarse = dofs.restrict(&coarse_full);
-        let fine_i = mix(&fine, i);
         let coarse_at = out.field(&coarse_full);
         for k in 0..modes {
-            let gap: f64 = coarse
-                .iter()
-                .zip(&fine_i)
-                .zip(&paired.sampled_mass[k])
-                .map(|((u, s), w)| w * (u - s))
-                .sum();
+            let fine: f64 = (0..3).map(|a| v[(a, i)] * projections.fine[k][a]).sum();
+            let gap = dot(&loads[k], &coarse) - fine;
+            squares += gap * gap;
             out.residuals.push(root * gap);
             out.rows.push(BilinearRow {
                 a: adjoint_at[k],
@@ -523,6 +512,7 @@ fn response_rows(
             });
         }
     }
+    Some((squares / 3.0).sqrt())
 }
 
 /// The transposed Jacobian of `eval`'s residuals (rows: element-major
