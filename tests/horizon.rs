@@ -46,6 +46,8 @@ fn an_amplitude_error_shows_in_the_envelope_and_grows_no_phase_error() {
     let louder = series(4.0, 0.13, 0.0);
     let m = trajectory_metrics(&fine, &louder, 2, DT, 0.25);
     assert!((m.envelope_err - 0.3).abs() < 1e-9, "envelope_err {}", m.envelope_err);
+    // 30 % louder from the first state on: the initial state carries it all
+    assert!((m.initial_err - 0.3).abs() < 1e-9, "initial_err {}", m.initial_err);
     for h in &m.horizons {
         assert!((h.traj_err - 0.3).abs() < 1e-9, "{h:?}");
     }
@@ -60,6 +62,8 @@ fn a_slow_phase_drift_grows_with_the_horizon() {
     let e: Vec<f64> = m.horizons.iter().map(|h| h.traj_err).collect();
     assert!(m.traj_err_first_period < e[0] && e[0] < e[1] && e[1] < e[2], "{e:?}");
     assert!(m.traj_err_first_period < 0.3 * e[2]);
+    // both start from the same state
+    assert_eq!(m.initial_err, 0.0);
     assert!(m.envelope_err < 0.05, "envelope_err {}", m.envelope_err);
 }
 

@@ -29,6 +29,11 @@ pub struct HorizonError {
 pub struct TrajectoryMetrics {
     /// 1 / f1 of the fine model's first mode (s).
     pub first_period_s: f64,
+    /// The error of the released initial state alone (state 0, a static
+    /// equilibrium under the scene's hold): the part of traj_err that no
+    /// dynamics adds. Absent in reports written before it existed.
+    #[serde(default)]
+    pub initial_err: f64,
     pub traj_err_first_period: f64,
     /// Each of `HORIZONS_S` that the run covers.
     pub horizons: Vec<HorizonError>,
@@ -109,6 +114,7 @@ pub fn trajectory_metrics(
     let window = ((first_period_s / dt).round() as usize).max(1);
     TrajectoryMetrics {
         first_period_s,
+        initial_err: traj_err_until(fine, coarse, probes, dt, 0.0),
         traj_err_first_period: traj_err_until(fine, coarse, probes, dt, first_period_s),
         horizons,
         envelope_err: envelope_err(fine, coarse, probes, window),

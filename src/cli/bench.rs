@@ -34,7 +34,7 @@ pub struct BenchArgs {
 
 /// The table's columns: the Markdown header, the CSV header, and the
 /// digits shown in Markdown (the CSV has every digit).
-const COLUMNS: [(&str, &str, usize); 12] = [
+const COLUMNS: [(&str, &str, usize); 13] = [
     ("t_h s", "t_h_s", 2),
     ("coarse step ms", "coarse_step_ms", 2),
     ("freq_err mean %", "freq_err_mean_pct", 1),
@@ -42,6 +42,7 @@ const COLUMNS: [(&str, &str, usize); 12] = [
     ("MAC<0.5", "mac_below_0_5", 0),
     ("static_err", "static_err", 3),
     ("traj_err", "traj_err", 3),
+    ("initial state", "initial_err", 3),
     ("traj_err T1", "traj_err_first_period", 3),
     ("0-0.25 s", "traj_err_0_25s", 3),
     ("0-0.5 s", "traj_err_0_5s", 3),
@@ -51,7 +52,7 @@ const COLUMNS: [(&str, &str, usize); 12] = [
 
 /// One method's row: its label, the values of `COLUMNS`, why its coarse
 /// simulation failed (if it did).
-fn rows(report: &BenchReport) -> Vec<(String, [Option<f64>; 12], Option<String>)> {
+fn rows(report: &BenchReport) -> Vec<(String, [Option<f64>; 13], Option<String>)> {
     report
         .methods
         .iter()
@@ -67,6 +68,7 @@ fn rows(report: &BenchReport) -> Vec<(String, [Option<f64>; 12], Option<String>)
                 Some(m.unreliable_pairs as f64),
                 m.static_err,
                 m.traj_err,
+                t.map(|t| t.initial_err),
                 t.map(|t| t.traj_err_first_period),
                 horizon(0.25),
                 horizon(0.5),

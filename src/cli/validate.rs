@@ -131,6 +131,7 @@ fn print(report: &Report) {
                 .iter()
                 .map(|h| format!("0-{} s {:.4}", h.until_s, h.traj_err))
                 .collect();
+            println!("the released initial state's error alone: {:.4}", t.initial_err);
             println!(
                 "traj_err over the first fine period ({:.3} s): {:.4}; {}",
                 t.first_period_s,
