@@ -57,8 +57,9 @@ pub struct CorrectionOptions {
     pub shape_weight: f64,
     /// Weight of the unit-gravity terms.
     pub static_weight: f64,
-    /// Weight of the unit-gravity responses' rows projected on the sampled
-    /// fine modes (they need the unit-gravity terms' data).
+    /// Weight of the unit-gravity responses' rows projected on the fine
+    /// modes, on the fine mesh ([`ModeProjections`]; they need the
+    /// unit-gravity terms' data).
     pub response_weight: f64,
     pub max_iterations: usize,
 }
