@@ -204,7 +204,7 @@ fn anisotropic_model_with_the_isotropic_tensor_equals_the_isotropic_model() {
     let mut rng = Rng::new(9);
     let mesh = jittered_grid([2, 2, 1], [1.0, 1.0, 0.5], 0.2, &mut rng);
     let iso = random_isotropic_model(mesh.clone(), &mut rng);
-    let aniso_laws = iso.laws.iter().map(|l| StvkLaw::Anisotropic(l.tensor())).collect();
+    let aniso_laws = iso.laws().map(|l| StvkLaw::Anisotropic(l.tensor())).collect();
     let aniso = FemModel::new(mesh.clone(), aniso_laws, iso.densities.clone()).unwrap();
     let pattern = iso.pattern(&DofMap::all_free(mesh.num_vertices()));
     let u = rng.vector(iso.num_dofs(), 0.3);

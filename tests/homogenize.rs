@@ -100,7 +100,7 @@ fn identity_coarse_mesh_gives_back_every_fine_tensor() {
         let result = run_ok(&job);
         let model = homogenizer::job::fine_model(&job).unwrap();
         for (p, e) in result.elements.iter().enumerate() {
-            let expected = model.laws[p].tensor().0;
+            let expected = model.law(p).tensor().0;
             let err = (tensor(&e.elasticity) - expected).norm() / expected.norm();
             assert!(
                 err <= 1e-6,

@@ -368,7 +368,8 @@ fn translation_leaves_modes_unchanged_and_rotation_rotates_them() {
     let moved = |f: &dyn Fn(&Vector3<f64>) -> Vector3<f64>| {
         let mut m = model.clone();
         m.mesh.vertices = mesh.vertices.iter().map(f).collect();
-        FemModel::new(m.mesh, m.laws, m.densities).unwrap()
+        let laws = m.laws().copied().collect();
+        FemModel::new(m.mesh, laws, m.densities).unwrap()
     };
     let (translated, _) = modal_basis(
         &FineSystem::new(moved(&|x| x + Vector3::new(10.0, -3.0, 7.0)), &fixed).unwrap(),

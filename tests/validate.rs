@@ -43,15 +43,18 @@ fn pairs_under_mac_half_are_flagged_unreliable() {
     // stiffness scattered over six decades, element by element: the coarse
     // modes localise in the soft elements and match no fine mode's shape
     let mut rng = Rng::new(5);
-    for law in &mut coarse.laws {
-        *law = StvkLaw::Isotropic(
-            IsotropicMaterial {
-                youngs_modulus: 10f64.powf(rng.range(2.0, 8.0)),
-                ..SOFT
-            }
-            .lame(),
-        );
-    }
+    let scattered: Vec<StvkLaw> = (0..coarse.mesh.num_tets())
+        .map(|_| {
+            StvkLaw::Isotropic(
+                IsotropicMaterial {
+                    youngs_modulus: 10f64.powf(rng.range(2.0, 8.0)),
+                    ..SOFT
+                }
+                .lame(),
+            )
+        })
+        .collect();
+    coarse.set_laws(&scattered).unwrap();
     let bad = frequency_report(&job, &fine, &basis, &coarse).unwrap();
     for r in [&good, &bad] {
         assert_eq!(r.pairs.len(), 10);

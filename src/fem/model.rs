@@ -23,23 +23,104 @@ pub enum FemError {
 const PATTERN_OF_THIS_MODEL: &str = "the sparse pattern was built from this model's mesh";
 
 /// A mesh with its rest geometry and one StVK law and density per tet.
+///
+/// The laws are kept as a table of the distinct ones and every tet's index
+/// into it ([`FemModel::law`]): a fine mesh has a few materials, and a law
+/// per tet was 296 B of it (0.28 GiB at 1M fine tets, alive beside the
+/// fine factor).
 #[derive(Clone, Debug)]
 pub struct FemModel {
     pub mesh: TetMesh,
     pub shape: Vec<ShapeGradients>,
-    pub laws: Vec<StvkLaw>,
+    /// The distinct laws, bit for bit, in order of first use.
+    law_table: Vec<StvkLaw>,
+    /// Every tet's law: an index into `law_table`.
+    law_of: Vec<u32>,
     pub densities: Vec<f64>,
+}
+
+/// A law's bits: equal keys are the same law to the last bit (`==` would
+/// merge 0.0 and -0.0 and keep every NaN apart). An isotropic law fills
+/// the first two words.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+struct LawKey {
+    anisotropic: bool,
+    bits: [u64; 36],
+}
+
+impl LawKey {
+    fn of(law: &StvkLaw) -> Self {
+        let mut bits = [0; 36];
+        let anisotropic = match law {
+            StvkLaw::Isotropic(l) => {
+                bits[..2].copy_from_slice(&[l.lambda.to_bits(), l.mu.to_bits()]);
+                false
+            }
+            StvkLaw::Anisotropic(c) => {
+                bits.iter_mut().zip(c.0.as_slice()).for_each(|(b, v)| *b = v.to_bits());
+                true
+            }
+        };
+        Self { anisotropic, bits }
+    }
+}
+
+/// The distinct laws of `laws` (in order of first use) and every entry's
+/// index into them.
+fn law_table(laws: &[StvkLaw]) -> (Vec<StvkLaw>, Vec<u32>) {
+    let mut table: Vec<StvkLaw> = Vec::new();
+    let mut index: std::collections::HashMap<LawKey, u32> = std::collections::HashMap::new();
+    let mut last: Option<(LawKey, u32)> = None;
+    let law_of = laws
+        .iter()
+        .map(|law| {
+            let key = LawKey::of(law);
+            if let Some((k, i)) = &last
+                && *k == key
+            {
+                return *i;
+            }
+            let i = *index.entry(key.clone()).or_insert_with(|| {
+                table.push(*law);
+                u32::try_from(table.len() - 1).expect("fewer than 2^32 distinct laws")
+            });
+            last = Some((key, i));
+            i
+        })
+        .collect();
+    (table, law_of)
 }
 
 impl FemModel {
     /// Precomputes shape gradients; refuses inverted or degenerate tets.
+    /// `laws` has one law per tet (kept as a table of the distinct ones).
     pub fn new(mesh: TetMesh, laws: Vec<StvkLaw>, densities: Vec<f64>) -> Result<Self, FemError> {
+        // (`with_law_table` refuses a count of laws other than of tets)
+        let (table, law_of) = law_table(&laws);
+        drop(laws);
+        Self::with_law_table(mesh, table, law_of, densities)
+    }
+
+    /// [`FemModel::new`] with the laws given as a table and every tet's
+    /// index into it (`law_of`, one per tet; no law per tet is made).
+    pub fn with_law_table(
+        mesh: TetMesh,
+        table: Vec<StvkLaw>,
+        law_of: Vec<u32>,
+        densities: Vec<f64>,
+    ) -> Result<Self, FemError> {
         let n = mesh.num_tets();
-        if laws.len() != n {
+        if law_of.len() != n {
             return Err(FemError::WrongLength {
                 field: "laws",
-                got: laws.len(),
+                got: law_of.len(),
                 expected: n,
+            });
+        }
+        if let Some(t) = law_of.iter().position(|&i| i as usize >= table.len()) {
+            return Err(FemError::InvalidElement {
+                element: t,
+                reason: format!("law {} of a table of {}", law_of[t], table.len()),
             });
         }
         if densities.len() != n {
@@ -65,9 +146,39 @@ impl FemModel {
         Ok(Self {
             mesh,
             shape,
-            laws,
+            law_table: table,
+            law_of,
             densities,
         })
+    }
+
+    /// The law of tet `t`.
+    #[inline]
+    pub fn law(&self, t: usize) -> &StvkLaw {
+        &self.law_table[self.law_of[t] as usize]
+    }
+
+    /// The laws of the tets, in tet order (one per tet).
+    pub fn laws(&self) -> impl ExactSizeIterator<Item = &StvkLaw> + '_ {
+        self.law_of.iter().map(|&i| &self.law_table[i as usize])
+    }
+
+    /// The distinct laws (each tet's is one of them).
+    pub fn law_table(&self) -> &[StvkLaw] {
+        &self.law_table
+    }
+
+    /// Replaces every tet's law (`laws`: one per tet).
+    pub fn set_laws(&mut self, laws: &[StvkLaw]) -> Result<(), FemError> {
+        if laws.len() != self.mesh.num_tets() {
+            return Err(FemError::WrongLength {
+                field: "laws",
+                got: laws.len(),
+                expected: self.mesh.num_tets(),
+            });
+        }
+        (self.law_table, self.law_of) = law_table(laws);
+        Ok(())
     }
 
     pub fn num_dofs(&self) -> usize {
@@ -94,14 +205,14 @@ impl FemModel {
     }
 
     pub fn element_energy(&self, e: usize, u: &[f64]) -> f64 {
-        element::energy(&self.shape[e], &self.laws[e], &element::gather(u, &self.mesh.tets[e]))
+        element::energy(&self.shape[e], self.law(e), &element::gather(u, &self.mesh.tets[e]))
     }
 
     /// Internal forces f(u) = dW/du, full DOF vector.
     pub fn internal_forces(&self, pattern: &SparsePattern, u: &[f64]) -> Vec<f64> {
         pattern
             .assemble_vector(&self.mesh, |e| {
-                element::forces(&self.shape[e], &self.laws[e], &element::gather(u, &self.mesh.tets[e]))
+                element::forces(&self.shape[e], self.law(e), &element::gather(u, &self.mesh.tets[e]))
             })
             .expect(PATTERN_OF_THIS_MODEL)
     }
@@ -109,7 +220,7 @@ impl FemModel {
     /// Tangent stiffness K(u) = ∂f/∂u on the pattern's free DOFs.
     pub fn tangent_stiffness_into(&self, pattern: &SparsePattern, u: &[f64], out: &mut SymmetricSparse) {
         pattern.assemble_into(out, |e| {
-            element::stiffness(&self.shape[e], &self.laws[e], &element::gather(u, &self.mesh.tets[e]))
+            element::stiffness(&self.shape[e], self.law(e), &element::gather(u, &self.mesh.tets[e]))
         });
     }
 
@@ -144,7 +255,7 @@ impl FemModel {
                 let tet = &self.mesh.tets[e];
                 element::second_derivative_forces(
                     &self.shape[e],
-                    &self.laws[e],
+                    self.law(e),
                     &element::gather(u, tet),
                     &element::gather(a, tet),
                     &element::gather(b, tet),
@@ -166,4 +277,34 @@ pub fn deformed_positions(mesh: &TetMesh, u: &[f64]) -> Vec<Vector3<f64>> {
         .enumerate()
         .map(|(v, x)| x + Vector3::new(u[3 * v], u[3 * v + 1], u[3 * v + 2]))
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::material::{ElasticityTensor, Lame};
+
+    /// The table holds each law once, bit for bit (0.0 and -0.0 apart),
+    /// and every tet reads its own law back.
+    #[test]
+    fn the_law_table_keeps_every_tets_law() {
+        let iso = |lambda: f64, mu: f64| StvkLaw::Isotropic(Lame { lambda, mu });
+        let aniso = StvkLaw::Anisotropic(ElasticityTensor(nalgebra::Matrix6::identity()));
+        let laws = vec![
+            iso(1.0, 2.0),
+            iso(1.0, 2.0),
+            aniso,
+            iso(3.0, 4.0),
+            iso(1.0, 2.0),
+            iso(0.0, 1.0),
+            iso(-0.0, 1.0),
+            aniso,
+        ];
+        let (table, law_of) = law_table(&laws);
+        assert_eq!(table.len(), 5);
+        assert_eq!(law_of, vec![0, 0, 1, 2, 0, 3, 4, 1]);
+        for (t, law) in laws.iter().enumerate() {
+            assert_eq!(LawKey::of(&table[law_of[t] as usize]), LawKey::of(law));
+        }
+    }
 }

@@ -41,8 +41,8 @@ impl ElementAverage {
 }
 
 pub fn element_averages(fine: &FemModel, coarse_volumes: &[f64], overlaps: &OverlapTable) -> Vec<ElementAverage> {
-    let tensors: Vec<Matrix6<f64>> = fine.laws.iter().map(|l| l.tensor().0).collect();
-    let softest: Vec<f64> = fine.laws.iter().map(|l| l.min_eigenvalue()).collect();
+    let tensors: Vec<Matrix6<f64>> = fine.laws().map(|l| l.tensor().0).collect();
+    let softest: Vec<f64> = fine.laws().map(|l| l.min_eigenvalue()).collect();
     coarse_volumes
         .iter()
         .enumerate()

@@ -60,7 +60,7 @@ pub fn tensor_bounds(
     overlaps: &OverlapTable,
     elements: &[CoarseElement],
 ) -> (TensorBounds, Vec<usize>) {
-    let mandel: Vec<Matrix6<f64>> = fine.laws.iter().map(|l| l.tensor().to_mandel()).collect();
+    let mandel: Vec<Matrix6<f64>> = fine.laws().map(|l| l.tensor().to_mandel()).collect();
     let compliance: Vec<Option<Matrix6<f64>>> = mandel.iter().map(|c| c.try_inverse()).collect();
     let stiffest: Vec<f64> = mandel
         .iter()

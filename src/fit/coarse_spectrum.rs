@@ -50,7 +50,7 @@ impl CoarseSystem {
     /// The coarse model with Mandel tensors `tensors` and its lowest `count`
     /// elastic modes to relative residual `tol`.
     pub fn spectrum(&self, tensors: &[Matrix6<f64>], count: usize, tol: f64) -> Result<CoarseSpectrum, ModalError> {
-        let elements = self.template.model.laws.len();
+        let elements = self.template.model.mesh.num_tets();
         if tensors.len() != elements {
             return Err(ModalError::Invalid {
                 stage: "correction",
@@ -58,7 +58,10 @@ impl CoarseSystem {
             });
         }
         let mut system = self.template.clone();
-        system.model.laws = laws(tensors);
+        system.model.set_laws(&laws(tensors)).map_err(|e| ModalError::Invalid {
+            stage: "correction",
+            reason: e.to_string(),
+        })?;
         system.stiffness = system
             .model
             .tangent_stiffness(&system.pattern, &vec![0.0; system.model.num_dofs()]);

@@ -104,7 +104,7 @@ pub fn harmonic_energies(
         })
         .collect();
     let coarse_u: Vec<Vec<f64>> = harmonic.iter().map(|u| transfer.apply(u)).collect();
-    let tensors: Vec<Matrix6<f64>> = fine.laws.iter().map(|l| l.tensor().0).collect();
+    let tensors: Vec<Matrix6<f64>> = fine.laws().map(|l| l.tensor().0).collect();
     (0..coarse_shape.len())
         .map(|p| {
             let ec = Matrix6::from_fn(|i, k| {

@@ -91,7 +91,7 @@ pub fn normal_equations(
                 let h =
                     element::displacement_gradient(&fine.shape[q], &element::gather(field.fine, &fine.mesh.tets[q]));
                 let (lin, quad) = ((h + h.transpose()) * 0.5, h.transpose() * h * 0.5);
-                let [c2, c3, c4] = energy_quartic(&fine.laws[q], &lin, &quad);
+                let [c2, c3, c4] = energy_quartic(fine.law(q), &lin, &quad);
                 for (e, &(alpha, _)) in energies.iter_mut().zip(&field.samples) {
                     *e = alpha * alpha * (c2 + alpha * (c3 + alpha * c4));
                 }

@@ -16,11 +16,13 @@ pub fn fine_mesh(job: &Job) -> TetMesh {
 /// The fine FE model: one isotropic StVK law and density per tet.
 pub fn fine_model(job: &Job) -> Result<FemModel, FemError> {
     let f = &job.fine_mesh;
-    let material_of = |t: usize| &f.materials[f.element_materials.as_ref().map_or(0, |em| em[t])];
+    let index_of = |t: usize| f.element_materials.as_ref().map_or(0, |em| em[t]);
     let n = f.tets.len();
-    let laws = (0..n).map(|t| StvkLaw::Isotropic(material_of(t).lame())).collect();
-    let densities = (0..n).map(|t| material_of(t).density).collect();
-    FemModel::new(fine_mesh(job), laws, densities)
+    // one law per material, not per tet (a table and every tet's index)
+    let table = f.materials.iter().map(|m| StvkLaw::Isotropic(m.lame())).collect();
+    let law_of = (0..n).map(|t| u32::try_from(index_of(t)).unwrap_or(u32::MAX)).collect();
+    let densities = (0..n).map(|t| f.materials[index_of(t)].density).collect();
+    FemModel::with_law_table(fine_mesh(job), table, law_of, densities)
 }
 
 /// Fixed vertices of `mesh` under the job's `fixed` spec, sorted and unique.

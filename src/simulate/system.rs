@@ -76,7 +76,7 @@ impl Simulator {
         }
         let level = Level::new(&model, fixed_vertices)?;
         let mass = model.mass_matrix(&level.pattern);
-        let material_psd = model.laws.iter().map(|l| l.min_eigenvalue() >= 0.0).collect();
+        let material_psd = model.laws().map(|l| l.min_eigenvalue() >= 0.0).collect();
         let mut sim = Self {
             load: Vec::new(),
             fixed: fixed_vertices.to_vec(),
@@ -174,7 +174,7 @@ impl Simulator {
             level.pattern.assemble_into(out, |e| {
                 projected_stiffness(
                     &m.shape[e],
-                    &m.laws[e],
+                    m.law(e),
                     self.material_psd[e],
                     &element::gather(u, &m.mesh.tets[e]),
                 )
