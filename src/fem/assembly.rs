@@ -302,6 +302,61 @@ fn color_elements(mesh: &TetMesh) -> Vec<Vec<u32>> {
     colors
 }
 
+/// `a` without its off-diagonal entries that are exactly +0.0 (their own
+/// structure: row indices and values of the rest alone). A consistent mass
+/// matrix on a stiffness pattern is two thirds such zeros (it couples no
+/// two axes): at 1M fine tets 0.23 GiB of the fine stage's floor.
+/// [`sym_matvec`] and every product that adds `a`'s entries column by
+/// column give the same result to the last bit with either (the dropped
+/// terms add ±0.0 to sums that start at +0.0, which never turn -0.0).
+pub fn without_zeros(a: &SymmetricSparse) -> SymmetricSparse {
+    let (col_ptr, rows, values) = (a.symbolic().col_ptr(), a.symbolic().row_idx(), a.val());
+    let keep = |j: usize, p: usize| rows[p] == j || values[p].to_bits() != 0;
+    let n = a.ncols();
+    let kept = (0..n)
+        .map(|j| (col_ptr[j]..col_ptr[j + 1]).filter(|&p| keep(j, p)).count())
+        .sum();
+    let (mut ptr, mut kept_rows, mut kept_values) = (Vec::with_capacity(n + 1), Vec::new(), Vec::new());
+    kept_rows.reserve_exact(kept);
+    kept_values.reserve_exact(kept);
+    ptr.push(0);
+    for j in 0..n {
+        for p in (col_ptr[j]..col_ptr[j + 1]).filter(|&p| keep(j, p)) {
+            kept_rows.push(rows[p]);
+            kept_values.push(values[p]);
+        }
+        ptr.push(kept_rows.len());
+    }
+    SparseColMat::new(
+        SymbolicSparseColMat::new_checked(a.nrows(), n, ptr, None, kept_rows),
+        kept_values,
+    )
+}
+
+/// `a -= s b` where `b`'s entries are some of `a`'s (each column's rows in
+/// the same order, as [`without_zeros`] leaves them): every entry of `a`
+/// less `s` times `b`'s there, or `s` times 0.0 where `b` has none, as on
+/// one pattern. Panics where `b` has an entry `a` lacks.
+pub fn subtract_scaled_subset(a: &mut SymmetricSparse, s: f64, b: &SymmetricSparse) {
+    assert_eq!((a.nrows(), a.ncols()), (b.nrows(), b.ncols()), "matrices of one size");
+    let (b_ptr, b_rows, b_values) = (b.symbolic().col_ptr(), b.symbolic().row_idx(), b.val());
+    let (structure, values) = a.parts_mut();
+    let (col_ptr, rows) = (structure.col_ptr(), structure.row_idx());
+    for j in 0..col_ptr.len() - 1 {
+        let mut q = b_ptr[j];
+        for p in col_ptr[j]..col_ptr[j + 1] {
+            let bv = if q < b_ptr[j + 1] && b_rows[q] == rows[p] {
+                q += 1;
+                b_values[q - 1]
+            } else {
+                0.0
+            };
+            values[p] -= s * bv;
+        }
+        assert_eq!(q, b_ptr[j + 1], "column {j}: an entry off the first matrix's pattern");
+    }
+}
+
 /// y = A x for a matrix on a pattern (both triangles stored).
 pub fn sym_matvec(a: &SymmetricSparse, x: &[f64], y: &mut [f64]) {
     let col_ptr = a.symbolic().col_ptr();
@@ -324,10 +379,8 @@ mod tests {
     use crate::mesh::{BoundingBox, grid};
     use nalgebra::Vector3;
 
-    /// A released matrix structure is rebuilt to the last index: the
-    /// matrices assembled after it are those of before, bit for bit.
-    #[test]
-    fn a_released_structure_assembles_the_same_matrices() {
+    /// A 3x2x5 grid of one material, `density(t)` the density of tet t.
+    fn small_model(density: impl Fn(usize) -> f64) -> FemModel {
         let bbox = BoundingBox {
             min: Vector3::zeros(),
             max: Vector3::new(0.03, 0.02, 0.05),
@@ -342,7 +395,14 @@ mod tests {
             .lame(),
         );
         let n_tets = mesh.num_tets();
-        let model = FemModel::new(mesh, vec![law; n_tets], vec![1000.0; n_tets]).expect("model");
+        FemModel::new(mesh, vec![law; n_tets], (0..n_tets).map(density).collect()).expect("model")
+    }
+
+    /// A released matrix structure is rebuilt to the last index: the
+    /// matrices assembled after it are those of before, bit for bit.
+    #[test]
+    fn a_released_structure_assembles_the_same_matrices() {
+        let model = small_model(|_| 1000.0);
         let fixed: Vec<usize> = (0..model.mesh.num_vertices())
             .filter(|&v| model.mesh.vertices[v].z.abs() < 1e-12)
             .collect();
@@ -362,5 +422,40 @@ mod tests {
         }
         let f = model.internal_forces(&released, &u);
         assert_eq!(f, model.internal_forces(&pattern, &u));
+    }
+
+    /// M without its zeros multiplies, and is subtracted from K, as M on
+    /// K's pattern, to the last bit; it keeps a third of the entries.
+    #[test]
+    fn the_mass_without_zeros_acts_as_the_mass() {
+        let model = small_model(|t| 500.0 + 37.0 * (t % 5) as f64);
+        let dofs = DofMap::for_mesh(&model.mesh, &[0, 1, 2]);
+        let pattern = model.pattern(&dofs);
+        let (k, m) = (
+            model.tangent_stiffness(&pattern, &vec![0.0; model.num_dofs()]),
+            model.mass_matrix(&pattern),
+        );
+        let lean = without_zeros(&m);
+        assert_eq!(3 * lean.val().len(), m.val().len());
+        let x: Vec<f64> = (0..m.nrows())
+            .map(|i| ((i * 7919) % 1000) as f64 / 500.0 - 1.0)
+            .collect();
+        let (mut want, mut got) = (vec![0.0; m.nrows()], vec![1.0; m.nrows()]);
+        sym_matvec(&m, &x, &mut want);
+        sym_matvec(&lean, &x, &mut got);
+        assert_eq!(want, got);
+        let shift = -1.7e3;
+        let mut whole = k.clone();
+        whole
+            .val_mut()
+            .iter_mut()
+            .zip(m.val())
+            .for_each(|(v, mv)| *v -= shift * mv);
+        let mut subset = k.clone();
+        subtract_scaled_subset(&mut subset, shift, &lean);
+        assert_eq!(
+            whole.val().iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            subset.val().iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
     }
 }

@@ -16,7 +16,9 @@ mod leading;
 mod model;
 pub mod ordering;
 
-pub use assembly::{PatternMismatch, SparsePattern, SymmetricSparse, sym_matvec};
+pub use assembly::{
+    PatternMismatch, SparsePattern, SymmetricSparse, subtract_scaled_subset, sym_matvec, without_zeros,
+};
 pub use cholesky::{
     CholeskyError, CholeskySymbolic, PermutedLower, SolveStats, SparseCholesky, SymbolicProfile, memory_note,
 };

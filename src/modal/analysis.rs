@@ -5,7 +5,7 @@ use super::eigensolver::{EigenError, EigenOptions, EigenPairs, lowest_eigenpairs
 use super::rigid::expected_rigid_modes;
 use crate::fem::{
     CholeskyError, CholeskySymbolic, DofMap, FemModel, FillOrdering, SolveStats, SparseCholesky, SparsePattern,
-    SymbolicProfile, SymmetricSparse,
+    SymbolicProfile, SymmetricSparse, subtract_scaled_subset, without_zeros,
 };
 
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -88,6 +88,8 @@ pub struct FineSystem {
     pub pattern: SparsePattern,
     /// K0: the tangent stiffness at u = 0.
     pub stiffness: SymmetricSparse,
+    /// M without the zeros of K0's pattern ([`without_zeros`]: its entries
+    /// are some of K0's, in the same order).
     pub mass: SymmetricSparse,
     pub symbolic: CholeskySymbolic,
 }
@@ -117,6 +119,8 @@ impl FineSystem {
         cancelled: &dyn Fn() -> bool,
     ) -> Result<Self, ModalError> {
         let (dofs, pattern, stiffness, mass, symbolic) = Self::assemble(&model, fixed_vertices, ordering, cancelled)?;
+        // M couples no two axes: two thirds of it on K's pattern are zeros
+        let mass = without_zeros(&mass);
         Ok(Self {
             model,
             dofs,
@@ -197,9 +201,7 @@ impl FineSystem {
     fn shifted(&self, shift: f64) -> SymmetricSparse {
         let mut a = self.stiffness.clone();
         if shift != 0.0 {
-            for (v, m) in a.val_mut().iter_mut().zip(self.mass.val()) {
-                *v -= shift * m;
-            }
+            subtract_scaled_subset(&mut a, shift, &self.mass);
         }
         a
     }
