@@ -62,11 +62,13 @@ fn edge_count(tets: &[[usize; 4]]) -> u64 {
 }
 
 /// Bytes per fine tet of the model, its pattern (48 slots), colouring,
-/// overlap and transfer tables.
-const BYTES_PER_FINE_TET: u64 = 700;
+/// overlap and transfer tables (700 while the model kept a 296-byte law
+/// per tet; now an index into a table of the distinct laws).
+const BYTES_PER_FINE_TET: u64 = 410;
 /// Per stored matrix entry: K0, M, the shifted copy that is factored, the
-/// row indices, the harmonic system's second set.
-const BYTES_PER_MATRIX_ENTRY: u64 = 56;
+/// row indices, the harmonic system's second set (56 while the fine M
+/// kept K0's pattern; now a third of it, its zeros dropped).
+const BYTES_PER_MATRIX_ENTRY: u64 = 45;
 /// Per factor entry: its value (the supernodal row indices and faer's
 /// workspace are small beside it: 4 MiB of workspace at 1M tets).
 const BYTES_PER_FACTOR_ENTRY: u64 = 8;
