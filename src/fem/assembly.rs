@@ -37,6 +37,8 @@ pub struct SparsePattern {
     /// are public; a caller's mesh may have changed since).
     tets: Vec<[usize; 4]>,
     num_vertices: usize,
+    /// Set by [`SparsePattern::release`] until [`SparsePattern::restore`].
+    released: bool,
 }
 
 /// What matrix assembly needs beyond the vectors' colouring.
@@ -80,6 +82,7 @@ impl SparsePattern {
             colors: color_elements(mesh),
             tets: mesh.tets.clone(),
             num_vertices: nv,
+            released: false,
         }
     }
 
@@ -93,7 +96,35 @@ impl SparsePattern {
         self.matrix = OnceLock::new();
     }
 
+    /// Frees the vectors' colouring and the element lists as well
+    /// ([`SparsePattern::release_matrix`]'s matrix structure with them: at
+    /// 1M fine tets 52 MiB) where nothing is assembled for a while (the
+    /// fine stage's Lanczos run); [`SparsePattern::restore`] rebuilds them
+    /// from the same mesh, the same to the last index. Assembly on a
+    /// released pattern panics.
+    pub fn release(&mut self) {
+        self.release_matrix();
+        self.released = true;
+        self.node_free = Vec::new();
+        self.colors = Vec::new();
+        self.tets = Vec::new();
+    }
+
+    /// Undoes [`SparsePattern::release`] with the mesh the pattern was
+    /// built from (`new`'s colouring and lists of it again).
+    pub fn restore(&mut self, mesh: &TetMesh) {
+        if !self.released {
+            return;
+        }
+        assert_eq!(mesh.num_vertices(), self.num_vertices, "not the pattern's mesh");
+        self.node_free = mesh.tets.iter().map(|tet| tet.map(|v| self.vertex_free[v])).collect();
+        self.colors = color_elements(mesh);
+        self.tets = mesh.tets.clone();
+        self.released = false;
+    }
+
     fn matrix(&self) -> &MatrixStructure {
+        assert!(!self.released, "assembly on a released pattern");
         self.matrix
             .get_or_init(|| MatrixStructure::new(&self.tets, &self.vertex_free, &self.node_free, self.dim))
     }
@@ -153,6 +184,7 @@ impl SparsePattern {
     where
         K: Fn(usize) -> [nalgebra::Vector3<f64>; 4] + Sync,
     {
+        assert!(!self.released, "assembly on a released pattern");
         if mesh.num_vertices() != self.num_vertices {
             return Err(PatternMismatch(format!(
                 "{} vertices, the pattern's mesh has {}",

@@ -200,6 +200,24 @@ impl PermutedLower {
 
 const MIB: f64 = 1024.0 * 1024.0;
 
+/// Hands the allocator's free pages back to the system (glibc's
+/// `malloc_trim`; elsewhere nothing): memory freed between large
+/// allocations (a dropped factor, assembly buffers) otherwise stays
+/// resident in malloc's arenas and counts in the next peak. Touches no
+/// live allocation, so no number changes.
+pub fn release_free_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        unsafe extern "C" {
+            fn malloc_trim(pad: usize) -> i32;
+        }
+        // SAFETY: glibc's malloc_trim only returns unused pages of its own arenas
+        unsafe {
+            malloc_trim(0);
+        }
+    }
+}
+
 /// With `HOMOGENIZER_PROFILE` set, prints the process' resident memory
 /// now and its high-water mark (`/proc/self/status`, Linux) after `label`
 /// to stderr: where a big factorisation's peak comes from.

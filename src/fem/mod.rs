@@ -14,6 +14,7 @@ mod dofs;
 pub mod element;
 mod leading;
 mod model;
+mod narrow;
 pub mod ordering;
 
 pub use assembly::{
@@ -21,7 +22,9 @@ pub use assembly::{
 };
 pub use cholesky::{
     CholeskyError, CholeskySymbolic, PermutedLower, SolveStats, SparseCholesky, SymbolicProfile, memory_note,
+    release_free_memory,
 };
 pub use dofs::DofMap;
 pub use model::{FemError, FemModel, deformed_positions};
+pub use narrow::{NarrowSparse, narrow, widen};
 pub use ordering::FillOrdering;

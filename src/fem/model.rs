@@ -130,19 +130,7 @@ impl FemModel {
                 expected: n,
             });
         }
-        let shape = (0..n)
-            .map(|t| match shape_gradients(&mesh.tet_points(t)) {
-                Some(sg) if sg.volume > 0.0 && sg.grad.iter().all(|g| g.iter().all(|x| x.is_finite())) => Ok(sg),
-                Some(sg) => Err(FemError::InvalidElement {
-                    element: t,
-                    reason: format!("volume {:e} is not positive", sg.volume),
-                }),
-                None => Err(FemError::InvalidElement {
-                    element: t,
-                    reason: "degenerate (zero volume)".into(),
-                }),
-            })
-            .collect::<Result<_, _>>()?;
+        let shape = shape_of(&mesh)?;
         Ok(Self {
             mesh,
             shape,
@@ -282,9 +270,41 @@ impl FemModel {
     }
 
     /// A pattern over the free DOFs of `dofs`.
+    /// Frees the shape gradients (at 1M fine tets 99 MiB) where nothing is
+    /// assembled for a while (the fine stage's Lanczos run);
+    /// [`FemModel::restore_shape`] computes them again, bit for bit. Until
+    /// then every assembly panics (no gradient to index).
+    pub fn release_shape(&mut self) {
+        self.shape = Vec::new();
+    }
+
+    /// Undoes [`FemModel::release_shape`] (`new`'s computation again).
+    pub fn restore_shape(&mut self) {
+        if self.shape.is_empty() {
+            self.shape = shape_of(&self.mesh).expect("the model's mesh was valid when it was built");
+        }
+    }
+
     pub fn pattern(&self, dofs: &DofMap) -> SparsePattern {
         SparsePattern::new(&self.mesh, dofs)
     }
+}
+
+/// Every tet's shape gradients; refuses inverted or degenerate tets.
+fn shape_of(mesh: &TetMesh) -> Result<Vec<ShapeGradients>, FemError> {
+    (0..mesh.num_tets())
+        .map(|t| match shape_gradients(&mesh.tet_points(t)) {
+            Some(sg) if sg.volume > 0.0 && sg.grad.iter().all(|g| g.iter().all(|x| x.is_finite())) => Ok(sg),
+            Some(sg) => Err(FemError::InvalidElement {
+                element: t,
+                reason: format!("volume {:e} is not positive", sg.volume),
+            }),
+            None => Err(FemError::InvalidElement {
+                element: t,
+                reason: "degenerate (zero volume)".into(),
+            }),
+        })
+        .collect()
 }
 
 /// Node positions after displacement u (full DOF vector).

@@ -1,5 +1,8 @@
 use std::time::Instant;
 
+use faer::Index;
+use faer::sparse::SparseColMatRef;
+
 use super::eigensolver::LanczosProfile;
 use super::eigensolver::{EigenError, EigenOptions, EigenPairs, lowest_eigenpairs_cancellable};
 use super::rigid::expected_rigid_modes;
@@ -377,7 +380,8 @@ pub fn modal_basis_cancellable(
 /// stiffness contrast 1e4 it sits above 1e-8. A stalled run whose residuals
 /// all reached `STALLED_TOL` is redone at that tolerance (eigenvalues are
 /// still exact to ~its square) rather than failing the job.
-fn eigenpairs(
+fn eigenpairs<I: Index>(
+    k0: SparseColMatRef<'_, I, f64>,
     system: &FineSystem,
     shifted: (f64, &SparseCholesky),
     opts: &EigenOptions,
@@ -387,7 +391,7 @@ fn eigenpairs(
     let (shift, factor) = shifted;
     let solve = |opts: &EigenOptions| {
         lowest_eigenpairs_cancellable(
-            system.stiffness.as_ref(),
+            k0,
             system.mass.as_ref(),
             shift,
             &|x: &mut [f64], ncols: usize| match ncols {
@@ -422,6 +426,21 @@ pub fn modal_basis_with_factor(
     cost: (usize, f64),
     cancelled: &dyn Fn() -> bool,
 ) -> Result<(ModalBasis, SparseCholesky), ModalError> {
+    modal_basis_with_k0(system.stiffness.as_ref(), system, options, shifted, cost, cancelled)
+}
+
+/// [`modal_basis_with_factor`] with K0 given apart (`k0`, the same matrix;
+/// e.g. [`crate::fem::narrow`]'s with 32-bit indices while
+/// `system.stiffness` is released): the same products, the same basis to
+/// the last bit.
+pub fn modal_basis_with_k0<I: Index>(
+    k0: SparseColMatRef<'_, I, f64>,
+    system: &FineSystem,
+    options: &ModalOptions,
+    shifted: (f64, SparseCholesky),
+    cost: (usize, f64),
+    cancelled: &dyn Fn() -> bool,
+) -> Result<(ModalBasis, SparseCholesky), ModalError> {
     let (shift, factor) = shifted;
     let (factorizations, factorization_s) = cost;
     let n = system.dofs.num_free();
@@ -447,7 +466,7 @@ pub fn modal_basis_with_factor(
             tol: options.tol,
             ..EigenOptions::default()
         };
-        let pairs = eigenpairs(system, (shift, &factor), &opts, &mut profile, cancelled)?;
+        let pairs = eigenpairs(k0, system, (shift, &factor), &opts, &mut profile, cancelled)?;
         profile.lanczos.add(&pairs.profile);
         let top = pairs.values.iter().fold(0.0f64, |m, &l| m.max(l.abs()));
         let is_rigid = |l: f64| l.abs() <= RIGID_RELATIVE * top.max(f64::MIN_POSITIVE);

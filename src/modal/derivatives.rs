@@ -86,15 +86,36 @@ pub fn modal_derivatives_cancellable(
         if cancelled() {
             return Err(ModalError::Cancelled);
         }
-        let mut solutions: Vec<(Vec<f64>, f64)> = Vec::with_capacity(rhs.len());
+        let mut accept = |pair: (usize, usize), x: &[f64], res: f64| {
+            if !(res <= ACCEPT_TOL) || x.iter().any(|v| !v.is_finite()) {
+                return Err(ModalError::NotConverged {
+                    stage: "modal derivatives",
+                    residuals: vec![res],
+                });
+            }
+            out.push(ModalDerivative {
+                pair,
+                vector: system.dofs.extend(x),
+                residual: res,
+            });
+            Ok(())
+        };
         if blocked {
+            // the solutions stay in the solved block (no copy of it beside
+            // the derivatives being made: 65 MiB at 1M fine tets)
             let mut block: Vec<f64> = rhs.iter().flatten().copied().collect();
             factor.solve_block_in_place(&mut block, rhs.len());
-            solutions.extend(block.chunks(n).zip(&rhs).map(|(x, b)| {
-                let r = residual(&system.stiffness, x, b);
-                (x.to_vec(), r)
-            }));
+            let residuals: Vec<f64> = block
+                .chunks(n)
+                .zip(&rhs)
+                .map(|(x, b)| residual(&system.stiffness, x, b))
+                .collect();
+            drop(rhs);
+            for ((&pair, x), res) in group.iter().zip(block.chunks(n)).zip(residuals) {
+                accept(pair, x, res)?;
+            }
         } else {
+            let mut solutions: Vec<(Vec<f64>, f64)> = Vec::with_capacity(rhs.len());
             for b in &rhs {
                 solutions.push(solve_projected(
                     &system.stiffness,
@@ -105,20 +126,10 @@ pub fn modal_derivatives_cancellable(
                     cancelled,
                 )?);
             }
-        }
-        drop(rhs);
-        for (&pair, (x, res)) in group.iter().zip(solutions) {
-            if !(res <= ACCEPT_TOL) || x.iter().any(|v| !v.is_finite()) {
-                return Err(ModalError::NotConverged {
-                    stage: "modal derivatives",
-                    residuals: vec![res],
-                });
+            drop(rhs);
+            for (&pair, (x, res)) in group.iter().zip(solutions) {
+                accept(pair, &x, res)?;
             }
-            out.push(ModalDerivative {
-                pair,
-                vector: system.dofs.extend(&x),
-                residual: res,
-            });
         }
     }
     Ok(out)

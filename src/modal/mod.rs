@@ -20,7 +20,7 @@ mod static_responses;
 
 pub use analysis::{
     DEFAULT_MODES, FineSystem, ModalBasis, ModalError, ModalOptions, ModalProfile, modal_basis,
-    modal_basis_cancellable, modal_basis_with_factor,
+    modal_basis_cancellable, modal_basis_with_factor, modal_basis_with_k0,
 };
 pub use band::{MAX_BAND_MODES, eigenvalue_of_hz, modal_basis_in_band};
 pub use canonical::{DEGENERATE_RELATIVE, canonicalize_clusters, degenerate_clusters};

@@ -77,7 +77,7 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
     } else {
         job.method.modes
     };
-    let (modal_basis, harmonic) = modes_and_harmonic_fields(job, &system, modes, cancelled)?;
+    let (modal_basis, harmonic) = modes_and_harmonic_fields(job, &mut system, modes, cancelled)?;
     crate::fem::memory_note("modal analysis done");
     let (mut basis, factor) = modal_basis.map_err(cancel_in("modes"))?;
     // before the derivatives: everything downstream then depends on the
@@ -127,7 +127,7 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
 /// the method does not need them or they failed: the fit then solves them).
 fn modes_and_harmonic_fields(
     job: &ValidJob,
-    system: &FineSystem,
+    system: &mut FineSystem,
     modes: usize,
     cancelled: &(dyn Fn() -> bool + Sync),
 ) -> Result<(ModalResult, HarmonicFields), PipelineError> {
@@ -166,13 +166,28 @@ fn modes_and_harmonic_fields(
         } = shared;
         let harmonic = crate::fit::harmonic_displacements_with(&system.model.mesh, &free, &factor, cancelled).ok();
         drop((free, factor));
+        // the Lanczos run (the stage's peak: the factor, K0, M and the
+        // basis) assembles nothing: the shape gradients and the pattern's
+        // colouring go until it is done, rebuilt bit for bit after it, and
+        // the allocator hands back what the factorisation left free
+        system.model.release_shape();
+        system.pattern.release();
+        crate::fem::release_free_memory();
         crate::fem::memory_note("harmonic fields done, the free body dropped");
         let options = ModalOptions { modes, tol };
         let cost = (1, setup_s + numeric_s);
-        (
-            modal::modal_basis_with_factor(system, &options, (0.0, k0), cost, cancelled),
-            harmonic,
-        )
+        // K0 with u32 indices for the run's products (K0 ψ of the residuals)
+        let basis = match crate::fem::narrow(&mut system.stiffness) {
+            Some(k) => {
+                let basis = modal::modal_basis_with_k0(k.as_ref(), system, &options, (0.0, k0), cost, cancelled);
+                system.stiffness = crate::fem::widen(k);
+                basis
+            }
+            None => modal::modal_basis_with_factor(system, &options, (0.0, k0), cost, cancelled),
+        };
+        system.model.restore_shape();
+        system.pattern.restore(&system.model.mesh);
+        (basis, harmonic)
     } else if system.dofs.num_free() <= CONCURRENT_HARMONIC_MAX_DOFS {
         rayon::join(modal_basis, harmonic_fields)
     } else {

@@ -33,7 +33,8 @@ const MULTIPLE_RELATIVE: f64 = 1e-6;
 
 /// The shift-inverted operator `S = A^{-1} M` and the matrices.
 pub(super) struct Operator<'a> {
-    pub k: SparseColMatRef<'a, usize, f64>,
+    /// `K x`.
+    pub k: &'a (dyn Fn(&[f64]) -> Vec<f64> + Sync),
     pub m: SparseColMatRef<'a, usize, f64>,
     /// Overwrites a column-major block of `ncols` columns with `A^{-1}` of it.
     pub solve: &'a (dyn Fn(&mut [f64], usize) + Sync),
@@ -347,7 +348,7 @@ pub(super) fn lanczos(
         let clock = Instant::now();
         let lambda = |i: usize| sigma + 1.0 / theta(i);
         let residuals: Vec<f64> = (0..count)
-            .map(|i| true_residual(op.k, lambda(i), &s.basis.v[i], &s.basis.mv[i], lambda_scale))
+            .map(|i| true_residual(&(op.k)(&s.basis.v[i]), lambda(i), &s.basis.mv[i], lambda_scale))
             .collect();
         s.profile.residual_s += clock.elapsed().as_secs_f64();
         if converged {

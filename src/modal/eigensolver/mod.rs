@@ -15,7 +15,7 @@ use std::time::Instant;
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
 use faer::sparse::{SparseColMat, SparseColMatRef, Triplet};
-use faer::{MatMut, Side};
+use faer::{Index, MatMut, Side};
 use nalgebra::{DMatrix, SymmetricEigen};
 
 use block_lanczos::{Modes, Operator, lanczos};
@@ -196,8 +196,8 @@ pub fn lowest_eigenpairs_with(
 /// [`lowest_eigenpairs_with`], polling `cancelled` at every Lanczos step
 /// (one shifted block solve: milliseconds to a second), so that a job's
 /// cancel is seen inside the longest stage.
-pub fn lowest_eigenpairs_cancellable(
-    k: SparseColMatRef<'_, usize, f64>,
+pub fn lowest_eigenpairs_cancellable<I: Index>(
+    k: SparseColMatRef<'_, I, f64>,
     m: SparseColMatRef<'_, usize, f64>,
     shift: f64,
     solve: &(dyn Fn(&mut [f64], usize) + Sync),
@@ -218,7 +218,13 @@ pub fn lowest_eigenpairs_cancellable(
         let (values, vectors) = dense_lowest(k, m, count)?;
         (values, vectors, 0, LanczosProfile::default())
     } else {
-        let op = Operator { k, m, solve, cancelled };
+        let k_mul = |x: &[f64]| matvec(k, x);
+        let op = Operator {
+            k: &k_mul,
+            m,
+            solve,
+            cancelled,
+        };
         let dim = opts
             .subspace
             .unwrap_or((2 * count + 20).max(40))
@@ -254,8 +260,8 @@ fn block_size(n: usize, dim: usize, requested: Option<usize>) -> usize {
     if dim + 2 * b > n { 1 } else { b }
 }
 
-fn validate(
-    k: SparseColMatRef<'_, usize, f64>,
+fn validate<I: Index>(
+    k: SparseColMatRef<'_, I, f64>,
     m: SparseColMatRef<'_, usize, f64>,
     opts: &EigenOptions,
 ) -> Result<(), EigenError> {
@@ -285,10 +291,11 @@ fn validate(
     if opts.shift.is_some_and(|s| !s.is_finite()) {
         return invalid("the shift must be finite".into());
     }
-    for (name, a) in [("K", k), ("M", m)] {
-        if (0..n).any(|j| a.val_of_col(j).iter().any(|v| !v.is_finite())) {
-            return invalid(format!("{name} contains non-finite entries"));
-        }
+    if (0..n).any(|j| k.val_of_col(j).iter().any(|v| !v.is_finite())) {
+        return invalid("K contains non-finite entries".into());
+    }
+    if (0..n).any(|j| m.val_of_col(j).iter().any(|v| !v.is_finite())) {
+        return invalid("M contains non-finite entries".into());
     }
     if let Some((i, d)) = diagonal(m).into_iter().enumerate().find(|e| e.1 <= 0.0) {
         return invalid(format!("M is not positive definite: diagonal entry {i} is {d}"));
@@ -296,7 +303,7 @@ fn validate(
     Ok(())
 }
 
-fn diagonal(a: SparseColMatRef<'_, usize, f64>) -> Vec<f64> {
+fn diagonal<I: Index>(a: SparseColMatRef<'_, I, f64>) -> Vec<f64> {
     (0..a.ncols())
         .map(|j| {
             a.row_idx_of_col(j)
@@ -353,7 +360,7 @@ fn factorize(
 }
 
 /// `y = A x` for a CSC matrix storing both triangles.
-pub(super) fn matvec(a: SparseColMatRef<'_, usize, f64>, x: &[f64]) -> Vec<f64> {
+pub(super) fn matvec<I: Index>(a: SparseColMatRef<'_, I, f64>, x: &[f64]) -> Vec<f64> {
     let mut y = vec![0.0; a.nrows()];
     for (j, &xj) in x.iter().enumerate() {
         for (i, v) in a.row_idx_of_col(j).zip(a.val_of_col(j)) {
@@ -363,16 +370,9 @@ pub(super) fn matvec(a: SparseColMatRef<'_, usize, f64>, x: &[f64]) -> Vec<f64> 
     y
 }
 
-pub(super) fn true_residual(
-    k: SparseColMatRef<'_, usize, f64>,
-    lambda: f64,
-    x: &[f64],
-    mx: &[f64],
-    lambda_scale: f64,
-) -> f64 {
-    let kx = matvec(k, x);
+pub(super) fn true_residual(kx: &[f64], lambda: f64, mx: &[f64], lambda_scale: f64) -> f64 {
     let r: Vec<f64> = kx.iter().zip(mx).map(|(a, b)| a - lambda * b).collect();
-    let (nk, nm) = (norm(&kx), norm(mx));
+    let (nk, nm) = (norm(kx), norm(mx));
     let denom = if nk < 1e-8 * lambda_scale * nm {
         lambda_scale * nm
     } else {
@@ -383,20 +383,11 @@ pub(super) fn true_residual(
 
 /// Dense generalized solve via Cholesky of M: `L^{-1} K L^{-T} y = lambda y`,
 /// `x = L^{-T} y`. Only used for tiny problems.
-fn dense_lowest(
-    k: SparseColMatRef<'_, usize, f64>,
+fn dense_lowest<I: Index>(
+    k: SparseColMatRef<'_, I, f64>,
     m: SparseColMatRef<'_, usize, f64>,
     count: usize,
 ) -> Result<Modes, EigenError> {
-    let dense = |a: SparseColMatRef<'_, usize, f64>| {
-        let mut d = DMatrix::<f64>::zeros(a.nrows(), a.ncols());
-        for j in 0..a.ncols() {
-            for (i, v) in a.row_idx_of_col(j).zip(a.val_of_col(j)) {
-                d[(i, j)] += v;
-            }
-        }
-        d
-    };
     let not_pd = || EigenError::InvalidInput {
         reason: "M is not positive definite (dense Cholesky failed)".into(),
     };
@@ -419,9 +410,20 @@ fn dense_lowest(
     Ok((values, vectors))
 }
 
+/// A sparse matrix as a dense one.
+fn dense<I: Index>(a: SparseColMatRef<'_, I, f64>) -> DMatrix<f64> {
+    let mut d = DMatrix::<f64>::zeros(a.nrows(), a.ncols());
+    for j in 0..a.ncols() {
+        for (i, v) in a.row_idx_of_col(j).zip(a.val_of_col(j)) {
+            d[(i, j)] += v;
+        }
+    }
+    d
+}
+
 /// Applies the sign convention, recomputes the true residuals and checks them.
-fn finish(
-    k: SparseColMatRef<'_, usize, f64>,
+fn finish<I: Index>(
+    k: SparseColMatRef<'_, I, f64>,
     m: SparseColMatRef<'_, usize, f64>,
     lambda_scale: f64,
     tol: f64,
@@ -437,7 +439,7 @@ fn finish(
         {
             x.iter_mut().for_each(|e| *e = -*e);
         }
-        residuals.push(true_residual(k, lambda, x, &matvec(m, x), lambda_scale));
+        residuals.push(true_residual(&matvec(k, x), lambda, &matvec(m, x), lambda_scale));
     }
     if residuals.iter().any(|r| r.is_nan() || *r > tol) {
         return Err(EigenError::NotConverged { restarts, residuals });
