@@ -391,14 +391,19 @@ pub fn subtract_scaled_subset(a: &mut SymmetricSparse, s: f64, b: &SymmetricSpar
 
 /// y = A x for a matrix on a pattern (both triangles stored).
 pub fn sym_matvec(a: &SymmetricSparse, x: &[f64], y: &mut [f64]) {
+    matvec_of(a, x, y);
+}
+
+/// [`sym_matvec`] for any index type (the same terms in the same order).
+pub(super) fn matvec_of<I: faer::Index>(a: &SparseColMat<I, f64>, x: &[f64], y: &mut [f64]) {
     let col_ptr = a.symbolic().col_ptr();
     let row_idx = a.symbolic().row_idx();
     let val = a.val();
     y.fill(0.0);
     for j in 0..a.ncols() {
         let xj = x[j];
-        for k in col_ptr[j]..col_ptr[j + 1] {
-            y[row_idx[k]] += val[k] * xj;
+        for k in col_ptr[j].zx()..col_ptr[j + 1].zx() {
+            y[row_idx[k].zx()] += val[k] * xj;
         }
     }
 }

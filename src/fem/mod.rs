@@ -26,5 +26,5 @@ pub use cholesky::{
 };
 pub use dofs::DofMap;
 pub use model::{FemError, FemModel, deformed_positions};
-pub use narrow::{NarrowSparse, narrow, widen};
+pub use narrow::{NarrowSparse, narrow, narrow_matvec, widen};
 pub use ordering::FillOrdering;

@@ -37,6 +37,12 @@ pub fn widen(a: NarrowSparse) -> SymmetricSparse {
     SparseColMat::new(symbolic, values)
 }
 
+/// `y = A x`, [`super::sym_matvec`]'s loop (the same terms in the same
+/// order as with `a`'s wide indices).
+pub fn narrow_matvec(a: &NarrowSparse, x: &[f64], y: &mut [f64]) {
+    super::assembly::matvec_of(a, x, y);
+}
+
 fn empty() -> SymmetricSparse {
     SparseColMat::new(
         SymbolicSparseColMat::new_checked(0, 0, vec![0], None, Vec::new()),
@@ -58,6 +64,11 @@ mod tests {
         let n = narrow(&mut b).expect("fits");
         assert_eq!(b.nrows(), 0);
         assert_eq!(n.val(), a.val());
+        let x = [0.3, -1.7, 2.9];
+        let (mut y, mut z) = ([0.0; 3], [0.0; 3]);
+        narrow_matvec(&n, &x, &mut y);
+        crate::fem::sym_matvec(&a, &x, &mut z);
+        assert_eq!(y.map(f64::to_bits), z.map(f64::to_bits));
         let w = widen(n);
         assert_eq!(w.symbolic().col_ptr(), a.symbolic().col_ptr());
         assert_eq!(w.symbolic().row_idx(), a.symbolic().row_idx());

@@ -46,12 +46,15 @@ pub fn modal_derivatives(
     factor: &SparseCholesky,
     pairs: &[(usize, usize)],
 ) -> Result<Vec<ModalDerivative>, ModalError> {
-    modal_derivatives_cancellable(system, basis, factor, pairs, &|| false)
+    modal_derivatives_cancellable(&system.stiffness, system, basis, factor, pairs, &|| false)
 }
 
 /// [`modal_derivatives`], polling `cancelled` per right-hand side, per
-/// block solve and per conjugate-gradient iteration (`ModalError::Cancelled`).
+/// block solve and per conjugate-gradient iteration (`ModalError::Cancelled`),
+/// K0's products with `k0` (`system.stiffness` or the same matrix with
+/// other indices, [`crate::fem::narrow`]).
 pub fn modal_derivatives_cancellable(
+    k0: &dyn Stiffness,
     system: &FineSystem,
     basis: &ModalBasis,
     factor: &SparseCholesky,
@@ -105,11 +108,7 @@ pub fn modal_derivatives_cancellable(
             // the derivatives being made: 65 MiB at 1M fine tets)
             let mut block: Vec<f64> = rhs.iter().flatten().copied().collect();
             factor.solve_block_in_place(&mut block, rhs.len());
-            let residuals: Vec<f64> = block
-                .chunks(n)
-                .zip(&rhs)
-                .map(|(x, b)| residual(&system.stiffness, x, b))
-                .collect();
+            let residuals: Vec<f64> = block.chunks(n).zip(&rhs).map(|(x, b)| residual(k0, x, b)).collect();
             drop(rhs);
             for ((&pair, x), res) in group.iter().zip(block.chunks(n)).zip(residuals) {
                 accept(pair, x, res)?;
@@ -118,7 +117,7 @@ pub fn modal_derivatives_cancellable(
             let mut solutions: Vec<(Vec<f64>, f64)> = Vec::with_capacity(rhs.len());
             for b in &rhs {
                 solutions.push(solve_projected(
-                    &system.stiffness,
+                    k0,
                     RigidMass::Matrix(&system.mass),
                     factor,
                     rigid,

@@ -15,7 +15,10 @@
 
 use super::analysis::{FineSystem, ModalError, eigenvalue_scale};
 use super::rigid::rigid_body_modes;
-use crate::fem::{CholeskyError, DofMap, FemModel, FillOrdering, SparseCholesky, SymmetricSparse, sym_matvec};
+use crate::fem::{
+    CholeskyError, DofMap, FemModel, FillOrdering, NarrowSparse, SparseCholesky, SymmetricSparse, narrow_matvec,
+    sym_matvec,
+};
 use crate::linalg::dot;
 use crate::mesh::TetMesh;
 
@@ -77,6 +80,12 @@ pub trait Stiffness: Sync {
 impl Stiffness for SymmetricSparse {
     fn apply(&self, x: &[f64], y: &mut [f64]) {
         sym_matvec(self, x, y);
+    }
+}
+
+impl Stiffness for NarrowSparse {
+    fn apply(&self, x: &[f64], y: &mut [f64]) {
+        narrow_matvec(self, x, y);
     }
 }
 

@@ -50,6 +50,8 @@ pub struct SharedFactor<'a> {
     pub factor: SparseCholesky,
     /// K0's factor: a view of `factor`'s leading block (the values shared).
     pub k0: SparseCholesky,
+    /// The clamped body (borrowed from the call's `&mut`).
+    pub system: &'a FineSystem,
     /// Seconds of the free body's assembly and analysis, and of the numeric factorisation.
     pub setup_s: f64,
     pub numeric_s: f64,
@@ -57,9 +59,11 @@ pub struct SharedFactor<'a> {
 
 /// The shared factorisation of `system` (the clamped body). `Ok(None)`
 /// where it does not apply (K0 singular, a simplicial factor, or `A` not
-/// definite after all): the caller then factors K0 alone.
+/// definite after all): the caller then factors K0 alone. Leaves the
+/// model's shape gradients and the pattern released
+/// ([`crate::fem::FemModel::restore_shape`], `SparsePattern::restore`).
 pub fn shared_factor<'a>(
-    system: &'a FineSystem,
+    system: &'a mut FineSystem,
     cancelled: &dyn Fn() -> bool,
 ) -> Result<Option<SharedFactor<'a>>, ModalError> {
     let model = &system.model;
@@ -88,6 +92,13 @@ pub fn shared_factor<'a>(
     let mut stiffness = model.tangent_stiffness(&pattern, &vec![0.0; model.num_dofs()]);
     let mass = model.mass_matrix(&pattern);
     drop(pattern);
+    // nothing is assembled until the Lanczos run is done: the clamped
+    // body's shape gradients and colouring go before the factor is
+    // allocated (the caller restores them, bit for bit)
+    system.model.release_shape();
+    system.pattern.release();
+    let system: &'a FineSystem = system;
+    let model = &system.model;
     poll()?;
     let order: Vec<usize> = system.symbolic.elimination_order().iter().map(|&i| map[i]).collect();
     let fail = |e: CholeskyError| ModalError::Factorization {
@@ -121,6 +132,7 @@ pub fn shared_factor<'a>(
     });
     let free = FreeBody::with_rigid_products(&model.mesh, dofs, stiffness, &mass);
     drop(mass);
+    crate::fem::release_free_memory();
     let setup_s = t.elapsed().as_secs_f64();
     memory_note("shared factorisation: before the numeric factorisation");
     let t = Instant::now();
@@ -139,6 +151,7 @@ pub fn shared_factor<'a>(
         free,
         factor,
         k0,
+        system,
         setup_s,
         numeric_s,
     }))
@@ -233,20 +246,21 @@ mod tests {
     /// and the harmonic fields of the free body's own.
     #[test]
     fn shared_factor_gives_the_modes_and_harmonic_fields_of_two_factorisations() {
-        let system = clamped_bar();
-        let shared = shared_factor(&system, &|| false)
+        let mut system = clamped_bar();
+        let shared = shared_factor(&mut system, &|| false)
             .expect("no error")
             .expect("applies to a clamped bar");
-        assert!(shared.free.dofs.num_free() > system.dofs.num_free());
+        let clamped = shared.system;
+        assert!(shared.free.dofs.num_free() > clamped.dofs.num_free());
         let options = ModalOptions {
             modes: 8,
             ..ModalOptions::default()
         };
-        let (own, _) = modal_basis(&system, &options).expect("modes");
+        let (own, _) = modal_basis(clamped, &options).expect("modes");
         let fields =
-            crate::fit::harmonic_displacements_with(&system.model.mesh, &shared.free, &shared.factor, &|| false);
+            crate::fit::harmonic_displacements_with(&clamped.model.mesh, &shared.free, &shared.factor, &|| false);
         let (got, _) =
-            modal_basis_with_factor(&system, &options, (0.0, shared.k0), (1, 0.0), &|| false).expect("modes");
+            modal_basis_with_factor(clamped, &options, (0.0, shared.k0), (1, 0.0), &|| false).expect("modes");
         for (a, b) in own.eigenvalues.iter().zip(&got.eigenvalues) {
             assert!((a - b).abs() <= 1e-10 * a, "{a} vs {b}");
         }
@@ -254,6 +268,7 @@ mod tests {
             let flip: Vec<f64> = b.iter().map(|x| -x).collect();
             assert!(max_relative(a, b).min(max_relative(a, &flip)) <= 1e-7, "mode differs");
         }
+        system.model.restore_shape();
         let fields = fields.expect("harmonic fields");
         let reference = crate::fit::harmonic_displacements(&system.model, &|| false).expect("harmonic fields");
         for (a, b) in reference.iter().zip(&fields) {
@@ -292,7 +307,7 @@ mod tests {
     #[test]
     fn a_free_body_is_refused() {
         let system = clamped_bar();
-        let free = FineSystem::new(system.model.clone(), &[]).expect("system");
-        assert!(shared_factor(&free, &|| false).expect("no error").is_none());
+        let mut free = FineSystem::new(system.model.clone(), &[]).expect("system");
+        assert!(shared_factor(&mut free, &|| false).expect("no error").is_none());
     }
 }

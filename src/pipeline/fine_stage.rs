@@ -6,7 +6,7 @@ use std::time::Instant;
 use super::cache::{FineData, FineTimings, fine_cache_key};
 use super::scene_stage;
 use super::{PipelineError, RunOptions};
-use crate::fem::FemModel;
+use crate::fem::{FemModel, NarrowSparse};
 use crate::job::{self, MethodName, TrainingSet, ValidJob};
 use crate::modal::{self, FineSystem, ModalError, ModalOptions};
 
@@ -77,7 +77,11 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
     } else {
         job.method.modes
     };
-    let (modal_basis, harmonic) = modes_and_harmonic_fields(job, &mut system, modes, cancelled)?;
+    let (modal_basis, harmonic, mut narrow) = modes_and_harmonic_fields(job, &mut system, modes, cancelled)?;
+    if scene_aware && let Some(k) = narrow.take() {
+        // the scene's responses multiply with K0 itself
+        system.stiffness = crate::fem::widen(k);
+    }
     crate::fem::memory_note("modal analysis done");
     let (mut basis, factor) = modal_basis.map_err(cancel_in("modes"))?;
     // before the derivatives: everything downstream then depends on the
@@ -94,7 +98,11 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         _ => Vec::new(),
     };
     progress("derivatives", 0.0);
-    let derivatives = modal::modal_derivatives_cancellable(&system, &basis, &factor, &pairs, cancelled)
+    let k0: &dyn modal::Stiffness = match &narrow {
+        Some(k) => k,
+        None => &system.stiffness,
+    };
+    let derivatives = modal::modal_derivatives_cancellable(k0, &system, &basis, &factor, &pairs, cancelled)
         .map_err(cancel_in("derivatives"))?;
     check("derivatives")?;
     let gravity = modal::gravity_responses(&system, &basis, &factor);
@@ -130,71 +138,76 @@ fn modes_and_harmonic_fields(
     system: &mut FineSystem,
     modes: usize,
     cancelled: &(dyn Fn() -> bool + Sync),
-) -> Result<(ModalResult, HarmonicFields), PipelineError> {
-    let tol = ModalOptions::default().tol;
-    let modal_basis = || match job.method.max_frequency_hz {
-        Some(hz) => modal::modal_basis_in_band(system, hz, tol, cancelled),
-        None => modal::modal_basis_cancellable(system, &ModalOptions { modes, tol }, cancelled),
-    };
-    // The harmonic fields (a factorisation of the free body's K and six
-    // solves, ~0.35 s of bar-swing's 2.3 s) do not depend on the modes: on
-    // a small model they run beside the modal analysis, whose Lanczos
-    // iterations leave a core idle; on a big one after it, so the two
-    // factors are never held at once (peak memory).
-    let harmonic_fields = || {
-        job.method
-            .fit_options()
-            .needs_harmonic_fields()
-            .then(|| crate::fit::harmonic_displacements(&system.model, cancelled).ok())
-            .flatten()
-    };
+) -> Result<(ModalResult, HarmonicFields, Option<NarrowSparse>), PipelineError> {
     let needs_harmonic = job.method.fit_options().needs_harmonic_fields();
     let shared = if share_factor(system, needs_harmonic && job.method.max_frequency_hz.is_none()) {
         modal::shared_factor(system, cancelled).map_err(cancel_in("modes"))?
     } else {
         None
     };
-    let (modal_basis, harmonic) = if let Some(shared) = shared {
+    let tol = ModalOptions::default().tol;
+    let (modal_basis, harmonic, narrow) = if let Some(shared) = shared {
         // one factorisation: K0's is the leading block of the free body's;
         // the free body's matrices are dropped before the Lanczos run
         let modal::SharedFactor {
             free,
             factor,
             k0,
+            system: clamped,
             setup_s,
             numeric_s,
         } = shared;
-        let harmonic = crate::fit::harmonic_displacements_with(&system.model.mesh, &free, &factor, cancelled).ok();
+        let harmonic = crate::fit::harmonic_displacements_with(&clamped.model.mesh, &free, &factor, cancelled).ok();
         drop((free, factor));
-        // the Lanczos run (the stage's peak: the factor, K0, M and the
-        // basis) assembles nothing: the shape gradients and the pattern's
-        // colouring go until it is done, rebuilt bit for bit after it, and
-        // the allocator hands back what the factorisation left free
-        system.model.release_shape();
-        system.pattern.release();
+        // the Lanczos run (the stage's peak with the factorisation's end:
+        // the factor, K0, M and the basis) assembles nothing either: the
+        // shape gradients and the pattern's colouring, released by
+        // `shared_factor`, are rebuilt bit for bit after it; the allocator
+        // hands back what the factorisation left free
         crate::fem::release_free_memory();
         crate::fem::memory_note("harmonic fields done, the free body dropped");
         let options = ModalOptions { modes, tol };
         let cost = (1, setup_s + numeric_s);
-        // K0 with u32 indices for the run's products (K0 ψ of the residuals)
-        let basis = match crate::fem::narrow(&mut system.stiffness) {
-            Some(k) => {
-                let basis = modal::modal_basis_with_k0(k.as_ref(), system, &options, (0.0, k0), cost, cancelled);
-                system.stiffness = crate::fem::widen(k);
-                basis
-            }
+        // K0 with u32 indices for the products of the run (K0 ψ of the
+        // residuals) and of the derivatives (their residuals)
+        let narrow = crate::fem::narrow(&mut system.stiffness);
+        let basis = match &narrow {
+            Some(k) => modal::modal_basis_with_k0(k.as_ref(), system, &options, (0.0, k0), cost, cancelled),
             None => modal::modal_basis_with_factor(system, &options, (0.0, k0), cost, cancelled),
         };
         system.model.restore_shape();
         system.pattern.restore(&system.model.mesh);
-        (basis, harmonic)
-    } else if system.dofs.num_free() <= CONCURRENT_HARMONIC_MAX_DOFS {
-        rayon::join(modal_basis, harmonic_fields)
+        (basis, harmonic, narrow)
     } else {
-        let harmonic = harmonic_fields();
-        (modal_basis(), harmonic)
+        // a shared factorisation that did not apply released them
+        system.model.restore_shape();
+        system.pattern.restore(&system.model.mesh);
+        let system: &FineSystem = system;
+        let modal_basis = || match job.method.max_frequency_hz {
+            Some(hz) => modal::modal_basis_in_band(system, hz, tol, cancelled),
+            None => modal::modal_basis_cancellable(system, &ModalOptions { modes, tol }, cancelled),
+        };
+        // The harmonic fields (a factorisation of the free body's K and six
+        // solves, ~0.35 s of bar-swing's 2.3 s) do not depend on the modes: on
+        // a small model they run beside the modal analysis, whose Lanczos
+        // iterations leave a core idle; on a big one after it, so the two
+        // factors are never held at once (peak memory).
+        let harmonic_fields = || {
+            job.method
+                .fit_options()
+                .needs_harmonic_fields()
+                .then(|| crate::fit::harmonic_displacements(&system.model, cancelled).ok())
+                .flatten()
+        };
+        if system.dofs.num_free() <= CONCURRENT_HARMONIC_MAX_DOFS {
+            let (basis, harmonic) = rayon::join(modal_basis, harmonic_fields);
+            (basis, harmonic, None)
+        } else {
+            let harmonic = harmonic_fields();
+            (modal_basis(), harmonic, None)
+        }
     };
-    Ok((modal_basis, harmonic))
+    Ok((modal_basis, harmonic, narrow))
 }
 
 /// Whether the modes and the harmonic fields share one factorisation
