@@ -96,12 +96,17 @@ pub fn jitter_grid(
 mod tests {
     use super::*;
 
-    #[test]
-    fn grid_counts_numbering_and_volumes() {
-        let bbox = BoundingBox {
+    /// The bars' box of BENCHMARKS.md.
+    fn bar_box() -> BoundingBox {
+        BoundingBox {
             min: Vector3::new(0.0, 0.0, 0.0),
             max: Vector3::new(0.08, 0.08, 0.34),
-        };
+        }
+    }
+
+    #[test]
+    fn grid_counts_numbering_and_volumes() {
+        let bbox = bar_box();
         let m = grid(&bbox, [3, 3, 13]);
         assert_eq!(m.num_tets(), 702);
         assert_eq!(m.num_vertices(), 224);
@@ -137,10 +142,7 @@ mod tests {
 
     #[test]
     fn a_jittered_grid_keeps_its_box_its_volume_and_positive_tets() {
-        let bbox = BoundingBox {
-            min: Vector3::new(0.0, 0.0, 0.0),
-            max: Vector3::new(0.08, 0.08, 0.34),
-        };
+        let bbox = bar_box();
         let straight = grid(&bbox, [3, 3, 13]);
         let mut moved = straight.clone();
         jitter_grid(&mut moved, &bbox, [3, 3, 13], 0.5, &mut sequence(7));
