@@ -394,6 +394,14 @@ components:
             method: {type: string}
             cache_hit: {type: boolean}
             cache_key: {type: string}
+            material_pieces:
+              type: object
+              description: "coarse elements through which two parts of the fine body pass that are not joined inside the element (one linear field ties them: stiffer than the fine body); warned from 0.1 % of the material detached"
+              properties:
+                split_elements: {type: integer, minimum: 0}
+                max_pieces: {type: integer, minimum: 0}
+                detached_share: {type: number, minimum: 0, maximum: 1}
+                first: {type: array, items: {type: integer, minimum: 0}}
             scene_training: {type: object, description: "method.training_set scene: the load case used, its static response's largest strain, the strain levels, every candidate mode with its participation and whether it was selected, and why"}
             plan:
               type: object

@@ -143,16 +143,7 @@ pub fn run(job: &ValidJob, options: &RunOptions) -> Result<HomogenizationResult,
         cancelled,
     )?;
     let correction_s = tc.elapsed().as_secs_f64();
-    let (tensor_bounds, overly_stiff) =
-        crate::fit::tensor_bounds(&fine.model, &h.coarse_volumes, &h.overlaps, &h.elements);
-    if !overly_stiff.is_empty() {
-        h.warnings.push(format!(
-            "{} coarse elements are stiffer than {}x the stiffest fine material they overlap (first: {:?})",
-            overly_stiff.len(),
-            crate::fit::STIFFNESS_WARNING_FACTOR,
-            &overly_stiff[..overly_stiff.len().min(10)]
-        ));
-    }
+    let (tensor_bounds, pieces) = element_diagnostics(&fine.model, &mut h);
     let (ft, ht) = (
         if fine.cache_hit {
             FineTimings::default()
@@ -192,8 +183,37 @@ pub fn run(job: &ValidJob, options: &RunOptions) -> Result<HomogenizationResult,
             cache_key: fine.cache_key.clone(),
             correction,
             tensor_bounds: Some(tensor_bounds),
+            material_pieces: Some(pieces),
             scene_training: data.scene.as_ref().map(|s| s.report.clone()),
             plan: None,
         },
     })
+}
+
+/// The tensors against the Hill bounds and the material's pieces per coarse
+/// element, with their warnings.
+fn element_diagnostics(
+    fine: &crate::fem::FemModel,
+    h: &mut crate::fit::Homogenized,
+) -> (crate::fit::TensorBounds, crate::transfer::MaterialPieces) {
+    let (tensor_bounds, overly_stiff) = crate::fit::tensor_bounds(fine, &h.coarse_volumes, &h.overlaps, &h.elements);
+    if !overly_stiff.is_empty() {
+        h.warnings.push(format!(
+            "{} coarse elements are stiffer than {}x the stiffest fine material they overlap (first: {:?})",
+            overly_stiff.len(),
+            crate::fit::STIFFNESS_WARNING_FACTOR,
+            &overly_stiff[..overly_stiff.len().min(10)]
+        ));
+    }
+    let pieces = crate::transfer::material_pieces(&fine.mesh, &h.overlaps);
+    if pieces.detached_share >= crate::transfer::WARN_DETACHED_SHARE {
+        h.warnings.push(format!(
+            "{} coarse elements hold the fine material in two or more separate pieces (up to {}; first: {:?}; {:.1} % of the material outside each element's largest piece): the coarse model ties those parts together, stiffer than the fine body; a finer coarse grid separates them",
+            pieces.split_elements,
+            pieces.max_pieces,
+            pieces.first,
+            100.0 * pieces.detached_share
+        ));
+    }
+    (tensor_bounds, pieces)
 }

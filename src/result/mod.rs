@@ -62,6 +62,10 @@ pub struct Diagnostics {
     /// The tensors against the Hill bounds and the SPD floor.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tensor_bounds: Option<TensorBounds>,
+    /// Coarse elements that hold the fine material in several pieces
+    /// (an embedded grid tying apart parts of the body together).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub material_pieces: Option<crate::transfer::MaterialPieces>,
     /// What the scene-aware training set chose (`method.training_set` `scene`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scene_training: Option<SceneTrainingReport>,

@@ -15,6 +15,7 @@
 mod interpolate;
 mod locate;
 mod overlap;
+mod pieces;
 mod spatial;
 
 pub use interpolate::TransferMap;
@@ -23,6 +24,7 @@ pub use overlap::{
     OVERLAP_EPS_REL, OverlapTable, overlap_volumes, overlap_volumes_cancellable, overlap_volumes_with_index,
     tet_intersection_volume,
 };
+pub use pieces::{MIN_PIECE_SHARE, MaterialPieces, WARN_DETACHED_SHARE, material_pieces, material_pieces_per_element};
 pub use spatial::TetIndex;
 
 /// Helpers shared by the test modules: a seeded RNG (no `rand` crate) and mesh
