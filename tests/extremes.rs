@@ -216,22 +216,38 @@ fn disconnected_components_duplicate_and_unreferenced_vertices() {
 /// fields' projected CG stalls on roundoff near 3e-5. Those fields must
 /// still be accepted (at the old 1e-6 bar they were refused, and the fit fell
 /// back to the Voigt average: freq_err 5.1 % mean instead of 1.1 % on the
-/// 8x8x34 scene); each is finite, free of rigid motion and not zero.
+/// 8x8x34 scene); each is finite, free of rigid motion and not zero. With
+/// ν = 0.499 besides, the axial field's residual stays at ~5e-4 after the
+/// CG's 500 iterations, its backward error at ~4e-11: accepted by the
+/// backward error (refused, the 8x8x34 scene read 18 % mean / 38 % max;
+/// accepted, 0.96 / 1.9 %).
 #[test]
 fn harmonic_fields_at_stiffness_contrast_3e4_are_accepted() {
-    let job = homogenizer::scenes::scene_job("contrast-30000", Some([6, 6, 26])).unwrap();
+    for scene in ["contrast-30000", "contrast-30000/poisson=0.499"] {
+        harmonic_fields_are_accepted(scene);
+    }
+}
+
+fn harmonic_fields_are_accepted(scene: &str) {
+    let job = homogenizer::scenes::scene_job(scene, Some([6, 6, 26])).unwrap();
     let fine = homogenizer::job::fine_model(&job).unwrap();
-    let fields = homogenizer::fit::harmonic_displacements(&fine, &|| false).expect("harmonic fields");
+    let fields = homogenizer::fit::harmonic_displacements(&fine, &|| false)
+        .unwrap_or_else(|e| panic!("{scene}: harmonic fields: {e}"));
     assert_eq!(fields.len(), 6);
     for (k, u) in fields.iter().enumerate() {
-        assert!(u.iter().all(|x| x.is_finite()), "field {k}");
+        assert!(u.iter().all(|x| x.is_finite()), "{scene}: field {k}");
         let norm = u.iter().map(|x| x * x).sum::<f64>().sqrt();
-        assert!(norm > 0.0, "field {k} is zero");
-        // no net translation: the fields are M-orthogonal to the rigid motions
-        let mean: Vec<f64> = (0..3).map(|i| u.iter().skip(i).step_by(3).sum::<f64>().abs()).collect();
+        assert!(norm > 0.0, "{scene}: field {k} is zero");
+        // no net translation: the fields are M-orthogonal to the rigid
+        // motions (tᵀ M u = 0 for the three translations t)
+        let mu = fine.mass_times(u);
+        let mu_norm = mu.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let mean: Vec<f64> = (0..3)
+            .map(|i| mu.iter().skip(i).step_by(3).sum::<f64>().abs())
+            .collect();
         assert!(
-            mean.iter().all(|m| *m < 1e-6 * norm * (u.len() as f64).sqrt()),
-            "field {k}: {mean:?}"
+            mean.iter().all(|m| *m < 1e-9 * mu_norm * (u.len() as f64).sqrt()),
+            "{scene}: field {k}: {mean:?} against |Mu| {mu_norm:e}"
         );
     }
 }

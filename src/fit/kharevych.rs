@@ -8,9 +8,10 @@
 use nalgebra::{Matrix3, Matrix6, Vector6};
 
 use crate::fem::{FemModel, SparseCholesky, element};
+use crate::linalg::norm;
 use crate::material::{ElasticityTensor, strain_to_voigt, stress_from_voigt};
 use crate::mesh::{ShapeGradients, TetMesh};
-use crate::modal::{FreeBody, ModalError, solve_projected};
+use crate::modal::{FreeBody, ModalError, Stiffness, solve_projected};
 use crate::transfer::{OverlapTable, TransferMap};
 
 /// Condition number of E_c above which the exact matching is refused for an
@@ -25,6 +26,23 @@ const MAX_STRAIN_CONDITION: f64 = 1e10;
 /// max, against 1.1 % / 2.6 % with the fields at 1e-4 (`homogenizer fidelity
 /// --no-statics --scenes contrast-30000`, measured 2026-12-18).
 const HARMONIC_RESIDUAL: f64 = 1e-4;
+
+/// ... or, up to `HARMONIC_RESIDUAL_CAP`, largest accepted normwise
+/// backward error ‖Ku − b‖ / (‖K‖ ‖u‖ + ‖b‖): u then solves exactly a system
+/// within this relative distance of K. At contrast 3e4 with ν = 0.499 the
+/// CG's preconditioner (K + |σ|M, σ at 1e-6 of the eigenvalue scale) is
+/// poor for the soft layers' modes, whose eigenvalues sit below |σ|, and
+/// after its 500 iterations one field's residual is 5e-4 (8x8x34; 2e-3 and
+/// 6e-3 for two at 6x6x26) at a backward error of 2e-11 to 6e-11. Refused,
+/// those fields left the fit the Voigt average as its prior: bar-swing's
+/// layers at that contrast and ν read freq_err 18 % mean / 38 % max, and
+/// kharevych failed; accepted, 0.96 / 1.9 % (`homogenizer fidelity
+/// --no-statics --scenes contrast-30000/poisson=0.499`, 2026-12-23).
+const HARMONIC_BACKWARD_ERROR: f64 = 1e-10;
+
+/// A residual above this is refused whatever its backward error (a field
+/// off by more than a percent is not one to fit to).
+const HARMONIC_RESIDUAL_CAP: f64 = 1e-2;
 
 /// The six harmonic displacements (full fine DOF vectors), rigid motions
 /// removed. The body is solved free (KMOD09 homogenises the material, not
@@ -67,7 +85,14 @@ pub fn harmonic_displacements_with(
             let b = free.dofs.restrict(&f);
             let (u, residual) =
                 solve_projected(&free.stiffness, free.rigid_mass(), factor, &free.rigid, &b, cancelled)?;
-            if !(residual <= HARMONIC_RESIDUAL) {
+            let backward = if residual <= HARMONIC_RESIDUAL {
+                0.0
+            } else {
+                backward_error(&free.stiffness, &u, &b)
+            };
+            let accepted = residual <= HARMONIC_RESIDUAL
+                || (residual <= HARMONIC_RESIDUAL_CAP && backward <= HARMONIC_BACKWARD_ERROR);
+            if !accepted {
                 return Err(ModalError::NotConverged {
                     stage: "kharevych harmonic displacements",
                     residuals: vec![residual],
@@ -77,6 +102,32 @@ pub fn harmonic_displacements_with(
         })
         .collect()
 }
+
+/// ‖Ku − b‖ / (‖K‖ ‖u‖ + ‖b‖), with ‖K‖ from below (the Rayleigh quotient
+/// of a few power iterations from a fixed start): an estimate that errs on
+/// the large side.
+fn backward_error<S: Stiffness + ?Sized>(k: &S, u: &[f64], b: &[f64]) -> f64 {
+    let n = u.len();
+    let mut x: Vec<f64> = (0..n).map(|i| 1.0 + ((i * 7919) % 101) as f64 / 101.0).collect();
+    let mut kx = vec![0.0; n];
+    let mut k_norm: f64 = 0.0;
+    for _ in 0..POWER_ITERATIONS {
+        let xn = norm(&x);
+        if !(xn > 0.0) {
+            break;
+        }
+        k.apply(&x, &mut kx);
+        k_norm = k_norm.max(norm(&kx) / xn);
+        std::mem::swap(&mut x, &mut kx);
+    }
+    k.apply(u, &mut kx);
+    let r = kx.iter().zip(b).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
+    r / (k_norm * norm(u) + norm(b))
+}
+
+/// Power iterations of [`backward_error`]'s ‖K‖: the Rayleigh quotients of
+/// a stiffness matrix reach a few tens of percent of its norm in a handful.
+const POWER_ITERATIONS: usize = 8;
 
 /// Small strain sym(∇u) of a tet, engineering Voigt.
 fn small_strain(sg: &ShapeGradients, u: &[nalgebra::Vector3<f64>; 4]) -> Vector6<f64> {
@@ -159,4 +210,41 @@ pub fn matched_tensors(energies: &[(Matrix6<f64>, Matrix6<f64>)]) -> Vec<Result<
             Ok(ElasticityTensor((c + c.transpose()) * 0.5))
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// diag(d) as a stiffness.
+    struct Diagonal(Vec<f64>);
+
+    impl Stiffness for Diagonal {
+        fn apply(&self, x: &[f64], y: &mut [f64]) {
+            y.iter_mut()
+                .zip(x.iter().zip(&self.0))
+                .for_each(|(y, (x, d))| *y = x * d);
+        }
+    }
+
+    #[test]
+    fn backward_error_is_roundoff_for_the_solution_and_bounds_a_perturbed_one() {
+        // eigenvalues 1e-8 .. 1 (a soft body beside a stiff one)
+        let d: Vec<f64> = (0..200).map(|i| 10f64.powf(-8.0 + 8.0 * i as f64 / 199.0)).collect();
+        let k = Diagonal(d.clone());
+        let b: Vec<f64> = (0..200).map(|i| 1.0 + (i % 7) as f64).collect();
+        let u: Vec<f64> = b.iter().zip(&d).map(|(b, d)| b / d).collect();
+        assert!(backward_error(&k, &u, &b) < 1e-15);
+        // an error of 1e-3 relative in the stiffest unknown's component only
+        // (the solution's norm is the soft unknowns'): the residual is 1e-3
+        // of that entry's b, the backward error far smaller, and the
+        // estimate at least the true value (the norm of K from below)
+        let mut v = u.clone();
+        v[199] *= 1.001;
+        let r = 1e-3 * b[199];
+        let truth = r / (1.0 * norm(&v) + norm(&b));
+        let got = backward_error(&k, &v, &b);
+        assert!(got >= truth * (1.0 - 1e-12), "{got:e} < {truth:e}");
+        assert!(got <= 2.0 * truth, "{got:e} > 2 x {truth:e}");
+    }
 }
