@@ -25,6 +25,7 @@ use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{ColMut, Conj, Mat, MatMut, Par, Side};
 
 use super::SymmetricSparse;
+use super::compact::CompactLayout;
 use super::ordering::{FillOrdering, nested_dissection};
 
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -267,21 +268,40 @@ pub struct SolveStats {
 }
 
 #[derive(Debug, Default)]
-struct SolveCounters {
+pub(super) struct SolveCounters {
     rhs: AtomicUsize,
     calls: AtomicUsize,
     nanos: AtomicU64,
 }
 
+/// What a factor's values are laid out by.
+#[derive(Clone, Debug)]
+pub(super) enum Structure {
+    /// faer's analysis of the factored matrix.
+    Faer(CholeskySymbolic),
+    /// The leading block of a bordered factor, compacted out of it
+    /// ([`super::compact`]), and the factored analysis' profile.
+    Compact(Arc<CompactLayout>, SymbolicProfile),
+}
+
+impl Structure {
+    fn profile(&self) -> &SymbolicProfile {
+        match self {
+            Structure::Faer(s) => &s.profile,
+            Structure::Compact(_, p) => p,
+        }
+    }
+}
+
 /// A numeric factorisation, ready to solve.
 #[derive(Debug)]
 pub struct SparseCholesky {
-    pub(super) symbolic: CholeskySymbolic,
+    pub(super) symbolic: Structure,
     /// Shared by the views of one factorisation ([`SparseCholesky::leading`]).
     pub(super) values: Arc<Vec<f64>>,
-    dim: usize,
-    numeric_s: f64,
-    counters: SolveCounters,
+    pub(super) dim: usize,
+    pub(super) numeric_s: f64,
+    pub(super) counters: SolveCounters,
     /// For a view of the factor's leading block: the factor's index of
     /// each of the view's unknowns ([`super::leading`]).
     pub(super) leading: Option<Arc<Vec<usize>>>,
@@ -307,8 +327,10 @@ impl Clone for SparseCholesky {
 
 impl Drop for SparseCholesky {
     fn drop(&mut self) {
-        if std::env::var_os("HOMOGENIZER_PROFILE").is_some() {
-            let (p, s) = (&self.symbolic.profile, self.solve_stats());
+        // a factor whose values moved to its compacted self
+        // ([`SparseCholesky::compacted`]) reports nothing
+        if std::env::var_os("HOMOGENIZER_PROFILE").is_some() && !self.values.is_empty() {
+            let (p, s) = (self.symbolic.profile(), self.solve_stats());
             eprintln!(
                 "cholesky: n {} ordering {} nnz(L) {} ({}) ordering {:.3} s symbolic {:.3} s numeric {:.3} s; {} solves in {} calls {:.3} s",
                 p.dim,
@@ -347,7 +369,7 @@ impl SparseCholesky {
     /// A fresh numeric factor of `symbolic`, factored since `started`.
     fn numeric(symbolic: &CholeskySymbolic, values: Vec<f64>, dim: usize, started: Instant) -> Self {
         Self {
-            symbolic: symbolic.clone(),
+            symbolic: Structure::Faer(symbolic.clone()),
             values: Arc::new(values),
             dim,
             numeric_s: started.elapsed().as_secs_f64(),
@@ -513,7 +535,7 @@ impl SparseCholesky {
 
     /// The symbolic analysis' profile (ordering, nnz(L)).
     pub fn symbolic_profile(&self) -> &SymbolicProfile {
-        &self.symbolic.profile
+        self.symbolic.profile()
     }
 
     /// Seconds of the numeric factorisation.
@@ -534,12 +556,14 @@ impl SparseCholesky {
         let t = Instant::now();
         let ncols = rhs.ncols();
         let par = faer::get_global_parallelism();
-        let inner = &*self.symbolic.inner;
-        if let Some(map) = &self.leading {
-            solve_leading(inner, &self.values, map, rhs, par);
-        } else {
-            let mut mem = MemBuffer::new(inner.solve_in_place_scratch::<f64>(ncols, par));
-            LltRef::new(inner, &self.values).solve_in_place_with_conj(Conj::No, rhs, par, MemStack::new(&mut mem));
+        match (&self.symbolic, &self.leading) {
+            (Structure::Compact(layout, _), _) => layout.solve(&self.values, rhs, par),
+            (Structure::Faer(symbolic), Some(map)) => solve_leading(&symbolic.inner, &self.values, map, rhs, par),
+            (Structure::Faer(symbolic), None) => {
+                let inner = &*symbolic.inner;
+                let mut mem = MemBuffer::new(inner.solve_in_place_scratch::<f64>(ncols, par));
+                LltRef::new(inner, &self.values).solve_in_place_with_conj(Conj::No, rhs, par, MemStack::new(&mut mem));
+            }
         }
         self.counters.rhs.fetch_add(ncols, Atomic::Relaxed);
         self.counters.calls.fetch_add(1, Atomic::Relaxed);
@@ -623,7 +647,7 @@ pub(super) mod tests {
     }
 
     /// K0 of [`clamped_block`] and its free nodes' positions.
-    fn clamped_stiffness() -> (SymmetricSparse, Vec<[f64; 3]>) {
+    pub(in crate::fem) fn clamped_stiffness() -> (SymmetricSparse, Vec<[f64; 3]>) {
         let (model, clamped) = clamped_block();
         let dofs = DofMap::for_mesh(&model.mesh, &clamped);
         let k0 = model.tangent_stiffness(&model.pattern(&dofs), &vec![0.0; model.num_dofs()]);

@@ -15,7 +15,7 @@ use std::sync::Arc;
 use faer::sparse::linalg::cholesky::SymbolicCholeskyRaw;
 
 use super::SymmetricSparse;
-use super::cholesky::{CholeskyError, CholeskySymbolic, SparseCholesky};
+use super::cholesky::{CholeskyError, CholeskySymbolic, SparseCholesky, Structure};
 
 impl CholeskySymbolic {
     /// MiB of the analysis' index arrays (the permutation and a supernodal
@@ -70,8 +70,11 @@ impl SparseCholesky {
     /// order (as [`CholeskySymbolic::analyse_bordered`] puts them). Shares
     /// the values; supernodal factors only (the split solves exist there).
     pub fn leading(&self, map: Vec<usize>) -> Result<SparseCholesky, CholeskyError> {
-        let inner = &*self.symbolic.inner;
         let refuse = |why: &str| Err(CholeskyError::Other(format!("leading-block view: {why}")));
+        let Structure::Faer(symbolic) = &self.symbolic else {
+            return refuse("the factor is compacted");
+        };
+        let inner = &*symbolic.inner;
         if self.leading.is_some() {
             return refuse("already a view");
         }
@@ -89,27 +92,30 @@ impl SparseCholesky {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::super::cholesky::tests::clamped_block;
+pub(super) mod tests {
+    use super::super::cholesky::tests::{clamped_block, clamped_stiffness};
     use super::*;
     use crate::fem::{DofMap, FillOrdering};
 
-    /// K0 of a clamped block through the free body's bordered factor
-    /// equals K0's own factor's solves (several right-hand sides), on a
-    /// mesh large enough for a supernodal factor.
-    #[test]
-    fn leading_block_solves_equal_the_clamped_factor() {
+    pub(in crate::fem) type Bordered = (SparseCholesky, SparseCholesky, SparseCholesky, Vec<usize>);
+
+    /// K0 of [`clamped_block`] analysed on its own with `ordering`, and
+    /// the free body's bordered analysis with K0's order first (the
+    /// clamped unknowns' block regularised): the bordered factor, the
+    /// view of its leading block, K0's own factor, and the free body's
+    /// unknown of each of K0's; a mesh large enough for a supernodal factor.
+    pub(in crate::fem) fn bordered_and_own(ordering: FillOrdering) -> Bordered {
         let (model, clamped) = clamped_block();
         let dofs = DofMap::for_mesh(&model.mesh, &clamped);
         let free = DofMap::for_mesh(&model.mesh, &[]);
-        let k0 = model.tangent_stiffness(&model.pattern(&dofs), &vec![0.0; model.num_dofs()]);
+        let (k0, coords) = clamped_stiffness();
         let kf = model.tangent_stiffness(&model.pattern(&free), &vec![0.0; model.num_dofs()]);
-        let own = CholeskySymbolic::analyse_ordered(&k0, FillOrdering::Amd, &[]).expect("analysis");
+        let own = CholeskySymbolic::analyse_ordered(&k0, ordering, &coords).expect("analysis");
         let map: Vec<usize> = (0..dofs.num_free())
             .map(|i| free.free_index(dofs.full_index(i)).expect("free in the free body"))
             .collect();
         let order: Vec<usize> = own.elimination_order().iter().map(|&i| map[i]).collect();
-        let bordered = CholeskySymbolic::analyse_bordered(&kf, &order, "amd").expect("analysis");
+        let bordered = CholeskySymbolic::analyse_bordered(&kf, &order, ordering.name()).expect("analysis");
         assert!(bordered.profile().supernodal, "the test needs a supernodal factor");
         // the free body's K is singular: regularise the trailing (clamped) block
         let mut a = kf.clone();
@@ -125,7 +131,15 @@ mod tests {
         let factor = SparseCholesky::factor(&bordered, &a).expect("bordered factor");
         let view = factor.leading(map.clone()).expect("view");
         let reference = SparseCholesky::factor(&own, &k0).expect("K0 factor");
-        let n = dofs.num_free();
+        (factor, view, reference, map)
+    }
+
+    /// K0 of a clamped block through the free body's bordered factor
+    /// equals K0's own factor's solves (several right-hand sides).
+    #[test]
+    fn leading_block_solves_equal_the_clamped_factor() {
+        let (factor, view, reference, mut map) = bordered_and_own(FillOrdering::Amd);
+        let n = reference.dim();
         let rhs: Vec<f64> = (0..3 * n).map(|i| ((i * 7919) % 1000) as f64 / 500.0 - 1.0).collect();
         let (mut got, mut want) = (rhs.clone(), rhs);
         view.solve_block_in_place(&mut got, 3);
@@ -135,7 +149,9 @@ mod tests {
         assert!(err <= 1e-10 * scale, "{err} vs {scale}");
         assert_eq!(view.dim(), n);
         // a clamped (trailing) unknown is not in the leading block
-        let c = trailing.iter().position(|&t| t).expect("a clamped unknown");
-        assert!(factor.leading(vec![c]).is_err());
+        let clamped = (0..factor.dim()).find(|i| !map.contains(i)).expect("a clamped unknown");
+        map[n - 1] = clamped;
+        assert!(factor.leading(map).is_err());
+        assert!(view.leading(vec![0]).is_err(), "a view of a view");
     }
 }

@@ -10,6 +10,7 @@
 
 mod assembly;
 mod cholesky;
+mod compact;
 mod dofs;
 pub mod element;
 mod leading;

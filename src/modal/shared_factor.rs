@@ -243,7 +243,8 @@ mod tests {
     }
 
     /// The shared factorisation gives the modes of K0's own factorisation
-    /// and the harmonic fields of the free body's own.
+    /// (with its leading block compacted) and the harmonic fields of the
+    /// free body's own.
     #[test]
     fn shared_factor_gives_the_modes_and_harmonic_fields_of_two_factorisations() {
         let mut system = clamped_bar();
@@ -259,8 +260,12 @@ mod tests {
         let (own, _) = modal_basis(clamped, &options).expect("modes");
         let fields =
             crate::fit::harmonic_displacements_with(&clamped.model.mesh, &shared.free, &shared.factor, &|| false);
-        let (got, _) =
-            modal_basis_with_factor(clamped, &options, (0.0, shared.k0), (1, 0.0), &|| false).expect("modes");
+        // the modes with K0's factor compacted out of the bordered one, as the fine stage does
+        let stored = shared.factor.stored_values();
+        drop(shared.factor);
+        let k0 = shared.k0.compacted();
+        assert!(k0.stored_values() < stored, "compacted");
+        let (got, _) = modal_basis_with_factor(clamped, &options, (0.0, k0), (1, 0.0), &|| false).expect("modes");
         for (a, b) in own.eigenvalues.iter().zip(&got.eigenvalues) {
             assert!((a - b).abs() <= 1e-10 * a, "{a} vs {b}");
         }

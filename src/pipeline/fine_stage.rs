@@ -159,13 +159,25 @@ fn modes_and_harmonic_fields(
         } = shared;
         let harmonic = crate::fit::harmonic_displacements_with(&clamped.model.mesh, &free, &factor, cancelled).ok();
         drop((free, factor));
+        // K0's solves need only the leading block: the clamped DOFs' rows
+        // and columns go, in place (`SparseCholesky::compacted`; ~0.75 GiB
+        // of the factor's 7.2 at 1M fine tets), and with them the bordered
+        // analysis; `HOMOGENIZER_COMPACT_FACTOR=0` keeps the view (to measure)
+        let k0 = if std::env::var("HOMOGENIZER_COMPACT_FACTOR").is_ok_and(|v| v.trim() == "0") {
+            k0
+        } else {
+            k0.compacted()
+        };
         // the Lanczos run (the stage's peak with the factorisation's end:
         // the factor, K0, M and the basis) assembles nothing either: the
         // shape gradients and the pattern's colouring, released by
         // `shared_factor`, are rebuilt bit for bit after it; the allocator
         // hands back what the factorisation left free
         crate::fem::release_free_memory();
-        crate::fem::memory_note("harmonic fields done, the free body dropped");
+        crate::fem::memory_note(&format!(
+            "harmonic fields done, the free body dropped, K0's factor of {} values",
+            k0.stored_values()
+        ));
         let options = ModalOptions { modes, tol };
         let cost = (1, setup_s + numeric_s);
         // K0 with u32 indices for the products of the run (K0 ψ of the
