@@ -101,7 +101,7 @@ pub enum FreeStiffness<'a> {
 /// K's entries in a clamped row or column, column by column (CSC, the
 /// free body's numbering).
 pub struct Bordered<'a> {
-    k0: &'a SymmetricSparse,
+    k0: &'a NarrowSparse,
     outer: Vec<usize>,
     /// K0's unknown of each of the free body's, `usize::MAX` where clamped.
     inner: Vec<usize>,
@@ -111,11 +111,12 @@ pub struct Bordered<'a> {
 }
 
 impl<'a> FreeStiffness<'a> {
-    /// K as K0 (`map`: K0's unknown i is K's `map[i]`) and its clamped
-    /// rows and columns, K dropped; K whole where K's free-free block is
-    /// not K0's to the last bit (in the same order), which the
-    /// multiplication's equality to K's own needs.
-    pub fn bordered(k: SymmetricSparse, k0: &'a SymmetricSparse, map: &[usize]) -> Self {
+    /// K as K0 (`map`: K0's unknown i is K's `map[i]`; K0 with `u32`
+    /// indices, as the fine stage keeps it from the shared factorisation
+    /// on) and its clamped rows and columns, K dropped; K whole where K's
+    /// free-free block is not K0's to the last bit (in the same order),
+    /// which the multiplication's equality to K's own needs.
+    pub fn bordered(k: SymmetricSparse, k0: &'a NarrowSparse, map: &[usize]) -> Self {
         let n = k.nrows();
         let mut inner = vec![usize::MAX; n];
         map.iter().enumerate().for_each(|(i, &j)| inner[j] = i);
@@ -125,16 +126,18 @@ impl<'a> FreeStiffness<'a> {
         let (mut border_rows, mut border_values) = (Vec::new(), Vec::new());
         border_ptr.push(0);
         for j in 0..n {
-            let mut block = k0_ptr.get(inner[j]).map_or(0..0, |&p| p..k0_ptr[inner[j] + 1]);
+            let mut block = k0_ptr
+                .get(inner[j])
+                .map_or(0..0, |&p| p as usize..k0_ptr[inner[j] + 1] as usize);
             for p in col_ptr[j]..col_ptr[j + 1] {
                 let r = rows[p];
                 if inner[j] == usize::MAX || inner[r] == usize::MAX {
                     border_rows.push(r);
                     border_values.push(values[p]);
                 } else {
-                    let same = block
-                        .next()
-                        .is_some_and(|q| k0_rows[q] == inner[r] && k0_values[q].to_bits() == values[p].to_bits());
+                    let same = block.next().is_some_and(|q| {
+                        k0_rows[q] as usize == inner[r] && k0_values[q].to_bits() == values[p].to_bits()
+                    });
                     if !same {
                         return FreeStiffness::Whole(k);
                     }
@@ -169,8 +172,8 @@ impl Stiffness for FreeStiffness<'_> {
         y.fill(0.0);
         for (j, &xj) in x.iter().enumerate() {
             if let Some(&p) = k0_ptr.get(b.inner[j]) {
-                for q in p..k0_ptr[b.inner[j] + 1] {
-                    y[b.outer[k0_rows[q]]] += k0_values[q] * xj;
+                for q in p as usize..k0_ptr[b.inner[j] + 1] as usize {
+                    y[b.outer[k0_rows[q] as usize]] += k0_values[q] * xj;
                 }
             }
             for q in b.border_ptr[j]..b.border_ptr[j + 1] {

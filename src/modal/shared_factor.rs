@@ -30,7 +30,7 @@ use std::time::Instant;
 use super::analysis::{FineSystem, ModalError, eigenvalue_scale};
 use super::free_body::{FreeBody, FreeStiffness};
 use super::rigid::expected_rigid_modes;
-use crate::fem::{CholeskyError, CholeskySymbolic, DofMap, SparseCholesky, SymmetricSparse, memory_note};
+use crate::fem::{CholeskyError, CholeskySymbolic, DofMap, NarrowSparse, SparseCholesky, SymmetricSparse, memory_note};
 
 /// From this many free DOFs of the clamped body on, the fine stage shares
 /// the factorisation (below it keeps two, the harmonic one beside the
@@ -57,13 +57,16 @@ pub struct SharedFactor<'a> {
     pub numeric_s: f64,
 }
 
-/// The shared factorisation of `system` (the clamped body). `Ok(None)`
-/// where it does not apply (K0 singular, a simplicial factor, or `A` not
-/// definite after all): the caller then factors K0 alone. Leaves the
-/// model's shape gradients and the pattern released
+/// The shared factorisation of `system` (the clamped body), whose K0 the
+/// caller holds with `u32` indices (`k0`, [`crate::fem::narrow`]: 88 MiB
+/// fewer beside the factor at 1M fine tets; `system.stiffness` is not
+/// read). `Ok(None)` where it does not apply (K0 singular, a simplicial
+/// factor, or `A` not definite after all): the caller then factors K0
+/// alone. Leaves the model's shape gradients and the pattern released
 /// ([`crate::fem::FemModel::restore_shape`], `SparsePattern::restore`).
 pub fn shared_factor<'a>(
     system: &'a mut FineSystem,
+    k0: &'a NarrowSparse,
     cancelled: &dyn Fn() -> bool,
 ) -> Result<Option<SharedFactor<'a>>, ModalError> {
     let model = &system.model;
@@ -125,7 +128,7 @@ pub fn shared_factor<'a>(
     };
     // K goes before the factor is allocated: K0 and K's clamped rows and
     // columns multiply as it did
-    let stiffness = FreeStiffness::bordered(stiffness, &system.stiffness, &map);
+    let stiffness = FreeStiffness::bordered(stiffness, k0, &map);
     memory_note(match &stiffness {
         FreeStiffness::Bordered(_) => "shared factorisation: the free body's K kept as K0 and its border",
         FreeStiffness::Whole(_) => "shared factorisation: the free body's K kept whole",
@@ -206,7 +209,7 @@ mod tests {
     use crate::fem::FemModel;
     use crate::material::{IsotropicMaterial, StvkLaw};
     use crate::mesh::{BoundingBox, grid};
-    use crate::modal::{ModalOptions, modal_basis, modal_basis_with_factor};
+    use crate::modal::{ModalOptions, modal_basis, modal_basis_with_k0};
     use nalgebra::Vector3;
 
     /// A bar clamped at z = 0, two materials (so the fields are not trivial).
@@ -248,24 +251,26 @@ mod tests {
     #[test]
     fn shared_factor_gives_the_modes_and_harmonic_fields_of_two_factorisations() {
         let mut system = clamped_bar();
-        let shared = shared_factor(&mut system, &|| false)
-            .expect("no error")
-            .expect("applies to a clamped bar");
-        let clamped = shared.system;
-        assert!(shared.free.dofs.num_free() > clamped.dofs.num_free());
         let options = ModalOptions {
             modes: 8,
             ..ModalOptions::default()
         };
-        let (own, _) = modal_basis(clamped, &options).expect("modes");
+        let (own, _) = modal_basis(&system, &options).expect("modes");
+        let k0 = crate::fem::narrow(&mut system.stiffness).expect("fits u32");
+        let shared = shared_factor(&mut system, &k0, &|| false)
+            .expect("no error")
+            .expect("applies to a clamped bar");
+        let clamped = shared.system;
+        assert!(shared.free.dofs.num_free() > clamped.dofs.num_free());
         let fields =
             crate::fit::harmonic_displacements_with(&clamped.model.mesh, &shared.free, &shared.factor, &|| false);
         // the modes with K0's factor compacted out of the bordered one, as the fine stage does
         let stored = shared.factor.stored_values();
         drop(shared.factor);
-        let k0 = shared.k0.compacted();
-        assert!(k0.stored_values() < stored, "compacted");
-        let (got, _) = modal_basis_with_factor(clamped, &options, (0.0, k0), (1, 0.0), &|| false).expect("modes");
+        let factor = shared.k0.compacted();
+        assert!(factor.stored_values() < stored, "compacted");
+        let (got, _) =
+            modal_basis_with_k0(k0.as_ref(), clamped, &options, (0.0, factor), (1, 0.0), &|| false).expect("modes");
         for (a, b) in own.eigenvalues.iter().zip(&got.eigenvalues) {
             assert!((a - b).abs() <= 1e-10 * a, "{a} vs {b}");
         }
@@ -301,7 +306,8 @@ mod tests {
         let x: Vec<f64> = (0..n).map(|i| ((i * 7919) % 1000) as f64 / 500.0 - 1.0).collect();
         let mut want = vec![0.0; n];
         crate::fem::sym_matvec(&k, &x, &mut want);
-        let bordered = FreeStiffness::bordered(k, &system.stiffness, &map);
+        let k0 = crate::fem::narrow(&mut system.stiffness.clone()).expect("fits u32");
+        let bordered = FreeStiffness::bordered(k, &k0, &map);
         assert!(matches!(bordered, FreeStiffness::Bordered(_)));
         let mut got = vec![1.0; n];
         bordered.apply(&x, &mut got);
@@ -313,6 +319,7 @@ mod tests {
     fn a_free_body_is_refused() {
         let system = clamped_bar();
         let mut free = FineSystem::new(system.model.clone(), &[]).expect("system");
-        assert!(shared_factor(&mut free, &|| false).expect("no error").is_none());
+        let k0 = crate::fem::narrow(&mut free.stiffness.clone()).expect("fits u32");
+        assert!(shared_factor(&mut free, &k0, &|| false).expect("no error").is_none());
     }
 }

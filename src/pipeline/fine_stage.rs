@@ -140,10 +140,18 @@ fn modes_and_harmonic_fields(
     cancelled: &(dyn Fn() -> bool + Sync),
 ) -> Result<(ModalResult, HarmonicFields, Option<NarrowSparse>), PipelineError> {
     let needs_harmonic = job.method.fit_options().needs_harmonic_fields();
-    let shared = if share_factor(system, needs_harmonic && job.method.max_frequency_hz.is_none()) {
-        modal::shared_factor(system, cancelled).map_err(cancel_in("modes"))?
+    // K0 with u32 indices from the shared factorisation through the
+    // derivatives: the harmonic fields' products with the free body's K
+    // (K0 and its border), the Lanczos run's (K0 ψ of the residuals) and
+    // the derivatives' residuals; the same loops over the same entries
+    let mut narrow = if share_factor(system, needs_harmonic && job.method.max_frequency_hz.is_none()) {
+        crate::fem::narrow(&mut system.stiffness)
     } else {
         None
+    };
+    let shared = match &narrow {
+        Some(k0) => modal::shared_factor(system, k0, cancelled).map_err(cancel_in("modes"))?,
+        None => None,
     };
     let tol = ModalOptions::default().tol;
     let (modal_basis, harmonic, narrow) = if let Some(shared) = shared {
@@ -180,9 +188,6 @@ fn modes_and_harmonic_fields(
         ));
         let options = ModalOptions { modes, tol };
         let cost = (1, setup_s + numeric_s);
-        // K0 with u32 indices for the products of the run (K0 ψ of the
-        // residuals) and of the derivatives (their residuals)
-        let narrow = crate::fem::narrow(&mut system.stiffness);
         let basis = match &narrow {
             Some(k) => modal::modal_basis_with_k0(k.as_ref(), system, &options, (0.0, k0), cost, cancelled),
             None => modal::modal_basis_with_factor(system, &options, (0.0, k0), cost, cancelled),
@@ -191,6 +196,10 @@ fn modes_and_harmonic_fields(
         system.pattern.restore(&system.model.mesh);
         (basis, harmonic, narrow)
     } else {
+        drop(shared);
+        if let Some(k) = narrow.take() {
+            system.stiffness = crate::fem::widen(k);
+        }
         // a shared factorisation that did not apply released them
         system.model.restore_shape();
         system.pattern.restore(&system.model.mesh);
