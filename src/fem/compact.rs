@@ -1,9 +1,9 @@
-//! A bordered factor's leading block as a factor of its own (see
-//! [`super::leading`]): once the free body's harmonic fields are solved,
+//! A bordered factor's leading block as a factor of its own
+//! (`SparseCholesky::compacted` in [`super::leading`]): once the free body's harmonic fields are solved,
 //! K0's solves need only `L_K` of `L = [L_K 0; L_BK L_D]`, but the factor
 //! still holds the rows of the trailing (clamped) unknowns inside every
 //! supernode and the supernodes of trailing columns (at 1M fine tets
-//! ~0.75 of its 7.2 GiB). [`SparseCholesky::compacted`] moves the leading
+//! ~0.75 of its 7.2 GiB). `SparseCholesky::compacted` moves the leading
 //! block's values down in place (each supernode is a dense column-major
 //! block whose kept rows are the first of each column, so no value moves
 //! up and nothing is copied beside the factor), hands the tail back, and
@@ -14,15 +14,10 @@
 //! so the kernels' sums need not run in the view's order: the solves
 //! equal the view's to roundoff, not to the bit.
 
-use std::sync::Arc;
-
 use faer::linalg::matmul::matmul;
 use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
-use faer::sparse::linalg::cholesky::SymbolicCholeskyRaw;
 use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
-
-use super::cholesky::{SparseCholesky, Structure};
 
 /// A compacted factor's supernodal structure, in its elimination order.
 #[derive(Debug)]
@@ -42,7 +37,7 @@ impl CompactLayout {
     /// The structure of the first `position.len()` columns of `s` without
     /// the rows below them; `None` where a supernode's rows below its
     /// diagonal block do not list the kept ones first.
-    fn of_leading(s: &SymbolicSupernodalCholesky<usize>, position: Vec<usize>) -> Option<Self> {
+    pub(super) fn of_leading(s: &SymbolicSupernodalCholesky<usize>, position: Vec<usize>) -> Option<Self> {
         let lead = position.len();
         let mut out = Self {
             position,
@@ -75,7 +70,7 @@ impl CompactLayout {
     /// Moves the kept values of `values` (laid out by `s`) to this
     /// layout's places, in order (each lies at or below its old place, and
     /// past every value still to move), and gives the rest back.
-    fn compact(&self, s: &SymbolicSupernodalCholesky<usize>, values: &mut Vec<f64>) {
+    pub(super) fn compact(&self, s: &SymbolicSupernodalCholesky<usize>, values: &mut Vec<f64>) {
         for k in 0..self.n_supernodes() {
             let (old, new) = (s.col_ptr_for_val()[k], self.val_ptr[k]);
             let old_rows = s.supernode_end()[k] - s.supernode_begin()[k] + s.supernode(k).pattern().len();
@@ -143,87 +138,5 @@ impl CompactLayout {
         let block = MatRef::from_column_major_slice(&values[self.val_ptr[k]..self.val_ptr[k + 1]], rows, w);
         let (top, bottom) = block.split_at_row(w);
         (top, bottom, &self.row_idx[self.row_ptr[k]..self.row_ptr[k + 1]])
-    }
-}
-
-impl SparseCholesky {
-    /// A leading-block view ([`SparseCholesky::leading`]) as a factor of
-    /// its own, the same solves to roundoff: the values of the trailing
-    /// unknowns' rows and columns dropped in place and handed back
-    /// ([`super::compact`]), the bordered analysis released with it. The
-    /// view unchanged where its values are still shared (the bordered
-    /// factor or another view alive), or where it is no view.
-    pub fn compacted(mut self) -> SparseCholesky {
-        let (Structure::Faer(symbolic), Some(map)) = (&self.symbolic, &self.leading) else {
-            return self;
-        };
-        let SymbolicCholeskyRaw::Supernodal(s) = symbolic.inner.raw() else {
-            return self;
-        };
-        let inverse = symbolic.inner.perm().map(|p| p.arrays().1);
-        let position = map.iter().map(|&f| inverse.map_or(f, |inv| inv[f])).collect();
-        let Some(layout) = CompactLayout::of_leading(s, position) else {
-            return self;
-        };
-        let Some(values) = Arc::get_mut(&mut self.values) else {
-            return self;
-        };
-        layout.compact(s, values);
-        let profile = symbolic.profile.clone();
-        Self {
-            symbolic: Structure::Compact(Arc::new(layout), profile),
-            values: std::mem::take(&mut self.values),
-            dim: self.dim,
-            numeric_s: self.numeric_s,
-            counters: std::mem::take(&mut self.counters),
-            leading: None,
-        }
-    }
-
-    /// Values stored (a compacted factor's fewer).
-    pub fn stored_values(&self) -> usize {
-        self.values.len()
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::super::leading::tests::bordered_and_own;
-    use crate::fem::FillOrdering;
-
-    /// The compacted leading block solves as K0's own factor (several
-    /// right-hand sides), under AMD and nested dissection, with fewer
-    /// values than the bordered factor.
-    #[test]
-    fn compacted_leading_block_solves_equal_the_clamped_factor() {
-        for ordering in [FillOrdering::Amd, FillOrdering::NestedDissection] {
-            let (factor, view, reference, _) = bordered_and_own(ordering);
-            let stored = factor.stored_values();
-            // shared with the bordered factor: not compacted
-            let view = view.compacted();
-            assert_eq!(view.stored_values(), stored);
-            drop(factor);
-            let compact = view.compacted();
-            assert!(
-                compact.stored_values() < stored,
-                "{} of {stored}",
-                compact.stored_values()
-            );
-            assert!(compact.leading(vec![0]).is_err(), "a compacted factor is no view's");
-            let n = reference.dim();
-            assert_eq!(compact.dim(), n);
-            let rhs: Vec<f64> = (0..3 * n).map(|i| ((i * 7919) % 1000) as f64 / 500.0 - 1.0).collect();
-            let (mut got, mut want) = (rhs.clone(), rhs);
-            compact.solve_block_in_place(&mut got, 3);
-            reference.solve_block_in_place(&mut want, 3);
-            let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            let err = got.iter().zip(&want).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
-            assert!(err <= 1e-10 * scale, "{ordering:?}: {err} vs {scale}");
-            // one right-hand side solves as the first of the block
-            let mut one: Vec<f64> = (0..n).map(|i| ((i * 7919) % 1000) as f64 / 500.0 - 1.0).collect();
-            compact.solve_in_place(&mut one);
-            let err = one.iter().zip(&got).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
-            assert!(err <= 1e-12 * scale, "{ordering:?}: {err} vs {scale}");
-        }
     }
 }

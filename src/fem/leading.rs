@@ -8,7 +8,8 @@
 //! The fine stage uses it for the clamped body's `K0` inside the free
 //! body's regularised stiffness (the clamped DOFs last): the modes, the
 //! modal derivatives and the harmonic fields then need one fine
-//! factorisation instead of two.
+//! factorisation instead of two. Once the free body's solves are done,
+//! [`SparseCholesky::compacted`] keeps `L_K` alone (`super::compact`).
 
 use std::sync::Arc;
 
@@ -16,6 +17,7 @@ use faer::sparse::linalg::cholesky::SymbolicCholeskyRaw;
 
 use super::SymmetricSparse;
 use super::cholesky::{CholeskyError, CholeskySymbolic, SparseCholesky, Structure};
+use super::compact::CompactLayout;
 
 impl CholeskySymbolic {
     /// MiB of the analysis' index arrays (the permutation and a supernodal
@@ -91,6 +93,46 @@ impl SparseCholesky {
     }
 }
 
+impl SparseCholesky {
+    /// A leading-block view ([`SparseCholesky::leading`]) as a factor of
+    /// its own, the same solves to roundoff: the values of the trailing
+    /// unknowns' rows and columns dropped in place and handed back
+    /// ([`super::compact`]), the bordered analysis released with it. The
+    /// view unchanged where its values are still shared (the bordered
+    /// factor or another view alive), or where it is no view.
+    pub fn compacted(mut self) -> SparseCholesky {
+        let (Structure::Faer(symbolic), Some(map)) = (&self.symbolic, &self.leading) else {
+            return self;
+        };
+        let SymbolicCholeskyRaw::Supernodal(s) = symbolic.inner.raw() else {
+            return self;
+        };
+        let inverse = symbolic.inner.perm().map(|p| p.arrays().1);
+        let position = map.iter().map(|&f| inverse.map_or(f, |inv| inv[f])).collect();
+        let Some(layout) = CompactLayout::of_leading(s, position) else {
+            return self;
+        };
+        let Some(values) = Arc::get_mut(&mut self.values) else {
+            return self;
+        };
+        layout.compact(s, values);
+        let profile = symbolic.profile.clone();
+        Self {
+            symbolic: Structure::Compact(Arc::new(layout), profile),
+            values: std::mem::take(&mut self.values),
+            dim: self.dim,
+            numeric_s: self.numeric_s,
+            counters: std::mem::take(&mut self.counters),
+            leading: None,
+        }
+    }
+
+    /// Values stored (a compacted factor's fewer).
+    pub fn stored_values(&self) -> usize {
+        self.values.len()
+    }
+}
+
 #[cfg(test)]
 pub(super) mod tests {
     use super::super::cholesky::tests::{clamped_block, clamped_stiffness};
@@ -134,18 +176,30 @@ pub(super) mod tests {
         (factor, view, reference, map)
     }
 
+    /// `n` x 3 right-hand sides (column-major), the first column first.
+    fn right_hand_sides(n: usize) -> Vec<f64> {
+        (0..3 * n).map(|i| ((i * 7919) % 1000) as f64 / 500.0 - 1.0).collect()
+    }
+
+    /// `got`'s and `reference`'s solves of [`right_hand_sides`]: the
+    /// largest difference, the largest entry of `reference`'s, `got`'s.
+    fn block_solve_error(got: &SparseCholesky, reference: &SparseCholesky) -> (f64, f64, Vec<f64>) {
+        let rhs = right_hand_sides(reference.dim());
+        let (mut x, mut want) = (rhs.clone(), rhs);
+        got.solve_block_in_place(&mut x, 3);
+        reference.solve_block_in_place(&mut want, 3);
+        let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let err = x.iter().zip(&want).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        (err, scale, x)
+    }
+
     /// K0 of a clamped block through the free body's bordered factor
     /// equals K0's own factor's solves (several right-hand sides).
     #[test]
     fn leading_block_solves_equal_the_clamped_factor() {
         let (factor, view, reference, mut map) = bordered_and_own(FillOrdering::Amd);
         let n = reference.dim();
-        let rhs: Vec<f64> = (0..3 * n).map(|i| ((i * 7919) % 1000) as f64 / 500.0 - 1.0).collect();
-        let (mut got, mut want) = (rhs.clone(), rhs);
-        view.solve_block_in_place(&mut got, 3);
-        reference.solve_block_in_place(&mut want, 3);
-        let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let err = got.iter().zip(&want).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        let (err, scale, _) = block_solve_error(&view, &reference);
         assert!(err <= 1e-10 * scale, "{err} vs {scale}");
         assert_eq!(view.dim(), n);
         // a clamped (trailing) unknown is not in the leading block
@@ -153,5 +207,37 @@ pub(super) mod tests {
         map[n - 1] = clamped;
         assert!(factor.leading(map).is_err());
         assert!(view.leading(vec![0]).is_err(), "a view of a view");
+    }
+
+    /// The compacted leading block solves as K0's own factor (several
+    /// right-hand sides), under AMD and nested dissection, with fewer
+    /// values than the bordered factor.
+    #[test]
+    fn compacted_leading_block_solves_equal_the_clamped_factor() {
+        for ordering in [FillOrdering::Amd, FillOrdering::NestedDissection] {
+            let (factor, view, reference, _) = bordered_and_own(ordering);
+            let stored = factor.stored_values();
+            // shared with the bordered factor: not compacted
+            let view = view.compacted();
+            assert_eq!(view.stored_values(), stored);
+            drop(factor);
+            let compact = view.compacted();
+            assert!(
+                compact.stored_values() < stored,
+                "{} of {stored}",
+                compact.stored_values()
+            );
+            assert!(compact.leading(vec![0]).is_err(), "a compacted factor is no view's");
+            let n = reference.dim();
+            assert_eq!(compact.dim(), n);
+            let (err, scale, got) = block_solve_error(&compact, &reference);
+            assert!(err <= 1e-10 * scale, "{ordering:?}: {err} vs {scale}");
+            // one right-hand side solves as the first of the block
+            let mut one = right_hand_sides(n);
+            one.truncate(n);
+            compact.solve_in_place(&mut one);
+            let err = one.iter().zip(&got).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+            assert!(err <= 1e-12 * scale, "{ordering:?}: {err} vs {scale}");
+        }
     }
 }

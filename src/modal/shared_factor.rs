@@ -48,7 +48,8 @@ pub struct SharedFactor<'a> {
     pub free: FreeBody<'a>,
     /// The factor of the free body's `K + τ M_CC`.
     pub factor: SparseCholesky,
-    /// K0's factor: a view of `factor`'s leading block (the values shared).
+    /// K0's factor: a view of `factor`'s leading block (the values shared;
+    /// [`SparseCholesky::compacted`] once `factor` is dropped).
     pub k0: SparseCholesky,
     /// The clamped body (borrowed from the call's `&mut`).
     pub system: &'a FineSystem,

@@ -176,8 +176,8 @@ fn modes_and_harmonic_fields(
         } else {
             k0.compacted()
         };
-        // the Lanczos run (the stage's peak with the factorisation's end:
-        // the factor, K0, M and the basis) assembles nothing either: the
+        // the Lanczos run (the factor, K0, M and the basis; below the
+        // factorisation's end once the factor is compacted) assembles nothing either: the
         // shape gradients and the pattern's colouring, released by
         // `shared_factor`, are rebuilt bit for bit after it; the allocator
         // hands back what the factorisation left free
