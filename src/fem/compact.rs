@@ -1,6 +1,6 @@
 //! A bordered factor's leading block as a factor of its own
-//! (`SparseCholesky::compacted` in [`super::leading`]): once the free body's harmonic fields are solved,
-//! K0's solves need only `L_K` of `L = [L_K 0; L_BK L_D]`, but the factor
+//! (`SparseCholesky::compacted` in [`super::leading`]): once the free
+//! body's harmonic fields are solved, K0's solves need only `L_K` of `L = [L_K 0; L_BK L_D]`, but the factor
 //! still holds the rows of the trailing (clamped) unknowns inside every
 //! supernode and the supernodes of trailing columns (at 1M fine tets
 //! ~0.75 of its 7.2 GiB). `SparseCholesky::compacted` moves the leading

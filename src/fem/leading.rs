@@ -101,6 +101,9 @@ impl SparseCholesky {
     /// view unchanged where its values are still shared (the bordered
     /// factor or another view alive), or where it is no view.
     pub fn compacted(mut self) -> SparseCholesky {
+        if Arc::get_mut(&mut self.values).is_none() {
+            return self;
+        }
         let (Structure::Faer(symbolic), Some(map)) = (&self.symbolic, &self.leading) else {
             return self;
         };
