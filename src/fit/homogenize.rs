@@ -10,6 +10,7 @@ use super::average::{ElementAverage, element_averages};
 use super::element_fit::{FitReport, fit_element, spectrum};
 use super::kharevych::{harmonic_displacements, harmonic_energies, kharevych_tensors, matched_tensors};
 use super::options::{Constraint, FitOptions, MethodName, Prior, Weighting};
+use super::prior::{clipped_to_voigt, within_voigt};
 use super::samples::{TrainingField, add_harmonic_rows, normal_equations};
 use super::solve::FitError;
 use crate::fem::FemModel;
@@ -400,7 +401,7 @@ fn priors(
             let (priors, refused) = bounded_priors(matched_tensors(energies), s.averages);
             if refused > 0 {
                 warnings.push(format!(
-                    "{refused} coarse elements: the harmonic tensor is not bounded by the volume average (partly empty or ill-conditioned); their fits are pulled toward the average"
+                    "{refused} coarse elements: the harmonic tensor is not bounded by the volume average (partly empty or ill-conditioned); their fits are pulled toward it clipped to the average's bound"
                 ));
             }
             priors
@@ -409,13 +410,17 @@ fn priors(
     }
 }
 
-/// Harmonic tensors may exceed the Voigt average by at most this factor
-/// (in every direction) to serve as a prior.
-pub const HARMONIC_PRIOR_BOUND: f64 = 2.0;
-
 /// The harmonic (KMOD09) tensor of each element where it is SPD and within
 /// `HARMONIC_PRIOR_BOUND` of the Voigt average (the exact effective tensor
-/// never exceeds it), else the average; and how many were refused.
+/// never exceeds it), else that tensor clipped into the bound
+/// ([`clipped_to_voigt`]; the average only where it cannot be formed); and
+/// how many were out of the bound. Clipped rather than replaced: at
+/// contrast 1e4 two thirds of bar-swing's elements are out of it, and the
+/// average's stiff directions left the correction at its iteration cap
+/// (`fidelity --no-statics`, 11 scenes, 2026-12-23: contrast-10000 freq_err
+/// 0.97 / 1.74 -> 0.39 / 0.55 %, contrast-1000 0.89 / 1.30 -> 0.42 / 0.58,
+/// layers (1, 1, 1) at contrast 1e4, ν 0.49, jittered 6.2 / 8.6 -> 3.1 /
+/// 5.2, no scene worse by more than 0.01 points).
 /// Partly-empty coarse elements are where KMOD09 goes wrong (1e6 x the
 /// average on Vega's turtle): coarse strains of the harmonic fields there
 /// are mostly extrapolated.
@@ -433,6 +438,10 @@ fn bounded_priors(
             }
             match m {
                 Ok(c) if within_voigt(&c, &avg.tensor, avg.spd_floor()) => c,
+                Ok(c) => {
+                    refused += 1;
+                    clipped_to_voigt(&c, &avg.tensor, avg.spd_floor()).unwrap_or(avg.tensor)
+                }
                 _ => {
                     refused += 1;
                     avg.tensor
@@ -441,24 +450,6 @@ fn bounded_priors(
         })
         .collect();
     (priors, refused)
-}
-
-/// All eigenvalues of A^-½ C A^-½ (Mandel) in [floor/λmax(A), bound] and C's
-/// smallest eigenvalue above `floor`.
-fn within_voigt(c: &ElasticityTensor, average: &ElasticityTensor, floor: f64) -> bool {
-    let a = average.to_mandel();
-    let e = nalgebra::SymmetricEigen::new((a + a.transpose()) * 0.5);
-    if e.eigenvalues.min() <= 0.0 {
-        return false;
-    }
-    let inv_root = e.eigenvectors
-        * nalgebra::Matrix6::from_diagonal(&e.eigenvalues.map(|l| 1.0 / l.sqrt()))
-        * e.eigenvectors.transpose();
-    let m = c.to_mandel();
-    let rel = inv_root * ((m + m.transpose()) * 0.5) * inv_root;
-    let rel = nalgebra::SymmetricEigen::new((rel + rel.transpose()) * 0.5).eigenvalues;
-    let own = c.eigenvalues();
-    rel.iter().all(|l| l.is_finite()) && rel.max() <= HARMONIC_PRIOR_BOUND && own[0] > floor
 }
 
 /// Void treatment and the result records.

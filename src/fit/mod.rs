@@ -15,6 +15,7 @@ mod element_fit;
 mod homogenize;
 mod kharevych;
 mod options;
+mod prior;
 mod samples;
 pub mod solve;
 
