@@ -39,17 +39,35 @@ pub struct TensorBounds {
     pub overly_stiff: usize,
 }
 
-fn inv_sqrt(m: &Matrix6<f64>) -> Option<Matrix6<f64>> {
-    let e = SymmetricEigen::new((m + m.transpose()) * 0.5);
-    (e.eigenvalues.min() > 0.0).then(|| {
-        e.eigenvectors * Matrix6::from_diagonal(&e.eigenvalues.map(|l| 1.0 / l.sqrt())) * e.eigenvectors.transpose()
+/// The eigen-decomposition of A^-½ C A^-½ (Mandel, both symmetrised) with
+/// A^½ and A's smallest eigenvalue: C measured in the metric of a reference
+/// tensor A (Voigt or Reuss). None where A is not SPD.
+pub(super) struct RelativeEigen {
+    pub root: Matrix6<f64>,
+    pub eigen: SymmetricEigen<f64, nalgebra::U6>,
+    pub reference_min: f64,
+}
+
+pub(super) fn relative_eigen(c: &Matrix6<f64>, reference: &Matrix6<f64>) -> Option<RelativeEigen> {
+    let e = SymmetricEigen::new((reference + reference.transpose()) * 0.5);
+    let reference_min = e.eigenvalues.min();
+    if reference_min <= 0.0 {
+        return None;
+    }
+    let scaled =
+        |f: fn(f64) -> f64| e.eigenvectors * Matrix6::from_diagonal(&e.eigenvalues.map(f)) * e.eigenvectors.transpose();
+    let (root, inv_root) = (scaled(f64::sqrt), scaled(|l| 1.0 / l.sqrt()));
+    let r = inv_root * ((c + c.transpose()) * 0.5) * inv_root;
+    let eigen = SymmetricEigen::new((r + r.transpose()) * 0.5);
+    Some(RelativeEigen {
+        root,
+        eigen,
+        reference_min,
     })
 }
 
 fn relative_eigenvalues(c: &Matrix6<f64>, reference: &Matrix6<f64>) -> Option<nalgebra::Vector6<f64>> {
-    let w = inv_sqrt(reference)?;
-    let r = w * c * w;
-    Some(SymmetricEigen::new((r + r.transpose()) * 0.5).eigenvalues)
+    relative_eigen(c, reference).map(|r| r.eigen.eigenvalues)
 }
 
 /// The bounds of every element that covers material (void elements are

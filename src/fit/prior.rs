@@ -4,6 +4,9 @@
 //! the harmonic fields' coarse strains are extrapolated; ill-conditioned
 //! ones at high contrast).
 
+use nalgebra::Matrix6;
+
+use super::bounds::{RelativeEigen, relative_eigen};
 use crate::material::ElasticityTensor;
 
 /// Harmonic tensors may exceed the Voigt average by at most this factor
@@ -18,51 +21,35 @@ pub(super) fn clipped_to_voigt(
     average: &ElasticityTensor,
     floor: f64,
 ) -> Option<ElasticityTensor> {
-    let a = average.to_mandel();
-    let e = nalgebra::SymmetricEigen::new((a + a.transpose()) * 0.5);
-    if e.eigenvalues.min() <= 0.0 {
-        return None;
-    }
-    let root = e.eigenvectors
-        * nalgebra::Matrix6::from_diagonal(&e.eigenvalues.map(|l| l.sqrt()))
-        * e.eigenvectors.transpose();
-    let inv_root = e.eigenvectors
-        * nalgebra::Matrix6::from_diagonal(&e.eigenvalues.map(|l| 1.0 / l.sqrt()))
-        * e.eigenvectors.transpose();
-    let m = c.to_mandel();
-    let rel = inv_root * ((m + m.transpose()) * 0.5) * inv_root;
-    let r = nalgebra::SymmetricEigen::new((rel + rel.transpose()) * 0.5);
+    let RelativeEigen {
+        root,
+        eigen: r,
+        reference_min,
+    } = relative_eigen(&c.to_mandel(), &average.to_mandel())?;
     if !r.eigenvalues.iter().all(|l| l.is_finite()) {
         return None;
     }
-    let lo = 2.0 * floor / e.eigenvalues.min();
+    let lo = 2.0 * floor / reference_min;
     // just inside the bound, so the clipped tensor passes `within_voigt`
     let clipped = r.eigenvalues.map(|l| l.clamp(lo, HARMONIC_PRIOR_BOUND * (1.0 - 1e-9)));
-    let out = root * r.eigenvectors * nalgebra::Matrix6::from_diagonal(&clipped) * r.eigenvectors.transpose() * root;
+    let out = root * r.eigenvectors * Matrix6::from_diagonal(&clipped) * r.eigenvectors.transpose() * root;
     Some(ElasticityTensor::from_mandel(&((out + out.transpose()) * 0.5)))
 }
 
 /// All eigenvalues of A^-½ C A^-½ (Mandel) in [floor/λmax(A), bound] and C's
 /// smallest eigenvalue above `floor`.
 pub(super) fn within_voigt(c: &ElasticityTensor, average: &ElasticityTensor, floor: f64) -> bool {
-    let a = average.to_mandel();
-    let e = nalgebra::SymmetricEigen::new((a + a.transpose()) * 0.5);
-    if e.eigenvalues.min() <= 0.0 {
+    let Some(rel) = relative_eigen(&c.to_mandel(), &average.to_mandel()) else {
         return false;
-    }
-    let inv_root = e.eigenvectors
-        * nalgebra::Matrix6::from_diagonal(&e.eigenvalues.map(|l| 1.0 / l.sqrt()))
-        * e.eigenvectors.transpose();
-    let m = c.to_mandel();
-    let rel = inv_root * ((m + m.transpose()) * 0.5) * inv_root;
-    let rel = nalgebra::SymmetricEigen::new((rel + rel.transpose()) * 0.5).eigenvalues;
+    };
+    let rel = rel.eigen.eigenvalues;
     let own = c.eigenvalues();
     rel.iter().all(|l| l.is_finite()) && rel.max() <= HARMONIC_PRIOR_BOUND && own[0] > floor
 }
 
 #[cfg(test)]
 mod tests {
-    use nalgebra::{Matrix6, SymmetricEigen};
+    use nalgebra::SymmetricEigen;
 
     use super::*;
     use crate::material::IsotropicMaterial;
