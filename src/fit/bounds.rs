@@ -8,6 +8,7 @@ use nalgebra::{Matrix6, SymmetricEigen};
 use serde::{Deserialize, Serialize};
 
 use super::homogenize::CoarseElement;
+use super::prior::relative_eigen;
 use crate::fem::FemModel;
 use crate::material::ElasticityTensor;
 use crate::transfer::OverlapTable;
@@ -37,33 +38,6 @@ pub struct TensorBounds {
     /// Elements stiffer than `STIFFNESS_WARNING_FACTOR` x their stiffest
     /// overlapping material (largest eigenvalue).
     pub overly_stiff: usize,
-}
-
-/// The eigen-decomposition of A^-½ C A^-½ (Mandel, both symmetrised) with
-/// A^½ and A's smallest eigenvalue: C measured in the metric of a reference
-/// tensor A (Voigt or Reuss). None where A is not SPD.
-pub(super) struct RelativeEigen {
-    pub root: Matrix6<f64>,
-    pub eigen: SymmetricEigen<f64, nalgebra::U6>,
-    pub reference_min: f64,
-}
-
-pub(super) fn relative_eigen(c: &Matrix6<f64>, reference: &Matrix6<f64>) -> Option<RelativeEigen> {
-    let e = SymmetricEigen::new((reference + reference.transpose()) * 0.5);
-    let reference_min = e.eigenvalues.min();
-    if reference_min <= 0.0 {
-        return None;
-    }
-    let scaled =
-        |f: fn(f64) -> f64| e.eigenvectors * Matrix6::from_diagonal(&e.eigenvalues.map(f)) * e.eigenvectors.transpose();
-    let (root, inv_root) = (scaled(f64::sqrt), scaled(|l| 1.0 / l.sqrt()));
-    let r = inv_root * ((c + c.transpose()) * 0.5) * inv_root;
-    let eigen = SymmetricEigen::new((r + r.transpose()) * 0.5);
-    Some(RelativeEigen {
-        root,
-        eigen,
-        reference_min,
-    })
 }
 
 fn relative_eigenvalues(c: &Matrix6<f64>, reference: &Matrix6<f64>) -> Option<nalgebra::Vector6<f64>> {

@@ -4,14 +4,41 @@
 //! the harmonic fields' coarse strains are extrapolated; ill-conditioned
 //! ones at high contrast).
 
-use nalgebra::Matrix6;
+use nalgebra::{Matrix6, SymmetricEigen};
 
-use super::bounds::{RelativeEigen, relative_eigen};
 use crate::material::ElasticityTensor;
 
 /// Harmonic tensors may exceed the Voigt average by at most this factor
 /// (in every direction) to serve as a prior.
 pub const HARMONIC_PRIOR_BOUND: f64 = 2.0;
+
+/// The eigen-decomposition of A^-½ C A^-½ (Mandel, both symmetrised) with
+/// A^½ and A's smallest eigenvalue: C measured in the metric of a reference
+/// tensor A (Voigt or Reuss; `super::bounds` reports with it too). None
+/// where A is not SPD.
+pub(super) struct RelativeEigen {
+    pub root: Matrix6<f64>,
+    pub eigen: SymmetricEigen<f64, nalgebra::U6>,
+    pub reference_min: f64,
+}
+
+pub(super) fn relative_eigen(c: &Matrix6<f64>, reference: &Matrix6<f64>) -> Option<RelativeEigen> {
+    let e = SymmetricEigen::new((reference + reference.transpose()) * 0.5);
+    let reference_min = e.eigenvalues.min();
+    if reference_min <= 0.0 {
+        return None;
+    }
+    let scaled =
+        |f: fn(f64) -> f64| e.eigenvectors * Matrix6::from_diagonal(&e.eigenvalues.map(f)) * e.eigenvectors.transpose();
+    let (root, inv_root) = (scaled(f64::sqrt), scaled(|l| 1.0 / l.sqrt()));
+    let r = inv_root * ((c + c.transpose()) * 0.5) * inv_root;
+    let eigen = SymmetricEigen::new((r + r.transpose()) * 0.5);
+    Some(RelativeEigen {
+        root,
+        eigen,
+        reference_min,
+    })
+}
 
 /// C with the eigenvalues of A^-½ C A^-½ (Mandel) clipped into
 /// [floor/λmin(A), HARMONIC_PRIOR_BOUND]: the harmonic tensor's soft
@@ -49,8 +76,6 @@ pub(super) fn within_voigt(c: &ElasticityTensor, average: &ElasticityTensor, flo
 
 #[cfg(test)]
 mod tests {
-    use nalgebra::SymmetricEigen;
-
     use super::*;
     use crate::material::IsotropicMaterial;
 
