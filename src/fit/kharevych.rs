@@ -11,7 +11,7 @@ use crate::fem::{FemModel, SparseCholesky, element};
 use crate::linalg::norm;
 use crate::material::{ElasticityTensor, strain_to_voigt, stress_from_voigt};
 use crate::mesh::{ShapeGradients, TetMesh};
-use crate::modal::{FreeBody, ModalError, Stiffness, solve_projected};
+use crate::modal::{FreeBody, ModalError, Stall, Stiffness, solve_projected};
 use crate::transfer::{OverlapTable, TransferMap};
 
 /// Condition number of E_c above which the exact matching is refused for an
@@ -37,27 +37,44 @@ const HARMONIC_RESIDUAL: f64 = 1e-4;
 /// those fields left the fit the Voigt average as its prior: bar-swing's
 /// layers at that contrast and ν read freq_err 18 % mean / 38 % max, and
 /// kharevych failed; accepted, 0.96 / 1.9 % (`homogenizer fidelity
-/// --no-statics --scenes contrast-30000/poisson=0.499`, 2026-12-23).
+/// --no-statics --scenes contrast-30000/poisson=0.499`, 2026-12-23). With
+/// the supported preconditioner (`crate::modal::HarmonicPreconditioner`)
+/// those fields end at 8e-10 to 3e-8 in 11 to 12 iterations; the rule
+/// stays for the bodies it does not help (and the shifted one).
 const HARMONIC_BACKWARD_ERROR: f64 = 1e-10;
 
 /// A residual above this is refused whatever its backward error (a field
 /// off by more than a percent is not one to fit to).
 const HARMONIC_RESIDUAL_CAP: f64 = 1e-2;
 
+/// When a harmonic solve stops short of the CG's 1e-11: with the
+/// supported preconditioner (`crate::modal::HarmonicPreconditioner`) one
+/// iteration reaches the roundoff floor, which sits above 1e-11 at a high
+/// contrast (1e-11 to 3e-8 on bar-swing's layers at 1e3 and 3e4); without
+/// the stop those fields ran all 500 iterations. Only at 1e-6, far below
+/// [`HARMONIC_RESIDUAL`], so no field the CG would have made acceptable
+/// is refused.
+const HARMONIC_STALL: Stall = Stall {
+    window: 10,
+    below: 1e-6,
+};
+
 /// The six harmonic displacements (full fine DOF vectors), rigid motions
 /// removed. The body is solved free (KMOD09 homogenises the material, not
 /// the boundary conditions of a scene). `cancelled` is polled as in the
 /// modal stage (`ModalError::Cancelled`).
 pub fn harmonic_displacements(fine: &FemModel, cancelled: &dyn Fn() -> bool) -> Result<Vec<Vec<f64>>, ModalError> {
-    // the projected CG's preconditioner is (K + |σ|M)⁻¹ (`FreeBody::factored`)
+    // the projected CG's preconditioner is (K + τ M_CC)⁻¹, C a statically
+    // determinate support (`FreeBody::factored`)
     let (free, factor) = FreeBody::factored(fine, cancelled)?;
     harmonic_displacements_with(&fine.mesh, &free, &factor, cancelled)
 }
 
 /// [`harmonic_displacements`] on the free body `free` of `mesh` with
-/// `factor`, a factorisation of a regularised K of it (K + |σ|M, or the
-/// shared factor's K + τ M_CC: `crate::modal::shared_factor`) as the
-/// projected CG's preconditioner.
+/// `factor`, a factorisation of a regularised K of it (K + τ M_CC with C
+/// a statically determinate support or the clamp of the shared factor:
+/// `crate::modal::shared_factor`; or K + |σ|M) as the projected CG's
+/// preconditioner.
 pub fn harmonic_displacements_with(
     mesh: &TetMesh,
     free: &FreeBody,
@@ -83,8 +100,15 @@ pub fn harmonic_displacements_with(
             }
             // free DOFs only: unreferenced vertices are held by `FineSystem`
             let b = free.dofs.restrict(&f);
-            let (u, residual) =
-                solve_projected(&free.stiffness, free.rigid_mass(), factor, &free.rigid, &b, cancelled)?;
+            let (u, residual) = solve_projected(
+                &free.stiffness,
+                free.rigid_mass(),
+                factor,
+                &free.rigid,
+                &b,
+                Some(HARMONIC_STALL),
+                cancelled,
+            )?;
             let backward = if residual <= HARMONIC_RESIDUAL {
                 0.0
             } else {

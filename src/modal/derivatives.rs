@@ -122,6 +122,7 @@ pub fn modal_derivatives_cancellable(
                     factor,
                     rigid,
                     b,
+                    None,
                     cancelled,
                 )?);
             }
@@ -161,18 +162,31 @@ fn project_solution(mass: RigidMass<'_>, rigid: &[Vec<f64>], x: &mut [f64]) {
     }
 }
 
+/// When a projected CG ([`solve_projected`]) may stop before its
+/// tolerance: its residual has not halved in `window` iterations (it sits
+/// on its roundoff floor) and its least is at most `below` (relative), so
+/// the stop never leaves a residual a caller would refuse.
+#[derive(Clone, Copy, Debug)]
+pub struct Stall {
+    pub window: usize,
+    pub below: f64,
+}
+
 /// Solves K0 x = b for a singular K0 (`stiffness`) with null space
 /// `rigid` (M-orthonormal free-DOF vectors): b is first projected onto
 /// range(K0), the solution is M-orthogonal to the null space. Conjugate
 /// gradients preconditioned by `factor` = (K0 − σM)⁻¹, σ < 0 (or another
 /// definite regularisation of K0). Returns x and ‖K0 x − Pᵀb‖ / ‖Pᵀb‖;
 /// `cancelled` is polled at every iteration (`ModalError::Cancelled`).
+/// With a `stall` rule it also stops early ([`Stall`]) and then returns
+/// the iterate of the least residual.
 pub fn solve_projected<S: Stiffness + ?Sized>(
     stiffness: &S,
     mass: RigidMass<'_>,
     factor: &SparseCholesky,
     rigid: &[Vec<f64>],
     b: &[f64],
+    stall: Option<Stall>,
     cancelled: &dyn Fn() -> bool,
 ) -> Result<(Vec<f64>, f64), ModalError> {
     let b = project_rhs(mass, rigid, b);
@@ -193,6 +207,10 @@ pub fn solve_projected<S: Stiffness + ?Sized>(
     let mut p = z.clone();
     let mut rz = dot(&r, &z);
     let mut kp = vec![0.0; n];
+    // the least residual so far and its iterate; the residual at the last
+    // halving and the iterations since
+    let (mut least, mut least_x) = (f64::INFINITY, Vec::new());
+    let (mut mark, mut since) = (f64::INFINITY, 0);
     for _ in 0..MAX_PCG_ITERATIONS {
         if cancelled() {
             return Err(ModalError::Cancelled);
@@ -205,14 +223,33 @@ pub fn solve_projected<S: Stiffness + ?Sized>(
         let alpha = rz / pkp;
         x.iter_mut().zip(&p).for_each(|(xi, pi)| *xi += alpha * pi);
         r.iter_mut().zip(&kp).for_each(|(ri, ki)| *ri -= alpha * ki);
-        if norm(&r) <= SOLVE_TOL * bnorm {
+        let rnorm = norm(&r);
+        if rnorm <= SOLVE_TOL * bnorm {
+            least = f64::INFINITY;
             break;
+        }
+        if let Some(rule) = stall {
+            if rnorm < least {
+                least = rnorm;
+                least_x.clone_from(&x);
+            }
+            if rnorm <= 0.5 * mark {
+                (mark, since) = (rnorm, 0);
+            } else {
+                since += 1;
+                if since >= rule.window && least <= rule.below * bnorm {
+                    break;
+                }
+            }
         }
         z = precondition(&r);
         let rz_new = dot(&r, &z);
         let beta = rz_new / rz;
         rz = rz_new;
         p.iter_mut().zip(&z).for_each(|(pi, zi)| *pi = zi + beta * *pi);
+    }
+    if least < norm(&r) {
+        x = least_x;
     }
     project_solution(mass, rigid, &mut x);
     let res = residual(stiffness, &x, &b);

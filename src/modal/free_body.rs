@@ -14,7 +14,7 @@
 //! clamped row or column (at 1M fine tets 0.35 GiB less beside the factor).
 
 use super::analysis::{FineSystem, ModalError, eigenvalue_scale};
-use super::rigid::rigid_body_modes;
+use super::rigid::{rigid_body_modes, statically_determinate_support};
 use crate::fem::{
     CholeskyError, DofMap, FemModel, FillOrdering, NarrowSparse, SparseCholesky, SymmetricSparse, narrow_matvec,
     sym_matvec,
@@ -23,8 +23,8 @@ use crate::linalg::dot;
 use crate::mesh::TetMesh;
 
 /// From this many free DOFs on, [`FreeBody::factored`] keeps the rigid
-/// motions' `M r` instead of M (below, M: small bodies' harmonic fields
-/// stay those of before to the last bit; bar-swing has 8505).
+/// motions' `M r` instead of M (below, M: small bodies' projections stay
+/// those of before to the last bit; bar-swing has 8505).
 pub const RIGID_PRODUCTS_MIN_DOFS: usize = 20_000;
 
 /// The harmonic fields' regularisation |σ| relative to the eigenvalue
@@ -32,8 +32,89 @@ pub const RIGID_PRODUCTS_MIN_DOFS: usize = 20_000;
 /// iteration. 1e-6 (the modal analysis' shift for free bodies, so the
 /// factor is as safe as there) needs fewer iterations than 1e-4, which
 /// took 8-9 per field on bar-swing (each a fine triangular solve pair,
-/// ~12 ms).
+/// ~12 ms). The supported preconditioner's τ ([`regularise`]) lifts the
+/// rigid motions as much.
 const HARMONIC_SHIFT: f64 = 1e-6;
+
+/// Which regularisation of the free body's K the harmonic fields'
+/// projected CG is preconditioned with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HarmonicPreconditioner {
+    /// `K + |σ| M`, |σ| = [`HARMONIC_SHIFT`] × the eigenvalue scale: every
+    /// mode lifted by |σ|, so the modes below |σ| (soft layers at a high
+    /// stiffness contrast, near-incompressible) are far from their
+    /// inverse in it, and the CG needs many iterations for them.
+    Shifted,
+    /// `K + τ M_CC` ([`regularise`]), C six DOFs per component that hold
+    /// it statically determinate ([`statically_determinate_support`]):
+    /// `τ M_CC` has rank 6 and lifts the rigid motions alone, so on their
+    /// complement the preconditioned K is the identity (the supported
+    /// body's solution of a self-equilibrated load solves the free one),
+    /// and the CG ends in a few iterations whatever the spectrum. On
+    /// bar-swing's 8505 DOFs (`homogenizer fidelity` scenes, 2026-12-24):
+    /// 1 iteration a field against 4 to 9 where the shifted one did well;
+    /// at contrast 3e4 and ν = 0.499 11 to 12 (on the roundoff floor, 8e-10
+    /// to 3e-8) against 58 to 500 ending at up to 2.7e-3.
+    Supported,
+}
+
+impl HarmonicPreconditioner {
+    /// [`HarmonicPreconditioner::Supported`], or `Shifted` where
+    /// `HOMOGENIZER_HARMONIC_PRECONDITIONER=shifted` (for comparisons;
+    /// the harmonic solves' stall rule applies to both).
+    pub fn from_env() -> Self {
+        match std::env::var("HOMOGENIZER_HARMONIC_PRECONDITIONER") {
+            Ok(v) if v.trim() == "shifted" => HarmonicPreconditioner::Shifted,
+            _ => HarmonicPreconditioner::Supported,
+        }
+    }
+}
+
+/// Adds `τ M_CC` to the free body's `stiffness`, C the unknowns `held`
+/// (`τ M` on the C × C block; `mass` on `stiffness`' pattern); returns
+/// the changed entries' former values (a few per held DOF) for
+/// [`restore`]. τ = [`HARMONIC_SHIFT`] × the eigenvalue scale of the free
+/// body (`scale`) × tr M / tr M_CC: the rigid motions' lowest eigenvalue
+/// is then about that of `K + |σ| M` (so the factor is about as well
+/// conditioned).
+pub(super) fn regularise(
+    stiffness: &mut SymmetricSparse,
+    mass: &SymmetricSparse,
+    held: &[bool],
+    scale: f64,
+) -> Vec<(usize, f64)> {
+    let n = stiffness.nrows();
+    let (col_ptr, rows) = (mass.symbolic().col_ptr(), mass.symbolic().row_idx());
+    let m = mass.val();
+    let diag = |j: usize| {
+        (col_ptr[j]..col_ptr[j + 1])
+            .find(|&p| rows[p] == j)
+            .map_or(0.0, |p| m[p])
+    };
+    let trace: f64 = (0..n).map(diag).sum();
+    let trace_c: f64 = (0..n).filter(|&j| held[j]).map(diag).sum();
+    if trace_c <= 0.0 {
+        return Vec::new();
+    }
+    let tau = HARMONIC_SHIFT * scale * trace / trace_c;
+    let values = stiffness.val_mut();
+    let mut saved = Vec::new();
+    for j in (0..n).filter(|&j| held[j]) {
+        for p in col_ptr[j]..col_ptr[j + 1] {
+            if held[rows[p]] {
+                saved.push((p, values[p]));
+                values[p] += tau * m[p];
+            }
+        }
+    }
+    saved
+}
+
+/// Undoes [`regularise`]: the former values, to the last bit.
+pub(super) fn restore(stiffness: &mut SymmetricSparse, saved: Vec<(usize, f64)>) {
+    let values = stiffness.val_mut();
+    saved.into_iter().for_each(|(p, v)| values[p] = v);
+}
 
 /// How the projections off the rigid motions apply the mass matrix M.
 #[derive(Clone, Copy)]
@@ -230,39 +311,64 @@ impl<'a> FreeBody<'a> {
         }
     }
 
-    /// The free body of `model` and the factor of its `K + |σ| M`, the
-    /// harmonic fields' preconditioner. Nothing but K, M (or `M r` from
-    /// [`RIGID_PRODUCTS_MIN_DOFS`] on) and the shifted matrix's permuted
-    /// lower triangle is alive beside the factor: no copy of the model,
-    /// the pattern dropped after the assembly (at 1M fine tets the factor
-    /// is 6.3 GiB and every matrix 0.37 GiB). The factor is the one of
-    /// `FineSystem::factor_shifted` to the last bit.
+    /// The free body of `model` and the factor of the harmonic fields'
+    /// preconditioner ([`HarmonicPreconditioner::from_env`]). Nothing but
+    /// K, M (or `M r` from [`RIGID_PRODUCTS_MIN_DOFS`] on) and the
+    /// regularised matrix's permuted lower triangle is alive beside the
+    /// factor: no copy of the model, the pattern dropped after the
+    /// assembly (at 1M fine tets the factor is 6.3 GiB and every matrix
+    /// 0.37 GiB).
     pub fn factored(model: &FemModel, cancelled: &dyn Fn() -> bool) -> Result<(Self, SparseCholesky), ModalError> {
-        let (dofs, pattern, stiffness, mass, symbolic) =
+        Self::factored_with(model, HarmonicPreconditioner::from_env(), cancelled)
+    }
+
+    /// [`FreeBody::factored`] with the preconditioner `kind`. The shifted
+    /// one's factor is the one of `FineSystem::factor_shifted` to the last
+    /// bit.
+    pub fn factored_with(
+        model: &FemModel,
+        kind: HarmonicPreconditioner,
+        cancelled: &dyn Fn() -> bool,
+    ) -> Result<(Self, SparseCholesky), ModalError> {
+        let (dofs, pattern, mut stiffness, mass, symbolic) =
             FineSystem::assemble(model, &[], FillOrdering::Auto, cancelled)?;
         drop(pattern);
-        let shift = -HARMONIC_SHIFT * eigenvalue_scale(&stiffness, &mass);
+        let scale = eigenvalue_scale(&stiffness, &mass);
+        let shift = -HARMONIC_SHIFT * scale;
         let fail = |e: CholeskyError| ModalError::Factorization {
             stage: "kharevych harmonic displacements",
             shift,
             reason: e.to_string(),
         };
-        // K − σM as the factorisation reads it, or whole (simplicial)
-        let lower = symbolic.permuted_lower(&stiffness).map(|mut k| {
-            let m = symbolic
-                .permuted_lower(&mass)
-                .expect("K's analysis permutes M's pattern too");
-            k.subtract_scaled(shift, &m);
-            k
-        });
-        let whole = lower.is_none().then(|| {
-            let mut a = stiffness.clone();
-            a.val_mut()
-                .iter_mut()
-                .zip(mass.val())
-                .for_each(|(v, m)| *v -= shift * m);
-            a
-        });
+        // the regularised matrix as the factorisation reads it, or whole (simplicial)
+        let (lower, whole) = match kind {
+            HarmonicPreconditioner::Shifted => {
+                let lower = symbolic.permuted_lower(&stiffness).map(|mut k| {
+                    let m = symbolic
+                        .permuted_lower(&mass)
+                        .expect("K's analysis permutes M's pattern too");
+                    k.subtract_scaled(shift, &m);
+                    k
+                });
+                let whole = lower.is_none().then(|| {
+                    let mut a = stiffness.clone();
+                    a.val_mut()
+                        .iter_mut()
+                        .zip(mass.val())
+                        .for_each(|(v, m)| *v -= shift * m);
+                    a
+                });
+                (lower, whole)
+            }
+            HarmonicPreconditioner::Supported => {
+                let held = statically_determinate_support(&model.mesh, &dofs);
+                let saved = regularise(&mut stiffness, &mass, &held, scale);
+                let lower = symbolic.permuted_lower(&stiffness);
+                let whole = lower.is_none().then(|| stiffness.clone());
+                restore(&mut stiffness, saved);
+                (lower, whole)
+            }
+        };
         let free = if dofs.num_free() >= RIGID_PRODUCTS_MIN_DOFS {
             let free = Self::with_rigid_products(&model.mesh, dofs, FreeStiffness::Whole(stiffness), &mass);
             drop(mass);
@@ -324,7 +430,8 @@ mod tests {
         let mut kinds = Vec::new();
         for cells in [[6, 6, 10], [2, 2, 3]] {
             let model = block(cells);
-            let (free, factor) = FreeBody::factored(&model, &|| false).expect("factor");
+            let (free, factor) =
+                FreeBody::factored_with(&model, HarmonicPreconditioner::Shifted, &|| false).expect("factor");
             let system = FineSystem::new(model.clone(), &[]).expect("system");
             let reference = system
                 .factor_shifted(-HARMONIC_SHIFT * system.eigenvalue_scale())
@@ -377,5 +484,113 @@ mod tests {
         for (p, q) in ca.iter().zip(&cb) {
             assert!((p - q).abs() <= 1e-12 * scale, "{p} vs {q}");
         }
+    }
+
+    /// A free block of layers across z, 1e6 and 3e10 Pa (contrast 3e4)
+    /// at ν = 0.499: its soft modes sit below the shift |σ|.
+    fn soft_layers() -> FemModel {
+        let mut model = block([3, 3, 8]);
+        let laws = (0..model.mesh.num_tets())
+            .map(|q| {
+                let z = model.mesh.tets[q]
+                    .iter()
+                    .map(|&v| model.mesh.vertices[v].z)
+                    .sum::<f64>()
+                    / 4.0;
+                let youngs_modulus = if ((z / 0.01) as usize).is_multiple_of(2) {
+                    1e6
+                } else {
+                    3e10
+                };
+                let mat = IsotropicMaterial {
+                    youngs_modulus,
+                    poisson_ratio: 0.499,
+                    density: 1000.0,
+                };
+                StvkLaw::Isotropic(mat.lame())
+            })
+            .collect();
+        let densities = vec![1000.0; model.mesh.num_tets()];
+        model = FemModel::new(model.mesh, laws, densities).expect("model");
+        model
+    }
+
+    /// K x = Pᵀb with x M-orthogonal to the rigid motions, densely: the
+    /// bordered system [K, MR; (MR)ᵀ, 0] by LU.
+    fn dense_solution(free: &FreeBody, b: &[f64]) -> Vec<f64> {
+        let (n, r) = (b.len(), free.rigid.len());
+        let mut a = nalgebra::DMatrix::<f64>::zeros(n + r, n + r);
+        let (mut e, mut column) = (vec![0.0; n], vec![0.0; n]);
+        for j in 0..n {
+            e[j] = 1.0;
+            free.stiffness.apply(&e, &mut column);
+            e[j] = 0.0;
+            column.iter().enumerate().for_each(|(i, &v)| a[(i, j)] = v);
+        }
+        let mut rhs = nalgebra::DVector::<f64>::from_column_slice(b);
+        for (k, rk) in free.rigid.iter().enumerate() {
+            let mr = free.rigid_mass().times_rigid(k, rk);
+            let c = dot(rk, b);
+            for i in 0..n {
+                (a[(i, n + k)], a[(n + k, i)]) = (mr[i], mr[i]);
+                rhs[i] -= c * mr[i];
+            }
+        }
+        rhs = rhs.resize_vertically(n + r, 0.0);
+        let x = a.lu().solve(&rhs).expect("the bordered system is regular");
+        x.rows(0, n).iter().copied().collect()
+    }
+
+    /// On soft layers at contrast 3e4 and ν = 0.499 the supported
+    /// preconditioner's CG reaches 1e-8 in at most 3 iterations, to the
+    /// dense solution; the shifted one is still short of it after 20
+    /// (measured: 2 iterations to 4e-9, 1e-9 off the dense solution; the
+    /// shifted one first stops at 6e-9 after 41, and without the stall rule
+    /// it ends its 500 at 1.8e-3).
+    #[test]
+    fn the_supported_preconditioner_solves_soft_layers_in_a_few_iterations() {
+        use super::super::derivatives::{Stall, solve_projected};
+        let model = soft_layers();
+        // the CG polls once an iteration: a poll past the budget cancels it
+        let polls = std::cell::Cell::new(0usize);
+        let (free, factor) =
+            FreeBody::factored_with(&model, HarmonicPreconditioner::Supported, &|| false).expect("factor");
+        let b: Vec<f64> = (0..free.dofs.num_free())
+            .map(|i| ((i * 7919) % 1000) as f64 / 500.0 - 1.0)
+            .collect();
+        // stop once the residual is at most 1e-8 and fails to halve
+        let stall = Stall { window: 1, below: 1e-8 };
+        let solve = |free: &FreeBody, factor: &SparseCholesky, budget: usize| {
+            polls.set(0);
+            let counted = || {
+                polls.set(polls.get() + 1);
+                polls.get() > budget
+            };
+            solve_projected(
+                &free.stiffness,
+                free.rigid_mass(),
+                factor,
+                &free.rigid,
+                &b,
+                Some(stall),
+                &counted,
+            )
+        };
+        let (x, residual) = solve(&free, &factor, 20).expect("converges within 20 iterations");
+        let iterations = polls.get();
+        assert!(residual <= 1e-8, "residual {residual:e}");
+        assert!(iterations <= 3, "{iterations} iterations");
+        let want = dense_solution(&free, &b);
+        let error = x.iter().zip(&want).map(|(p, q)| (p - q) * (p - q)).sum::<f64>().sqrt();
+        let size = want.iter().map(|q| q * q).sum::<f64>().sqrt();
+        assert!(error <= 1e-6 * size, "off the dense solution by {:e}", error / size);
+        let (free, factor) =
+            FreeBody::factored_with(&model, HarmonicPreconditioner::Shifted, &|| false).expect("factor");
+        let short = match solve(&free, &factor, 20) {
+            Err(ModalError::Cancelled) => true,
+            Ok((_, residual)) => residual > 1e-8,
+            Err(e) => panic!("{e}"),
+        };
+        assert!(short, "the shifted preconditioner reached 1e-8 within 20 iterations");
     }
 }

@@ -97,6 +97,60 @@ pub fn rigid_body_modes(mesh: &TetMesh, dofs: &DofMap, mass: &crate::fem::Symmet
     modes
 }
 
+/// Six free DOFs per connected component that hold it statically
+/// determinate (a 3-2-1 support), as a mask over `dofs`' free DOFs: at a
+/// (the lowest-index vertex of least x) its three, at b (the vertex
+/// farthest from a) the two across the line ab's main axis, at c (the
+/// vertex farthest from that line) the one its rotation about ab moves
+/// most. No rigid motion leaves all six still (a stops the translations,
+/// b the rotations but the one about ab, c that one), and no more are
+/// held: a self-equilibrated load's solution with them held has no
+/// reaction, so it solves the free body. Ties go to the lowest index.
+/// Free-DOF vectors of `dofs` (which must hold no referenced vertex
+/// fixed, as [`rigid_body_modes`]).
+pub fn statically_determinate_support(mesh: &TetMesh, dofs: &DofMap) -> Vec<bool> {
+    let (comp_of_tet, count) = mesh.tet_components();
+    let mut members: Vec<Vec<usize>> = vec![Vec::new(); count];
+    let mut seen = vec![false; mesh.num_vertices()];
+    for (t, tet) in mesh.tets.iter().enumerate() {
+        for &v in tet {
+            if !std::mem::replace(&mut seen[v], true) {
+                members[comp_of_tet[t]].push(v);
+            }
+        }
+    }
+    let mut held = vec![false; dofs.num_free()];
+    let mut hold = |v: usize, axis: usize| {
+        if let Some(i) = dofs.free_index(3 * v + axis) {
+            held[i] = true;
+        }
+    };
+    // the first vertex of the most `key`, strictly larger wins
+    let most = |vs: &[usize], key: &dyn Fn(&Vector3<f64>) -> f64| {
+        let mut vs = vs.to_vec();
+        vs.sort_unstable();
+        vs.into_iter()
+            .fold((usize::MAX, f64::NEG_INFINITY), |(b, kb), v| {
+                let k = key(&mesh.vertices[v]);
+                if k > kb { (v, k) } else { (b, kb) }
+            })
+            .0
+    };
+    for vs in members.iter().filter(|vs| !vs.is_empty()) {
+        let a = most(vs, &|p| -p.x);
+        let pa = mesh.vertices[a];
+        let b = most(vs, &|p| (p - pa).norm_squared());
+        let d = mesh.vertices[b] - pa;
+        let c = most(vs, &|p| (p - pa).cross(&d).norm_squared());
+        let e = d.cross(&(mesh.vertices[c] - pa));
+        (0..3).for_each(|i| hold(a, i));
+        let k = d.iamax();
+        (0..3).filter(|&i| i != k).for_each(|i| hold(b, i));
+        hold(c, e.iamax());
+    }
+    held
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -117,5 +171,45 @@ mod tests {
         assert_eq!(count(&[0]), 3);
         assert_eq!(count(&[0, 1]), 1); // an edge
         assert_eq!(count(&[0, 1, 2]), 0); // a triangle
+    }
+
+    /// Six DOFs per component, and no rigid motion leaves them all still
+    /// (the rigid motions' rows there are regular), for two blocks apart.
+    #[test]
+    fn the_support_holds_every_rigid_motion_with_six_dofs_a_component() {
+        let block = |x: f64| {
+            grid(
+                &BoundingBox {
+                    min: Vector3::new(x, 0.0, 0.0),
+                    max: Vector3::new(x + 0.3, 0.2, 0.5),
+                },
+                [3, 2, 5],
+            )
+        };
+        let (a, b) = (block(0.0), block(1.0));
+        let offset = a.num_vertices();
+        let vertices = a.vertices.iter().chain(&b.vertices).copied().collect();
+        let tets = a
+            .tets
+            .iter()
+            .copied()
+            .chain(b.tets.iter().map(|t| t.map(|v| v + offset)))
+            .collect();
+        let mesh = TetMesh::new(vertices, tets);
+        let dofs = DofMap::for_mesh(&mesh, &[]);
+        let mass = {
+            let n = dofs.num_free();
+            let pattern: Vec<faer::sparse::Triplet<usize, usize, f64>> =
+                (0..n).map(|i| faer::sparse::Triplet::new(i, i, 1.0)).collect();
+            crate::fem::SymmetricSparse::try_new_from_triplets(n, n, &pattern).expect("identity")
+        };
+        let rigid = rigid_body_modes(&mesh, &dofs, &mass);
+        assert_eq!(rigid.len(), 12);
+        let held = statically_determinate_support(&mesh, &dofs);
+        let rows: Vec<usize> = (0..held.len()).filter(|&i| held[i]).collect();
+        assert_eq!(rows.len(), 12);
+        let r = nalgebra::DMatrix::from_fn(12, 12, |i, k| rigid[k][rows[i]]);
+        let sv = r.singular_values();
+        assert!(sv.min() > 1e-3 * sv.max(), "{sv}");
     }
 }

@@ -28,18 +28,14 @@
 use std::time::Instant;
 
 use super::analysis::{FineSystem, ModalError, eigenvalue_scale};
-use super::free_body::{FreeBody, FreeStiffness};
+use super::free_body::{FreeBody, FreeStiffness, regularise, restore};
 use super::rigid::expected_rigid_modes;
-use crate::fem::{CholeskyError, CholeskySymbolic, DofMap, NarrowSparse, SparseCholesky, SymmetricSparse, memory_note};
+use crate::fem::{CholeskyError, CholeskySymbolic, DofMap, NarrowSparse, SparseCholesky, memory_note};
 
 /// From this many free DOFs of the clamped body on, the fine stage shares
 /// the factorisation (below it keeps two, the harmonic one beside the
 /// modal analysis: bar-swing's 8262 unknowns, its result unchanged).
 pub const SHARED_FACTOR_MIN_DOFS: usize = 20_000;
-
-/// Relative regularisation of the free body, as the separate harmonic
-/// factorisation's shift |σ| = 1e-6 × the eigenvalue scale.
-const REGULARISATION: f64 = 1e-6;
 
 /// The factorisation and what was built for it.
 pub struct SharedFactor<'a> {
@@ -119,7 +115,10 @@ pub fn shared_factor<'a>(
     ));
     let lower = {
         let scale = eigenvalue_scale(&stiffness, &mass);
-        let saved = regularise(&mut stiffness, &mass, &map, scale);
+        // C: the clamped unknowns, those not in `map`
+        let mut clamped = vec![true; stiffness.nrows()];
+        map.iter().for_each(|&i| clamped[i] = false);
+        let saved = regularise(&mut stiffness, &mass, &clamped, scale);
         let lower = symbolic.permuted_lower(&stiffness);
         restore(&mut stiffness, saved);
         lower
@@ -159,49 +158,6 @@ pub fn shared_factor<'a>(
         setup_s,
         numeric_s,
     }))
-}
-
-/// Adds `τ M_CC` to the free body's `stiffness`, C the unknowns not in
-/// `map` (the clamped ones); returns the changed entries' former values
-/// (a few per clamped DOF) for [`restore`]. τ = 1e-6 × the eigenvalue
-/// scale of the free body (`scale`) × tr M / tr M_CC: the rigid
-/// motions' lowest eigenvalue is then about that of `K + |σ| M` with the
-/// former harmonic shift |σ| = 1e-6 × the scale (so the factor is as well
-/// conditioned, and the CG converges as fast).
-fn regularise(stiffness: &mut SymmetricSparse, mass: &SymmetricSparse, map: &[usize], scale: f64) -> Vec<(usize, f64)> {
-    let n = stiffness.nrows();
-    let mut clamped = vec![true; n];
-    map.iter().for_each(|&i| clamped[i] = false);
-    let (col_ptr, rows) = (mass.symbolic().col_ptr(), mass.symbolic().row_idx());
-    let m = mass.val();
-    let diag = |j: usize| {
-        (col_ptr[j]..col_ptr[j + 1])
-            .find(|&p| rows[p] == j)
-            .map_or(0.0, |p| m[p])
-    };
-    let trace: f64 = (0..n).map(diag).sum();
-    let trace_c: f64 = (0..n).filter(|&j| clamped[j]).map(diag).sum();
-    if trace_c <= 0.0 {
-        return Vec::new();
-    }
-    let tau = REGULARISATION * scale * trace / trace_c;
-    let values = stiffness.val_mut();
-    let mut saved = Vec::new();
-    for j in (0..n).filter(|&j| clamped[j]) {
-        for p in col_ptr[j]..col_ptr[j + 1] {
-            if clamped[rows[p]] {
-                saved.push((p, values[p]));
-                values[p] += tau * m[p];
-            }
-        }
-    }
-    saved
-}
-
-/// Undoes [`regularise`]: the former values, to the last bit.
-fn restore(stiffness: &mut SymmetricSparse, saved: Vec<(usize, f64)>) {
-    let values = stiffness.val_mut();
-    saved.into_iter().for_each(|(p, v)| values[p] = v);
 }
 
 #[cfg(test)]
