@@ -51,7 +51,8 @@ const HARMONIC_RESIDUAL_CAP: f64 = 1e-2;
 /// supported preconditioner (`crate::modal::HarmonicPreconditioner`) one
 /// iteration reaches the roundoff floor, which sits above 1e-11 at a high
 /// contrast (1e-11 to 3e-8 on bar-swing's layers at 1e3 and 3e4); without
-/// the stop those fields ran all 500 iterations. Only at 1e-6, far below
+/// the stop those fields ran all 500 iterations, with it 11 to 12. Only at
+/// 1e-6, far below
 /// [`HARMONIC_RESIDUAL`], so no field the CG would have made acceptable
 /// is refused.
 const HARMONIC_STALL: Stall = Stall {
