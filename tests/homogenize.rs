@@ -265,6 +265,47 @@ fn baselines_give_back_a_homogeneous_material_exactly() {
 /// `method.correction.max_iterations` is a cap: a correction cut short says
 /// so in the warnings (not a silent, looser result), and the default cap
 /// lets it run to its convergence test and a lower objective.
+/// The correction's shape-only modes (`method.correction.shape_modes`
+/// above `method.modes`): the modal analysis finds them, the correction
+/// matches their Rayleigh quotients (no eigenvalue row, no coarse
+/// partner), and everything else sees the training modes alone: the
+/// result's modes, the derivatives, the eigenvalue rows. The default has
+/// none.
+#[test]
+fn shape_only_modes_reach_the_correction_alone() {
+    let (mut job, _) = homogeneous_bar(MethodName::NonlinearModal, [2, 2, 6]);
+    let modes = job.method.modes;
+    let by_default = run_ok(&job);
+    let mut spec = job.method.correction_or_default();
+    spec.shape_modes = Some(modes + 6);
+    job.method.correction = Some(spec);
+    let with = run_ok(&job);
+    for (r, shaped) in [(&by_default, modes), (&with, modes + 6)] {
+        let c = r.diagnostics.correction.as_ref().expect("a correction report");
+        assert_eq!((c.trained_modes, c.shape_modes), (modes, shaped));
+        assert_eq!((c.frequency_error_after.len(), c.mac_after.len()), (modes, modes));
+        assert_eq!(c.shape_error_after.len(), shaped);
+        assert_eq!(r.modes.eigenvalues.len(), modes);
+        assert!(c.shape_error_after.iter().all(|e| e.is_finite()));
+        assert_sane(r, "shape-only modes");
+    }
+    // the training modes and their derivatives are the same in both
+    assert_eq!(
+        by_default.diagnostics.modal_derivatives,
+        with.diagnostics.modal_derivatives
+    );
+    for (a, b) in by_default.modes.eigenvalues.iter().zip(&with.modes.eigenvalues) {
+        assert!((a - b).abs() <= 1e-9 * b, "{a} vs {b}");
+    }
+    // and the extra modes' rows moved the result
+    let moved = by_default
+        .elements
+        .iter()
+        .zip(&with.elements)
+        .any(|(a, b)| (tensor(&a.elasticity) - tensor(&b.elasticity)).norm() > 1e-6 * tensor(&b.elasticity).norm());
+    assert!(moved, "the shape-only rows changed no tensor");
+}
+
 #[test]
 fn a_correction_cut_at_its_cap_warns_and_the_default_converges() {
     let (mut job, _) = homogeneous_bar(MethodName::NonlinearModal, [1, 1, 3]);

@@ -348,6 +348,20 @@ fn correction_iterations_are_bounded_and_default_to_100() {
 }
 
 #[test]
+fn correction_shape_modes_are_bounded() {
+    for bad in [0, 65] {
+        assert_one_error(
+            |v| v["method"]["correction"] = json!({"kind": "spectral", "shape_modes": bad}),
+            "method.correction.shape_modes",
+            &["1..=64", &format!("got {bad}")],
+        );
+    }
+    let mut v = base();
+    v["method"]["correction"] = json!({"kind": "spectral", "shape_modes": 20});
+    assert_eq!(parse(&v).method.correction.unwrap().shape_modes, Some(20));
+}
+
+#[test]
 fn max_frequency_hz_must_be_a_positive_finite_band_of_a_modal_method() {
     for bad in [0.0, -1.0] {
         assert_one_error(

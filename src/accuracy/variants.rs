@@ -97,8 +97,25 @@ pub fn variant(label: &str) -> Option<Variant> {
         "nm-scale" => corrected(&|c| c.basis = CorrectionBasis::Scale),
         "nm-mu-1e-1" => corrected(&|c| c.regularization = 1e-1),
         "nm-mu-1e-3" => corrected(&|c| c.regularization = 1e-3),
-        // trained on modes 1-6 only: 7-10 are held out
-        "nm-train-6" => corrected(&|c| c.modes = Some(6)),
+        // trained on modes 1-6 only: 7-10 are held out (no shape rows either)
+        "nm-train-6" => corrected(&|c| {
+            c.modes = Some(6);
+            c.shape_modes = Some(6);
+        }),
+        // the Rayleigh-quotient rows on the lowest N fine modes (N >= 10:
+        // those above 10 without eigenvalue rows): `nm-shape-modes-N`,
+        // `lm-shape-modes-N`
+        _ if label.starts_with("nm-shape-modes-") || label.starts_with("lm-shape-modes-") => {
+            let n: usize = label["nm-shape-modes-".len()..]
+                .parse()
+                .ok()
+                .filter(|n: &usize| *n >= 1)?;
+            let mut m = corrected(&|c| c.shape_modes = Some(n));
+            if label.starts_with("lm-") {
+                m.name = MethodName::LinearModal;
+            }
+            m
+        }
         "kharevych-corrected" => Method {
             name: MethodName::Kharevych,
             correction: Some(CorrectionSpec::default()),

@@ -108,8 +108,14 @@ pub fn estimate_cost(job: &Job) -> CostEstimate {
             crate::fit::CorrectionBasis::Scale => 1,
         },
     };
-    // rows: frequency and shape of each mode, 12 for the gravity terms
-    let jacobian_rows = 2 * correction.modes.map_or(modes, |m| m as u64) + 12;
+    // rows: frequency and shape of each trained mode, shape of each
+    // shape-only mode, 12 for the gravity terms
+    let shape_only = if modal {
+        (job.method.fine_mode_count() as u64).saturating_sub(modes)
+    } else {
+        0
+    };
+    let jacobian_rows = 2 * correction.modes.map_or(modes, |m| m as u64) + shape_only + 12;
     let result_bytes = estimated_result_bytes(job);
     let coarse_dofs = coarse_vertices.saturating_mul(3);
     let memory = BASE_BYTES
@@ -117,7 +123,7 @@ pub fn estimate_cost(job: &Job) -> CostEstimate {
         .saturating_add(matrix_entries.saturating_mul(BYTES_PER_MATRIX_ENTRY))
         .saturating_add(factor.saturating_mul(BYTES_PER_FACTOR_ENTRY))
         .saturating_add(
-            dofs.saturating_mul(fields.saturating_add(2 * modes + 16))
+            dofs.saturating_mul(fields.saturating_add(2 * modes + shape_only + 16))
                 .saturating_mul(BYTES_PER_DOF_AND_FIELD),
         )
         .saturating_add(

@@ -241,6 +241,18 @@ pub struct CorrectionSpec {
     /// Fine modes matched (the lowest); default all of `method.modes`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub modes: Option<usize>,
+    /// Fine modes whose Rayleigh quotients the correction matches (the
+    /// lowest, at least `modes`): those above `method.modes` are found by
+    /// the modal analysis for this alone (`Method::fine_mode_count`; not
+    /// with a band or a scene-aware set) and get a shape row, no
+    /// eigenvalue row, so they need no coarse eigenpair. Default
+    /// `method.modes`: 16 on 16 scenes (eighth session, README "Shape-only
+    /// modes") lowered bar-swing's traj_err 0.2555 -> 0.2398 but raised
+    /// freq_err mean on every scene (bar-swing 0.29 -> 0.41 %, oblique
+    /// layers 1.23 -> 1.72 %, beam3-2x10x1 1.23 -> 2.06 %) and most static
+    /// errors, so it is a job's choice, not a default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shape_modes: Option<usize>,
     /// `tensor` (21 unknowns per element) or `scale` (1).
     #[serde(default)]
     pub basis: crate::fit::CorrectionBasis,
@@ -285,6 +297,7 @@ impl Default for CorrectionSpec {
         Self {
             kind: CorrectionKind::default(),
             modes: None,
+            shape_modes: None,
             basis: Default::default(),
             regularization: default_correction_regularization(),
             shape_weight: 1.0,
@@ -305,6 +318,24 @@ impl CorrectionSpec {
 }
 
 impl Method {
+    /// The fine modes the modal analysis computes with a mode count:
+    /// `modes`, and past them the correction's shape-only modes
+    /// (`CorrectionSpec::shape_modes`; none without a correction or its
+    /// shape rows, with a band or with a scene-aware set, whose modes are
+    /// chosen from a candidate pool). The fit trains on the first `modes`
+    /// alone.
+    pub fn fine_mode_count(&self) -> usize {
+        let c = self.correction_or_default();
+        if c.kind == CorrectionKind::None
+            || c.shape_weight <= 0.0
+            || self.max_frequency_hz.is_some()
+            || self.training_set == TrainingSet::Scene
+        {
+            return self.modes;
+        }
+        c.shape_modes.unwrap_or(self.modes).max(self.modes)
+    }
+
     /// The most modes this method may compute: `modes`, or with a
     /// frequency band the band's bound (the count is known only after the
     /// modal analysis).

@@ -461,17 +461,18 @@ fn check_correction(c: &mut Collector, m: &Method, k: &CorrectionSpec) {
     if let Some(n) = k.modes
         && !(1..=m.max_mode_count()).contains(&n)
     {
+        let most = match m.max_frequency_hz {
+            Some(_) => "the most modes a band may hold",
+            None => "method.modes",
+        };
+        let why = format!("must be in 1..={} ({most}), got {n}", m.max_mode_count());
+        c.error("method.correction.modes", why);
+    }
+    let most = crate::modal::MAX_BAND_MODES.max(m.modes);
+    if let Some(n) = k.shape_modes.filter(|&n| n == 0 || n > most) {
         c.error(
-            "method.correction.modes",
-            format!(
-                "must be in 1..={} ({}), got {n}",
-                m.max_mode_count(),
-                if m.max_frequency_hz.is_some() {
-                    "the most modes a band may hold"
-                } else {
-                    "method.modes"
-                }
-            ),
+            "method.correction.shape_modes",
+            format!("must be in 1..={most}, got {n}"),
         );
     }
 }

@@ -11,7 +11,7 @@ use crate::job::{self, Job, MethodName};
 use crate::modal::{self, ModalBasis, ModalDerivative};
 
 /// Bump when the cached data or how it is computed changes.
-const CACHE_FORMAT: u32 = 4;
+const CACHE_FORMAT: u32 = 5;
 
 /// Wall times of the fine-model stages, seconds.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
@@ -39,6 +39,18 @@ pub struct FineData {
     /// The scene-aware training data (`method.training_set` `scene`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scene: Option<super::scene_stage::SceneTraining>,
+    /// The fine modes past `basis` (the training modes) that the
+    /// correction's shape rows use (`job::Method::fine_mode_count`).
+    #[serde(default)]
+    pub shape_modes: ShapeModes,
+}
+
+/// Fine modes above the training ones, ascending, M-orthonormal, full DOF
+/// vectors: the correction matches their Rayleigh quotients alone.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct ShapeModes {
+    pub eigenvalues: Vec<f64>,
+    pub modes: Vec<Vec<f64>>,
 }
 
 /// The content hash the fine stages are cached under.
@@ -54,6 +66,7 @@ pub fn fine_cache_key(job: &Job) -> String {
         // absent without a band: the keys of count-based jobs are unchanged
         #[serde(skip_serializing_if = "Option::is_none")]
         max_frequency_hz: Option<f64>,
+        shape_modes: usize,
         // the load case a scene-aware set is made from; absent otherwise
         #[serde(skip_serializing_if = "Option::is_none")]
         scene: Option<&'a job::LoadCase>,
@@ -68,6 +81,7 @@ pub fn fine_cache_key(job: &Job) -> String {
         } else {
             job.method.modes
         },
+        shape_modes: job.method.fine_mode_count(),
         max_frequency_hz: job.method.max_frequency_hz,
         scene: job
             .scene_load_case()

@@ -2,7 +2,9 @@
 //! the corrected elements (and its report).
 
 use nalgebra::Matrix6;
+use rayon::prelude::*;
 
+use super::cache::ShapeModes;
 use crate::fem::FemModel;
 use crate::fit::{
     CorrectionError, CorrectionOptions, CorrectionProblem, CorrectionReport, Homogenized, ModeProjections,
@@ -18,6 +20,8 @@ use crate::transfer::TransferMap;
 pub struct FineReference<'a> {
     pub model: &'a FemModel,
     pub basis: &'a ModalBasis,
+    /// The fine modes above `basis`'s for the shape rows alone.
+    pub shape_modes: &'a ShapeModes,
     pub gravity: Option<&'a GravityResponses>,
 }
 
@@ -33,6 +37,7 @@ pub fn run_correction(
     let FineReference {
         model: fine,
         basis,
+        shape_modes,
         gravity,
     } = *reference;
     let spec = job.method.correction_or_default();
@@ -48,7 +53,7 @@ pub fn run_correction(
         .collect::<Option<_>>()
         .ok_or_else(|| CorrectionError::Invalid("degenerate coarse tet".into()))?;
     let transfer = TransferMap::new(&fine.mesh, &coarse.vertices);
-    let sampled: Vec<Vec<f64>> = basis.modes[..modes].iter().map(|m| transfer.apply(m)).collect();
+    let (eigenvalues, sampled) = sampled_fine_modes(basis, shape_modes, &transfer, modes, spec.shape_modes);
     let sampled_gravity = gravity.filter(|_| spec.static_weight > 0.0).map(|g| SampledGravity {
         sampled: g.displacements.iter().map(|u| transfer.apply(u)).collect(),
         compliance: nalgebra::Matrix3::from_fn(|a, b| g.compliance[a][b]),
@@ -66,8 +71,9 @@ pub fn run_correction(
         shape: &shape,
         densities: &densities,
         fixed: &fixed,
-        fine_eigenvalues: &basis.eigenvalues[..modes],
+        fine_eigenvalues: &eigenvalues,
         sampled_modes: &sampled,
+        frequency_modes: modes,
         gravity: sampled_gravity.as_ref(),
     };
     let options = CorrectionOptions {
@@ -116,6 +122,31 @@ pub fn run_correction(
         e.fit.condition_number = condition_number;
     }
     Ok(Some(report))
+}
+
+/// The fine eigenvalues and modes sampled at the coarse vertices that the
+/// correction's rows use: the `modes` with eigenvalue rows, then every fine
+/// mode above them up to `shape_modes` for the Rayleigh-quotient rows (the
+/// rest of the basis when `modes` is below it, then the shape-only modes;
+/// default all of them).
+fn sampled_fine_modes(
+    basis: &ModalBasis,
+    shape_modes: &ShapeModes,
+    transfer: &TransferMap,
+    modes: usize,
+    wanted: Option<usize>,
+) -> (Vec<f64>, Vec<Vec<f64>>) {
+    let all: Vec<(&f64, &Vec<f64>)> = basis
+        .eigenvalues
+        .iter()
+        .zip(&basis.modes)
+        .chain(shape_modes.eigenvalues.iter().zip(&shape_modes.modes))
+        .collect();
+    let shaped = wanted.unwrap_or(all.len()).clamp(modes, all.len());
+    all[..shaped]
+        .par_iter()
+        .map(|&(&lambda, m)| (lambda, transfer.apply(m)))
+        .unzip()
 }
 
 /// The response rows' fine-side data ([`ModeProjections`]): q_k = Pᵀ M_f φ_k

@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use super::cache::{FineData, FineTimings, fine_cache_key};
+use super::cache::{FineData, FineTimings, ShapeModes, fine_cache_key};
 use super::scene_stage;
 use super::{PipelineError, RunOptions};
 use crate::fem::{FemModel, NarrowSparse};
@@ -68,14 +68,16 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
     let t = Instant::now();
     progress("modes", 0.0);
     let scene_aware = job.method.training_set == TrainingSet::Scene && job.scene_load_case().is_some();
+    let available = system
+        .dofs
+        .num_free()
+        .saturating_sub(modal::expected_rigid_modes(&system.model.mesh, &system.dofs));
     let modes = if scene_aware {
-        let available = system
-            .dofs
-            .num_free()
-            .saturating_sub(modal::expected_rigid_modes(&system.model.mesh, &system.dofs));
         scene_stage::candidate_count(job.method.modes, available)
     } else {
-        job.method.modes
+        // the training modes and the correction's shape-only modes above
+        // them, as far as the model has modes
+        job.method.fine_mode_count().min(available).max(job.method.modes)
     };
     let (modal_basis, harmonic, mut narrow) = modes_and_harmonic_fields(job, &mut system, modes, cancelled)?;
     if scene_aware && let Some(k) = narrow.take() {
@@ -88,6 +90,7 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
     // degenerate eigenspaces, not on the basis the solver returned in them
     modal::canonicalize_clusters(&system, &mut basis);
     let scene = scene_aware.then(|| scene_stage::select(job, &system, &mut basis, &factor));
+    let shape_modes = split_shape_modes(&mut basis, job);
     progress("modes", 1.0);
     let modes = t.elapsed().as_secs_f64();
 
@@ -119,6 +122,7 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         harmonic,
         timings,
         scene,
+        shape_modes,
     };
     if let Some(cache) = cache {
         cache.store(&cache_key, &data);
@@ -129,6 +133,21 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         cache_hit: false,
         cache_key,
     })
+}
+
+/// The modes above `method.modes` (with a mode count), taken out of
+/// `basis`: the fit, the derivatives and everything but the correction's
+/// shape rows see the training modes alone.
+fn split_shape_modes(basis: &mut modal::ModalBasis, job: &ValidJob) -> ShapeModes {
+    let keep = job.method.modes;
+    if job.method.max_frequency_hz.is_some() || basis.modes.len() <= keep {
+        return ShapeModes::default();
+    }
+    basis.residuals.truncate(keep);
+    ShapeModes {
+        eigenvalues: basis.eigenvalues.split_off(keep),
+        modes: basis.modes.split_off(keep),
+    }
 }
 
 /// The modal basis (and K0's factor) and the harmonic fields (`None` when

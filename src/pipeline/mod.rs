@@ -135,6 +135,7 @@ pub fn run(job: &ValidJob, options: &RunOptions) -> Result<HomogenizationResult,
         &FineReference {
             model: &fine.model,
             basis: &data.basis,
+            shape_modes: &data.shape_modes,
             gravity: data.gravity.as_ref(),
         },
         &coarse,

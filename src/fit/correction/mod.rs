@@ -122,7 +122,12 @@ const CONVERGED_STEPS: usize = 2;
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct CorrectionReport {
     pub basis: CorrectionBasis,
+    /// Fine modes with eigenvalue rows (and MAC partners).
     pub trained_modes: usize,
+    /// Fine modes with Rayleigh-quotient rows: the trained ones and the
+    /// shape-only ones above them (`CorrectionProblem::frequency_modes`).
+    #[serde(default)]
+    pub shape_modes: usize,
     pub iterations: usize,
     pub evaluations: usize,
     pub objective_initial: f64,
@@ -132,7 +137,7 @@ pub struct CorrectionReport {
     pub frequency_error_after: Vec<f64>,
     /// Per trained mode: the MAC of its partner after the correction.
     pub mac_after: Vec<f64>,
-    /// Per trained mode: |RQ/λ_f − 1| of the sampled fine mode, before/after.
+    /// Per shape mode: |RQ/λ_f − 1| of the sampled fine mode, before/after.
     pub shape_error_before: Vec<f64>,
     pub shape_error_after: Vec<f64>,
     /// Per unit-gravity load: |c_coarse/c_fine − 1| of the compliance,
@@ -176,6 +181,11 @@ pub struct CorrectionProblem<'a> {
     /// vertices (full coarse DOF vectors), as many as are trained.
     pub fine_eigenvalues: &'a [f64],
     pub sampled_modes: &'a [Vec<f64>],
+    /// How many of them (the first) get eigenvalue rows, paired with a
+    /// coarse mode by MAC; every sampled mode gets a Rayleigh-quotient
+    /// row. The modes above need no coarse eigenpair (the coarse spectrum
+    /// is computed for these alone), so they cost a shape row each.
+    pub frequency_modes: usize,
     /// The fine unit-gravity responses sampled at the coarse vertices.
     pub gravity: Option<&'a SampledGravity>,
 }
@@ -272,7 +282,10 @@ pub fn correct(
     cancelled: &(dyn Fn() -> bool + Sync),
 ) -> Result<CorrectionReport, CorrectionError> {
     let ne = tensors.len();
-    if problem.shape.len() != ne || problem.sampled_modes.len() != problem.fine_eigenvalues.len() {
+    if problem.shape.len() != ne
+        || problem.sampled_modes.len() != problem.fine_eigenvalues.len()
+        || !(1..=problem.sampled_modes.len()).contains(&problem.frequency_modes)
+    {
         return Err(CorrectionError::Invalid("inconsistent problem sizes".into()));
     }
     let problem = matchable(problem)?;
@@ -292,7 +305,8 @@ pub fn correct(
     let mut current = lm.point(first, tensors.to_vec(), roots, first_logs);
     let mut report = CorrectionReport {
         basis: options.basis,
-        trained_modes: lm.problem.sampled_modes.len(),
+        trained_modes: lm.problem.frequency_modes,
+        shape_modes: lm.problem.sampled_modes.len(),
         objective_initial: current.objective,
         frequency_error_before: current.eval.frequency_error.clone(),
         shape_error_before: current.eval.shape_error.clone(),
@@ -352,6 +366,7 @@ fn matchable<'a>(problem: &CorrectionProblem<'a>) -> Result<CorrectionProblem<'a
     Ok(CorrectionProblem {
         fine_eigenvalues: &problem.fine_eigenvalues[..n_use],
         sampled_modes: &problem.sampled_modes[..n_use],
+        frequency_modes: problem.frequency_modes.min(n_use),
         ..*problem
     })
 }
@@ -637,13 +652,20 @@ mod tests {
             fixed: &fixed,
             fine_eigenvalues: &eigenvalues,
             sampled_modes: &sampled,
+            frequency_modes: sampled.len(),
             gravity: Some(&gravity),
         };
-        for (basis, response_weight) in [
-            (CorrectionBasis::Tensor, 0.0),
-            (CorrectionBasis::Scale, 0.0),
-            (CorrectionBasis::Tensor, 2.0),
+        // the last case: the third mode has a shape row only
+        for (basis, response_weight, frequency_modes) in [
+            (CorrectionBasis::Tensor, 0.0, 3),
+            (CorrectionBasis::Scale, 0.0, 3),
+            (CorrectionBasis::Tensor, 2.0, 3),
+            (CorrectionBasis::Tensor, 2.0, 2),
         ] {
+            let problem = CorrectionProblem {
+                frequency_modes,
+                ..problem
+            };
             let options = CorrectionOptions {
                 basis,
                 response_weight,
@@ -674,7 +696,11 @@ mod tests {
             // eigenvalues and Rayleigh quotients, compliance and energy,
             // with a response weight the 3 loads x 3 sampled modes
             let response_rows = if response_weight > 0.0 { 9 } else { 0 };
-            assert_eq!(eval.residuals.len(), 3 * 2 + 12 + response_rows);
+            assert_eq!(eval.residuals.len(), frequency_modes + 3 + 12 + response_rows);
+            assert_eq!(
+                (eval.frequency_error.len(), eval.shape_error.len()),
+                (frequency_modes, 3)
+            );
             for i in 0..eval.residuals.len() {
                 let fd = (plus[i] - minus[i]) / (2.0 * h);
                 let scale = jx.amax().max(1e-12);
@@ -703,6 +729,7 @@ mod tests {
             fixed: &fixed,
             fine_eigenvalues: &eigenvalues,
             sampled_modes: &sampled,
+            frequency_modes: sampled.len(),
             gravity: None,
         };
         let system = CoarseSystem::new(&mesh, &tensors, &densities, &fixed).unwrap();
@@ -786,6 +813,7 @@ mod tests {
             fixed: &fixed,
             fine_eigenvalues: &own.eigenvalues[..3],
             sampled_modes: &own.modes[..3],
+            frequency_modes: 3,
             gravity: None,
         };
         let mut same = tensors.clone();

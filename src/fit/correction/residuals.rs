@@ -92,10 +92,11 @@ fn paired_spectrum(
     tol: f64,
 ) -> Result<Paired, CorrectionError> {
     let n_train = problem.sampled_modes.len();
+    let nf = problem.frequency_modes;
     let spectrum = system.spectrum(tensors, count, tol)?;
-    if spectrum.eigenvalues.len() < n_train {
+    if spectrum.eigenvalues.len() < nf {
         return Err(CorrectionError::Invalid(format!(
-            "the coarse model has {} modes, fewer than the {n_train} to match",
+            "the coarse model has {} modes, fewer than the {nf} to match",
             spectrum.eigenvalues.len()
         )));
     }
@@ -114,7 +115,7 @@ fn paired_spectrum(
     }
     let sampled_mass: Vec<Vec<f64>> = sampled.iter().map(|u| spectrum.mass_times(u)).collect();
     let coarse_mass: Vec<Vec<f64>> = spectrum.modes.iter().map(|u| spectrum.mass_times(u)).collect();
-    let macs: Vec<Vec<f64>> = (0..n_train)
+    let macs: Vec<Vec<f64>> = (0..nf)
         .map(|i| {
             (0..spectrum.modes.len())
                 .map(|j| {
@@ -186,7 +187,7 @@ pub(super) fn evaluate(
     trial: bool,
     held: Option<&[Option<usize>]>,
 ) -> Result<Evaluation, CorrectionError> {
-    let n_train = problem.sampled_modes.len();
+    let n_train = problem.frequency_modes;
     let mut paired = if trial {
         paired_spectrum(problem, system, tensors, trial_count(n_train), TRIAL_TOL)?
     } else {
