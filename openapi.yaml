@@ -511,7 +511,7 @@ components:
               properties:
                 kind: {type: string, enum: [none, spectral], default: spectral}
                 modes: {type: integer, minimum: 1, maximum: 18446744073709551615, description: fine modes matched (the lowest); default all of method.modes}
-                shape_modes: {type: integer, minimum: 1, maximum: 64, description: "fine modes whose Rayleigh quotients the correction matches (the lowest, at least modes); those above method.modes get a shape row only, no eigenvalue row; default method.modes (none above it; only with a mode count and training_set lowest)"}
+                shape_modes: {type: integer, minimum: 1, maximum: 64, description: "fine modes whose Rayleigh quotients the correction matches (the lowest, at least modes); those above method.modes get a shape row only, no eigenvalue row; default the correction's modes (none above method.modes; modes above it only with a mode count and training_set lowest)"}
                 basis: {type: string, enum: [tensor, scale], default: tensor}
                 regularization: {type: number, exclusiveMinimum: 0, default: 0.01}
                 shape_weight: {type: number, minimum: 0, default: 1}

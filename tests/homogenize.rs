@@ -297,6 +297,13 @@ fn shape_only_modes_reach_the_correction_alone() {
     for (a, b) in by_default.modes.eigenvalues.iter().zip(&with.modes.eigenvalues) {
         assert!((a - b).abs() <= 1e-9 * b, "{a} vs {b}");
     }
+    // fewer modes matched: shape rows on those alone, as before the option
+    let mut spec = job.method.correction_or_default();
+    (spec.modes, spec.shape_modes) = (Some(4), None);
+    job.method.correction = Some(spec);
+    let four = run_ok(&job);
+    let c = four.diagnostics.correction.as_ref().unwrap();
+    assert_eq!((c.trained_modes, c.shape_modes, c.shape_error_after.len()), (4, 4, 4));
     // and the extra modes' rows moved the result
     let moved = by_default
         .elements

@@ -128,7 +128,7 @@ pub fn run_correction(
 /// correction's rows use: the `modes` with eigenvalue rows, then every fine
 /// mode above them up to `shape_modes` for the Rayleigh-quotient rows (the
 /// rest of the basis when `modes` is below it, then the shape-only modes;
-/// default all of them).
+/// default `modes` alone, as before the shape-only modes existed).
 fn sampled_fine_modes(
     basis: &ModalBasis,
     shape_modes: &ShapeModes,
@@ -142,7 +142,7 @@ fn sampled_fine_modes(
         .zip(&basis.modes)
         .chain(shape_modes.eigenvalues.iter().zip(&shape_modes.modes))
         .collect();
-    let shaped = wanted.unwrap_or(all.len()).clamp(modes, all.len());
+    let shaped = wanted.unwrap_or(modes).clamp(modes, all.len());
     all[..shaped]
         .par_iter()
         .map(|&(&lambda, m)| (lambda, transfer.apply(m)))
