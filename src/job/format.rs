@@ -246,11 +246,12 @@ pub struct CorrectionSpec {
     /// the modal analysis for this alone (`Method::fine_mode_count`; not
     /// with a band or a scene-aware set) and get a shape row, no
     /// eigenvalue row, so they need no coarse eigenpair. Default `modes`
-    /// (all of `method.modes` unless `modes` is set): 16 on 16 scenes (eighth session, README "Shape-only
-    /// modes") lowered bar-swing's traj_err 0.2555 -> 0.2398 but raised
-    /// freq_err mean on every scene (bar-swing 0.29 -> 0.41 %, oblique
-    /// layers 1.23 -> 1.72 %, beam3-2x10x1 1.23 -> 2.06 %) and most static
-    /// errors, so it is a job's choice, not a default.
+    /// (all of `method.modes` unless `modes` is set): 16 on 16 scenes
+    /// (eighth session, README "Shape-only modes") lowered bar-swing's
+    /// traj_err 0.2555 -> 0.2398 but raised freq_err mean on every scene
+    /// (bar-swing 0.29 -> 0.41 %, oblique layers 1.23 -> 1.72 %,
+    /// beam3-2x10x1 1.23 -> 2.06 %) and most static errors, so it is a
+    /// job's choice, not a default.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shape_modes: Option<usize>,
     /// `tensor` (21 unknowns per element) or `scale` (1).

@@ -66,6 +66,7 @@ pub fn fine_cache_key(job: &Job) -> String {
         // absent without a band: the keys of count-based jobs are unchanged
         #[serde(skip_serializing_if = "Option::is_none")]
         max_frequency_hz: Option<f64>,
+        // the fine modes computed: method.modes and any shape-only ones
         shape_modes: usize,
         // the load case a scene-aware set is made from; absent otherwise
         #[serde(skip_serializing_if = "Option::is_none")]
