@@ -178,7 +178,8 @@ pub struct CorrectionProblem<'a> {
     pub densities: &'a [f64],
     pub fixed: &'a [usize],
     /// Fine eigenvalues (ascending) and the fine modes sampled at the coarse
-    /// vertices (full coarse DOF vectors), as many as are trained.
+    /// vertices (full coarse DOF vectors): the trained ones, then any
+    /// shape-only ones.
     pub fine_eigenvalues: &'a [f64],
     pub sampled_modes: &'a [Vec<f64>],
     /// How many of them (the first) get eigenvalue rows, paired with a
