@@ -68,16 +68,22 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
     let t = Instant::now();
     progress("modes", 0.0);
     let scene_aware = job.method.training_set == TrainingSet::Scene && job.scene_load_case().is_some();
-    let available = system
-        .dofs
-        .num_free()
-        .saturating_sub(modal::expected_rigid_modes(&system.model.mesh, &system.dofs));
+    // the elastic modes the model has (a pass over its components: only
+    // where more modes than `method.modes` are wanted)
+    let available = || {
+        system
+            .dofs
+            .num_free()
+            .saturating_sub(modal::expected_rigid_modes(&system.model.mesh, &system.dofs))
+    };
+    let wanted = job.method.fine_mode_count();
     let modes = if scene_aware {
-        scene_stage::candidate_count(job.method.modes, available)
+        scene_stage::candidate_count(job.method.modes, available())
+    } else if wanted > job.method.modes {
+        // the training modes and the correction's shape-only modes above them
+        wanted.min(available()).max(job.method.modes)
     } else {
-        // the training modes and the correction's shape-only modes above
-        // them, as far as the model has modes
-        job.method.fine_mode_count().min(available).max(job.method.modes)
+        job.method.modes
     };
     let (modal_basis, harmonic, mut narrow) = modes_and_harmonic_fields(job, &mut system, modes, cancelled)?;
     if scene_aware && let Some(k) = narrow.take() {
