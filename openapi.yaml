@@ -402,6 +402,13 @@ components:
                 max_pieces: {type: integer, minimum: 0}
                 detached_share: {type: number, minimum: 0, maximum: 1}
                 first: {type: array, items: {type: integer, minimum: 0}}
+            virtual_nodes:
+              type: object
+              description: "method.virtual_nodes: the elements split into one copy per piece of their material, and the elements and vertices the copies add (the result's coarse_mesh is the split mesh); absent when nothing split"
+              properties:
+                split_elements: {type: integer, minimum: 0}
+                added_elements: {type: integer, minimum: 0}
+                added_vertices: {type: integer, minimum: 0}
             scene_training: {type: object, description: "method.training_set scene: the load case used, its static response's largest strain, the strain levels, every candidate mode with its participation and whether it was selected, and why"}
             plan:
               type: object
@@ -504,6 +511,7 @@ components:
             prior: {type: string, enum: [average, harmonic], default: harmonic, description: the tensor unexcited strain directions fall back to}
             tikhonov: {type: number, minimum: 0, default: 1.0e-4, description: weight of that pull relative to the mean diagonal of an element's normal matrix}
             harmonic_weight: {type: number, minimum: 0, default: 10, description: "weight of KMOD09's 21 bilinear energy equations in each element's fit, relative to the modal samples"}
+            virtual_nodes: {type: boolean, default: false, description: "one coarse element per piece of the fine material inside it, on its own copies of the vertices (the virtual node algorithm): an embedded grid no longer ties together parts of the body that pass through one element; the result's coarse_mesh is then the split mesh (coincident vertices)"}
             correction:
               type: object
               additionalProperties: false

@@ -4,10 +4,11 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
+use super::CoarseLocator;
 use super::frequencies::{FREQUENCY_MODES, FrequencyReport, fine_reference, frequency_report};
 use super::horizon::{TrajectoryMetrics, trajectory_metrics};
 use super::metrics::displacement_error;
-use super::simulation::{Recorded, simulate_case};
+use super::simulation::{Recorded, simulate_case, simulate_loaded};
 use super::variants::Variant;
 use crate::fem::FemModel;
 use crate::job::{self, HeldSet, Job, JobError, LoadCase, MethodName, ValidJob};
@@ -166,9 +167,12 @@ pub fn compare(
 ) -> Result<Evaluation, BenchError> {
     let frequencies = frequency_report(job, &fine.model, &fine.basis, coarse)?;
     let coarse_fixed = job::coarse_fixed_vertices(job, &coarse.mesh);
-    let coarse_run =
-        on_one_thread(|| simulate_case(coarse, &coarse_fixed, &fine.case, HeldSet::NearestTo(&fine.held_points)))
-            .map_err(|e| e.to_string());
+    let probes: Vec<Vector3<f64>> = fine.case.probes.iter().map(|p| Vector3::from(*p)).collect();
+    let at_probes = CoarseLocator::new(job, &coarse.mesh).at_points(&coarse.mesh, &probes);
+    let held = HeldSet::NearestTo(&fine.held_points);
+    let coarse_run = on_one_thread(|| simulate_loaded(coarse, &coarse_fixed, &fine.case, held, None, Some(&at_probes)))
+        .map(|(_, r)| r)
+        .map_err(|e| e.to_string());
     let (static_err, traj_err) = match &coarse_run {
         Ok(run) => load_case_errors(&fine.run, run, fine.case.is_dynamic()),
         Err(_) => (None, None),

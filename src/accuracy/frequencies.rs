@@ -8,7 +8,6 @@ use crate::fem::{FemModel, sym_matvec};
 use crate::job::{self, Job};
 use crate::modal::{FineSystem, ModalBasis, ModalOptions, modal_basis};
 use crate::pipeline::PipelineError;
-use crate::transfer::TransferMap;
 
 /// BENCHMARKS.md: the first 10 modes.
 pub const FREQUENCY_MODES: usize = 10;
@@ -81,7 +80,7 @@ pub fn frequency_report(
             ..ModalOptions::default()
         },
     )?;
-    let transfer = TransferMap::new(&fine.mesh, &coarse.mesh.vertices);
+    let transfer = super::CoarseLocator::new(job, &coarse.mesh).vertex_transfer(&fine.mesh, &coarse.mesh);
     let n = system.dofs.num_free();
     let m_coarse: Vec<Vec<f64>> = coarse_basis
         .modes

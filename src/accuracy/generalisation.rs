@@ -16,6 +16,7 @@
 use nalgebra::{Unit, Vector3};
 use serde::{Deserialize, Serialize};
 
+use super::CoarseLocator;
 use super::metrics::{displacement_error, main_deflection, off_axis_response};
 use super::simulation::{Recorded, simulate_loaded};
 use crate::fem::DofMap;
@@ -23,7 +24,6 @@ use crate::fem::FemModel;
 use crate::job::{self, FixedBox, HeldSet, Hold, HoldRotation, Job, LoadCase, Rayleigh};
 use crate::mesh::BoundingBox;
 use crate::scenes::probes::far_vertices;
-use crate::transfer::TransferMap;
 
 /// The twist of the free end (degrees).
 pub const TWIST_DEG: f64 = 5.0;
@@ -238,9 +238,9 @@ fn torque_from_twist(
 
 /// Forces at points carried to a mesh's vertices: F_v = Σ_p w_v(p) F_p,
 /// with w the mesh's interpolation weights at p (full DOF vector).
-fn forces_on_vertices(mesh: &crate::mesh::TetMesh, point_forces: &[PointForce]) -> Vec<f64> {
+fn forces_on_vertices(mesh: &crate::mesh::TetMesh, point_forces: &[PointForce], locator: &CoarseLocator) -> Vec<f64> {
     let points: Vec<Vector3<f64>> = point_forces.iter().map(|(p, _)| *p).collect();
-    let map = TransferMap::new(mesh, &points);
+    let map = locator.at_points(mesh, &points);
     let mut f = vec![0.0; 3 * mesh.num_vertices()];
     for (i, (_, force)) in point_forces.iter().enumerate() {
         for (&v, w) in mesh.tets[map.tet(i)].iter().zip(map.weights(i)) {
@@ -259,7 +259,7 @@ impl FineStatics {
         let mut runs = Vec::new();
         let mut torque = None;
         for l in &loads {
-            let run = simulate_loaded(fine, &fixed, &l.case, HeldSet::InBox, None);
+            let run = simulate_loaded(fine, &fixed, &l.case, HeldSet::InBox, None, None);
             if let (Ok((u, recorded)), true) = (&run, l.label == "twist") {
                 torque = Some((torque_from_twist(fine, &fixed, l, u), recorded.clone()));
             }
@@ -342,6 +342,7 @@ pub fn compare_load(load: &GeneralisationLoad, fine: &Recorded, coarse: &Recorde
 /// Solves every load on `coarse` (fixed as the job says) and compares.
 pub fn compare(job: &Job, fine: &FineStatics, coarse: &FemModel) -> Vec<LoadResult> {
     let fixed = job::coarse_fixed_vertices(job, &coarse.mesh);
+    let locator = CoarseLocator::new(job, &coarse.mesh);
     fine.loads
         .iter()
         .zip(&fine.runs)
@@ -356,8 +357,11 @@ pub fn compare(job: &Job, fine: &FineStatics, coarse: &FemModel) -> Vec<LoadResu
                 fine_main_m: None,
                 error: Some(why),
             };
-            let extra = (!forces.is_empty()).then(|| forces_on_vertices(&coarse.mesh, forces));
-            let run = simulate_loaded(coarse, &fixed, &l.case, HeldSet::NearestTo(points), extra.as_deref());
+            let extra = (!forces.is_empty()).then(|| forces_on_vertices(&coarse.mesh, forces, &locator));
+            let probes: Vec<Vector3<f64>> = l.case.probes.iter().map(|p| Vector3::from(*p)).collect();
+            let at_probes = locator.at_points(&coarse.mesh, &probes);
+            let held = HeldSet::NearestTo(points);
+            let run = simulate_loaded(coarse, &fixed, &l.case, held, extra.as_deref(), Some(&at_probes));
             match (f, run) {
                 (Ok(f), Ok((_, c))) => compare_load(l, f, &c),
                 (Err(e), _) => failed(format!("fine: {e}")),

@@ -29,7 +29,13 @@ impl LinearStatic {
         let case = job.validation.clone()?;
         let probes: Vec<Vector3<f64>> = case.probes.iter().map(|p| Vector3::from(*p)).collect();
         let fixed = job::fixed_vertices(job);
-        let at = response_at_probes(fine, &fixed, &case, &probes, HeldSet::InBox)?;
+        let at = response_at_probes(
+            fine,
+            &fixed,
+            &case,
+            &TransferMap::new(&fine.mesh, &probes),
+            HeldSet::InBox,
+        )?;
         let held_points = case.held_points(&fine.mesh.vertices, &fixed);
         Some(Self {
             case,
@@ -42,11 +48,12 @@ impl LinearStatic {
     /// The coarse model's linear static error at the probes.
     pub fn error(&self, job: &Job, coarse: &FemModel) -> Option<f64> {
         let fixed = job::coarse_fixed_vertices(job, &coarse.mesh);
+        let at_probes = super::CoarseLocator::new(job, &coarse.mesh).at_points(&coarse.mesh, &self.probes);
         let at = response_at_probes(
             coarse,
             &fixed,
             &self.case,
-            &self.probes,
+            &at_probes,
             HeldSet::NearestTo(&self.held_points),
         )?;
         let e = displacement_error(&self.fine, &at);
@@ -58,7 +65,7 @@ fn response_at_probes(
     model: &FemModel,
     fixed: &[usize],
     case: &LoadCase,
-    probes: &[Vector3<f64>],
+    at_probes: &TransferMap,
     set: HeldSet<'_>,
 ) -> Option<Vec<[f64; 3]>> {
     let system = FineSystem::new(model.clone(), fixed).ok()?;
@@ -71,6 +78,6 @@ fn response_at_probes(
         held_displacements,
     };
     let u = static_response(&system, k0.as_ref(), &load)?;
-    let at = TransferMap::new(&model.mesh, probes).apply(&u);
+    let at = at_probes.apply(&u);
     Some(at.chunks(3).map(|c| [c[0], c[1], c[2]]).collect())
 }

@@ -7,6 +7,7 @@ mod frequencies;
 pub mod generalisation;
 pub mod horizon;
 mod linear_static;
+mod locator;
 pub mod metrics;
 pub mod plan;
 pub mod plot;
@@ -14,6 +15,7 @@ mod simulation;
 pub mod sweep;
 pub mod variants;
 
+pub use locator::CoarseLocator;
 pub use simulation::{Recorded, simulate_case};
 
 pub use crate::result::coarse_model;

@@ -54,18 +54,20 @@ pub fn simulate_case(
     case: &LoadCase,
     set: HeldSet<'_>,
 ) -> Result<Recorded, SimError> {
-    simulate_loaded(model, fixed, case, set, None).map(|(_, r)| r)
+    simulate_loaded(model, fixed, case, set, None, None).map(|(_, r)| r)
 }
 
 /// `simulate_case` with a constant extra load (full DOF vector, N) on top
-/// of the case's gravity; also returns the static equilibrium (full DOF
-/// vector).
+/// of the case's gravity, recording the probes through `at_probes` (a
+/// coarse model's [`super::CoarseLocator`]; default: plain location in
+/// `model`); also returns the static equilibrium (full DOF vector).
 pub fn simulate_loaded(
     model: &FemModel,
     fixed: &[usize],
     case: &LoadCase,
     set: HeldSet<'_>,
     extra_load: Option<&[f64]>,
+    at_probes: Option<&TransferMap>,
 ) -> Result<(Vec<f64>, Recorded), SimError> {
     let settings = SimSettings {
         dt: case.time_step_s,
@@ -79,7 +81,14 @@ pub fn simulate_loaded(
         ..SimSettings::default()
     };
     let probes: Vec<Vector3<f64>> = case.probes.iter().map(|p| Vector3::from(*p)).collect();
-    let at_probes = TransferMap::new(&model.mesh, &probes);
+    let located;
+    let at_probes = match at_probes {
+        Some(map) => map,
+        None => {
+            located = TransferMap::new(&model.mesh, &probes);
+            &located
+        }
+    };
     let record = |u: &[f64], out: &mut Vec<[f64; 3]>| {
         out.extend(at_probes.apply(u).chunks(3).map(|c| [c[0], c[1], c[2]]));
     };

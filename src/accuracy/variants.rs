@@ -19,6 +19,7 @@ pub struct Variant {
 pub const DEFAULT_VARIANTS: [&str; 5] = ["nonlinear-modal", "linear-modal", "kharevych", "average", "paper"];
 
 /// Further labels: the ablation of README (one lever off at a time).
+/// Any label with `+vn` appended has virtual nodes.
 pub const EXTRA_VARIANTS: [&str; 12] = [
     "nm-scene",
     "lm-scene",
@@ -36,6 +37,13 @@ pub const EXTRA_VARIANTS: [&str; 12] = [
 
 /// The method a label stands for, or None for an unknown label.
 pub fn variant(label: &str) -> Option<Variant> {
+    // any label with virtual nodes (`method.virtual_nodes`): `LABEL+vn`
+    if let Some(base) = label.strip_suffix("+vn") {
+        let mut v = variant(base)?;
+        v.method.virtual_nodes = true;
+        v.label = label.to_string();
+        return Some(v);
+    }
     let named = |name| Method {
         name,
         ..Method::default()

@@ -17,7 +17,7 @@ use crate::fem::FemModel;
 use crate::material::ElasticityTensor;
 use crate::mesh::{ShapeGradients, TetMesh, shape_gradients};
 use crate::modal::{DeformationOptions, ModalBasis, ModalDerivative, ModalError, Source, deformation_set};
-use crate::transfer::{OverlapTable, TransferMap, overlap_volumes_cancellable};
+use crate::transfer::{OverlapTable, SplitMesh, TransferMap, coarse_vertex_transfer, overlap_volumes_cancellable};
 
 /// Void elements get this fraction of the mean stiffness and density, so
 /// the coarse model stays well posed (no zero-mass node) but carries nothing.
@@ -84,7 +84,7 @@ pub fn homogenize(
         harmonic,
         extra: &[],
     };
-    homogenize_with_fields(fine, coarse, method, &fields, progress, cancelled)
+    homogenize_with_fields(fine, coarse, None, method, &fields, progress, cancelled)
 }
 
 /// What the fine stages give the fits: the modal basis and derivatives
@@ -99,10 +99,13 @@ pub struct FineFields<'a> {
     pub extra: &'a [&'a [f64]],
 }
 
-/// [`homogenize`] with every field the fine stages produced.
+/// [`homogenize`] with every field the fine stages produced, on `coarse`
+/// or, given its virtual nodes (`split`, whose mesh `coarse` must be), on
+/// their overlaps and transfer.
 pub fn homogenize_with_fields(
     fine: &FemModel,
     coarse: &TetMesh,
+    split: Option<&SplitMesh>,
     method: &FitOptions,
     fields: &FineFields,
     progress: &(dyn Fn(&str, f64) + Sync),
@@ -123,12 +126,15 @@ pub fn homogenize_with_fields(
 
     progress("overlaps", 0.0);
     let t = Instant::now();
-    let overlaps = overlap_volumes_cancellable(&fine.mesh, coarse, cancelled)
-        .ok_or(HomogenizeError::Cancelled { stage: "overlaps" })?;
+    let overlaps = match split {
+        Some(s) => s.overlaps.clone(),
+        None => overlap_volumes_cancellable(&fine.mesh, coarse, cancelled)
+            .ok_or(HomogenizeError::Cancelled { stage: "overlaps" })?,
+    };
     timings.overlaps = t.elapsed().as_secs_f64();
     progress("transfer", 0.0);
     let t = Instant::now();
-    let transfer = TransferMap::new(&fine.mesh, &coarse.vertices);
+    let transfer = coarse_vertex_transfer(&fine.mesh, coarse, split);
     timings.transfer = t.elapsed().as_secs_f64();
     if transfer.outside_count() > 0 {
         warnings.push(format!(

@@ -65,7 +65,7 @@ pub fn coarse_fixed_vertices(job: &Job, coarse: &TetMesh) -> Vec<usize> {
         return fixed_vertices_of(Some(spec), coarse, false);
     }
     let fine = fine_mesh(job);
-    let mut out: Vec<usize> = fixed_vertices(job)
+    let nearest: Vec<usize> = fixed_vertices(job)
         .iter()
         .map(|&v| {
             let p = fine.vertices[v];
@@ -78,7 +78,20 @@ pub fn coarse_fixed_vertices(job: &Job, coarse: &TetMesh) -> Vec<usize> {
                 .expect("coarse mesh has vertices")
         })
         .collect();
-    out.sort_unstable();
-    out.dedup();
-    out
+    crate::mesh::with_coincident(&coarse.vertices, nearest)
+}
+
+/// The job's coarse mesh split by virtual nodes (`method.virtual_nodes`),
+/// rebuilt from the job for a result whose coarse mesh is `coarse` (the
+/// split is deterministic); `None` when the job asks for none, nothing
+/// splits, or `coarse` is not that split (a result of another job).
+pub fn coarse_split(job: &Job, coarse: &TetMesh) -> Option<crate::transfer::SplitMesh> {
+    if !job.method.effective().virtual_nodes {
+        return None;
+    }
+    let fine = fine_mesh(job);
+    let original = coarse_mesh(job, &fine.bounding_box());
+    let overlaps = crate::transfer::overlap_volumes(&fine, &original);
+    crate::transfer::split_by_material(&fine, &original, &overlaps)
+        .filter(|s| s.mesh.tets == coarse.tets && s.mesh.num_vertices() == coarse.num_vertices())
 }

@@ -200,6 +200,12 @@ pub struct Method {
     /// in each element's fit, relative to the modal samples; 0: none.
     #[serde(default = "default_harmonic_weight")]
     pub harmonic_weight: f64,
+    /// One coarse element per piece of the fine material inside it, on
+    /// its own copies of the vertices (`transfer::split_by_material`): an
+    /// embedded grid then no longer ties together parts of the body that
+    /// pass through one element. The result's coarse mesh is the split one.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub virtual_nodes: bool,
 }
 
 /// Default weight of the harmonic equations (README's ablation table).
@@ -393,6 +399,7 @@ impl Method {
             m.prior = Prior::Average;
             m.tikhonov = crate::fit::TIKHONOV_RELATIVE;
             m.harmonic_weight = 0.0;
+            m.virtual_nodes = false;
         }
         m
     }
@@ -431,6 +438,7 @@ impl Default for Method {
             prior: Prior::default(),
             tikhonov: default_tikhonov(),
             harmonic_weight: DEFAULT_HARMONIC_WEIGHT,
+            virtual_nodes: false,
         }
     }
 }

@@ -221,7 +221,7 @@ impl LoadCase {
 /// validation solve.
 fn nearest_of(vertices: &[Vector3<f64>], candidates: &[usize], points: &[Vector3<f64>]) -> Vec<usize> {
     let distance = |v: usize, p: &Vector3<f64>| (vertices[v] - p).norm_squared();
-    let mut out: Vec<usize> = points
+    let out: Vec<usize> = points
         .iter()
         .filter_map(|p| {
             candidates
@@ -230,7 +230,7 @@ fn nearest_of(vertices: &[Vector3<f64>], candidates: &[usize], points: &[Vector3
                 .min_by(|&a, &b| distance(a, p).total_cmp(&distance(b, p)))
         })
         .collect();
-    out.sort_unstable();
-    out.dedup();
-    out
+    // a split vertex's copies (virtual nodes) are all held
+    let near = crate::mesh::with_coincident(vertices, out);
+    near.into_iter().filter(|v| candidates.contains(v)).collect()
 }

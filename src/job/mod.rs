@@ -22,7 +22,9 @@ mod summary;
 mod validate;
 
 pub use crate::modal::DEFAULT_MODES;
-pub use build::{coarse_fixed_vertices, coarse_mesh, fine_mesh, fine_model, fixed_vertices, fixed_vertices_of};
+pub use build::{
+    coarse_fixed_vertices, coarse_mesh, coarse_split, fine_mesh, fine_model, fixed_vertices, fixed_vertices_of,
+};
 pub use cost::{CostEstimate, estimate_cost};
 pub use format::{
     CoarseGrid, Constraint, CorrectionKind, CorrectionSpec, DEFAULT_STRAIN_LEVELS, FineMesh, FixedSpec, Job, MeshSpec,

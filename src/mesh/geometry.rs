@@ -91,6 +91,27 @@ impl BoundingBox {
     }
 }
 
+/// `vertices` and every vertex (of those at `positions`) at the same position as one of
+/// them (the copies of a split vertex, `method.virtual_nodes`: a hold
+/// takes each piece there), sorted and unique. Without coincident
+/// vertices, the sorted `vertices` alone.
+pub fn with_coincident(positions: &[Vector3<f64>], mut vertices: Vec<usize>) -> Vec<usize> {
+    vertices.sort_unstable();
+    vertices.dedup();
+    let key = |v: usize| positions[v].map(f64::to_bits);
+    let mut by_position: std::collections::HashMap<_, Vec<usize>> = std::collections::HashMap::new();
+    for v in 0..positions.len() {
+        by_position.entry(key(v)).or_default().push(v);
+    }
+    let mut out: Vec<usize> = vertices
+        .iter()
+        .flat_map(|&v| by_position[&key(v)].iter().copied())
+        .collect();
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -122,5 +143,18 @@ mod tests {
             Vector3::new(1.0, 1.0, 0.0),
         ];
         assert!(shape_gradients(&p).is_none() || shape_gradients(&p).unwrap().volume.abs() < 1e-15);
+    }
+
+    #[test]
+    fn coincident_vertices_come_along_and_others_do_not() {
+        let p = [
+            Vector3::new(0.0, 0.0, 0.0),
+            Vector3::new(1.0, 0.0, 0.0),
+            Vector3::new(0.0, 0.0, 0.0),
+            Vector3::new(1.0, 0.0, 1e-300),
+        ];
+        assert_eq!(with_coincident(&p, vec![2]), vec![0, 2]);
+        assert_eq!(with_coincident(&p, vec![1, 1]), vec![1]);
+        assert_eq!(with_coincident(&p, vec![]), Vec::<usize>::new());
     }
 }

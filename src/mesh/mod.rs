@@ -8,6 +8,8 @@ mod geometry;
 mod grid;
 mod tet_mesh;
 
-pub use geometry::{BoundingBox, ShapeGradients, median, shape_gradients, signed_volume, tet_edge_lengths};
+pub use geometry::{
+    BoundingBox, ShapeGradients, median, shape_gradients, signed_volume, tet_edge_lengths, with_coincident,
+};
 pub use grid::{grid, jitter_grid};
 pub use tet_mesh::TetMesh;

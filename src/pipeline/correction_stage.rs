@@ -14,7 +14,7 @@ use crate::job::{self, CorrectionKind, Job};
 use crate::material::ElasticityTensor;
 use crate::mesh::{ShapeGradients, TetMesh, shape_gradients};
 use crate::modal::{GravityResponses, ModalBasis};
-use crate::transfer::TransferMap;
+use crate::transfer::{SplitMesh, TransferMap, coarse_vertex_transfer};
 
 /// What the correction needs of the fine model.
 pub struct FineReference<'a> {
@@ -30,6 +30,7 @@ pub fn run_correction(
     job: &Job,
     reference: &FineReference,
     coarse: &TetMesh,
+    split: Option<&SplitMesh>,
     homogenized: &mut Homogenized,
     progress: &(dyn Fn(&str, f64) + Sync),
     cancelled: &(dyn Fn() -> bool + Sync),
@@ -52,12 +53,12 @@ pub fn run_correction(
         .map(|p| shape_gradients(&coarse.tet_points(p)))
         .collect::<Option<_>>()
         .ok_or_else(|| CorrectionError::Invalid("degenerate coarse tet".into()))?;
-    let transfer = TransferMap::new(&fine.mesh, &coarse.vertices);
+    let transfer = coarse_vertex_transfer(&fine.mesh, coarse, split);
     let (eigenvalues, sampled) = sampled_fine_modes(basis, shape_modes, &transfer, modes, spec.shape_modes);
     let sampled_gravity = gravity.filter(|_| spec.static_weight > 0.0).map(|g| SampledGravity {
         sampled: g.displacements.iter().map(|u| transfer.apply(u)).collect(),
         compliance: nalgebra::Matrix3::from_fn(|a, b| g.compliance[a][b]),
-        projections: mode_projections(fine, coarse, &basis.modes[..modes], g, spec.response_weight),
+        projections: mode_projections(fine, coarse, split, &basis.modes[..modes], g, spec.response_weight),
     });
     let densities: Vec<f64> = homogenized.elements.iter().map(|e| e.density).collect();
     let fixed = job::coarse_fixed_vertices(job, coarse);
@@ -156,6 +157,7 @@ fn sampled_fine_modes(
 fn mode_projections(
     fine: &FemModel,
     coarse: &TetMesh,
+    split: Option<&SplitMesh>,
     modes: &[Vec<f64>],
     gravity: &GravityResponses,
     response_weight: f64,
@@ -170,7 +172,10 @@ fn mode_projections(
     }
     let mass_u: Vec<Vec<f64>> = gravity.displacements.iter().map(|u| fine.mass_times(u)).collect();
     let gram = nalgebra::Matrix3::from_fn(|a, b| dot(&gravity.displacements[a], &mass_u[b]));
-    let to_fine = TransferMap::new(coarse, &fine.mesh.vertices);
+    let to_fine = match split {
+        Some(s) => s.at_fine_vertices(&fine.mesh),
+        None => TransferMap::new(coarse, &fine.mesh.vertices),
+    };
     let (mode_loads, projected) = modes
         .iter()
         .map(|phi| {

@@ -19,8 +19,10 @@ use std::time::Instant;
 
 use crate::fit::{CorrectionError, FineFields, HomogenizeError, homogenize_with_fields};
 use crate::job::{self, MeshSpec, ValidJob};
+use crate::mesh::TetMesh;
 use crate::modal::ModalError;
 use crate::result::{Diagnostics, HomogenizationResult, ModesSummary, Timings};
+use crate::transfer::SplitMesh;
 
 pub use cache::{DirCache, FineCache, FineData, FineTimings, fine_cache_key};
 pub use correction_stage::{FineReference, run_correction};
@@ -110,7 +112,7 @@ pub fn run(job: &ValidJob, options: &RunOptions) -> Result<HomogenizationResult,
     let (progress, cancelled) = (options.progress(), options.cancel());
     let t = Instant::now();
     let fine = fine_stage(job, options)?;
-    let coarse = job::coarse_mesh(job, &fine.model.mesh.bounding_box());
+    let (coarse, split) = coarse_of(job, &fine.model.mesh, cancelled)?;
     let data = &fine.data;
     let mut method = job.method.fit_options();
     let scene_fields: Vec<&[f64]> = data.scene.iter().filter_map(|s| s.response.as_deref()).collect();
@@ -120,6 +122,7 @@ pub fn run(job: &ValidJob, options: &RunOptions) -> Result<HomogenizationResult,
     let mut h = homogenize_with_fields(
         &fine.model,
         &coarse,
+        split.as_ref(),
         &method,
         &FineFields {
             modal: Some((&data.basis, &data.derivatives)),
@@ -139,6 +142,7 @@ pub fn run(job: &ValidJob, options: &RunOptions) -> Result<HomogenizationResult,
             gravity: data.gravity.as_ref(),
         },
         &coarse,
+        split.as_ref(),
         &mut h,
         progress,
         cancelled,
@@ -185,9 +189,29 @@ pub fn run(job: &ValidJob, options: &RunOptions) -> Result<HomogenizationResult,
             correction,
             tensor_bounds: Some(tensor_bounds),
             material_pieces: Some(pieces),
+            virtual_nodes: split.as_ref().map(SplitMesh::report),
             scene_training: data.scene.as_ref().map(|s| s.report.clone()),
             plan: None,
         },
+    })
+}
+
+/// The job's coarse mesh, split by its virtual nodes when the job asks
+/// for them and its material falls apart in some element.
+fn coarse_of(
+    job: &ValidJob,
+    fine: &TetMesh,
+    cancelled: CancelFn<'_>,
+) -> Result<(TetMesh, Option<SplitMesh>), PipelineError> {
+    let coarse = job::coarse_mesh(job, &fine.bounding_box());
+    if !job.method.effective().virtual_nodes {
+        return Ok((coarse, None));
+    }
+    let overlaps = crate::transfer::overlap_volumes_cancellable(fine, &coarse, cancelled)
+        .ok_or(PipelineError::Cancelled { stage: "overlaps" })?;
+    Ok(match crate::transfer::split_by_material(fine, &coarse, &overlaps) {
+        Some(s) => (s.mesh.clone(), Some(s)),
+        None => (coarse, None),
     })
 }
 

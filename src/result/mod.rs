@@ -66,6 +66,9 @@ pub struct Diagnostics {
     /// (an embedded grid tying apart parts of the body together).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub material_pieces: Option<crate::transfer::MaterialPieces>,
+    /// The copies `method.virtual_nodes` made (absent when it split nothing).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub virtual_nodes: Option<crate::transfer::VirtualNodeReport>,
     /// What the scene-aware training set chose (`method.training_set` `scene`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scene_training: Option<SceneTrainingReport>,

@@ -4,7 +4,7 @@
 
 /// The scene names, in the order tables list them: BENCHMARKS.md's three,
 /// then the held-out scenes of issue 12.
-pub const SCENE_NAMES: [&str; 16] = [
+pub const SCENE_NAMES: [&str; 17] = [
     "bar-swing",
     "bar-twist",
     "bar-sag",
@@ -15,6 +15,7 @@ pub const SCENE_NAMES: [&str; 16] = [
     "contrast-1000",
     "contrast-10000",
     "density-layers",
+    "slotted-bar",
     "turtle-3x3x3",
     "turtle-5x5x5",
     "dragon-3x3x3",

@@ -9,6 +9,7 @@ pub mod catalog;
 pub mod inclusions;
 pub mod layered;
 pub mod probes;
+pub mod slotted;
 pub mod spec;
 pub mod vega;
 

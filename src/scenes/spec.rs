@@ -21,6 +21,7 @@
 
 use super::inclusions::Inclusions;
 use super::layered::{DENSITY_SOFT, DENSITY_STIFF, ObliqueLayers, contrast_layers, density_layers};
+use super::slotted::{SLOT_GAP, SLOT_LENGTH, slotted_bar};
 use super::vega::{VegaMesh, VegaScene};
 use super::{BAR_COARSE_CELLS, BAR_FINE_CELLS, Scene};
 use crate::job::{CoarseGrid, Job, MeshSpec};
@@ -158,6 +159,12 @@ fn base_job(spec: &Spec, cells: [usize; 3], coarse: Option<[usize; 3]>) -> Resul
                 coarse_cells,
             }
             .job()
+        }
+        "slotted-bar" => {
+            spec.only(&["gap", "length"], true)?;
+            let gap = spec.get("gap", |v| number(v, 1e-3, 0.07))?.unwrap_or(SLOT_GAP);
+            let length = spec.get("length", |v| number(v, 1e-3, 0.33))?.unwrap_or(SLOT_LENGTH);
+            slotted_bar(gap, length, cells)
         }
         "density-layers" => {
             spec.only(&["rho"], true)?;

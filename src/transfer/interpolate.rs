@@ -40,6 +40,12 @@ impl TransferMap {
     /// As [`TransferMap::new`], reusing an index built from `fine`.
     pub fn with_index(fine: &TetMesh, index: &TetIndex, points: &[Vector3<f64>]) -> Self {
         let locs: Vec<Location> = points.par_iter().map(|x| locate(fine, index, x)).collect();
+        Self::from_locations(fine, &locs)
+    }
+
+    /// The map of points already located in `fine` (one [`Location`] per
+    /// point): the virtual nodes choose among coincident copies of a tet.
+    pub fn from_locations(fine: &TetMesh, locs: &[Location]) -> Self {
         Self {
             num_fine_vertices: fine.num_vertices(),
             tets: locs.iter().map(Location::tet).collect(),

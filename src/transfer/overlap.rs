@@ -363,6 +363,28 @@ pub struct OverlapTable {
 }
 
 impl OverlapTable {
+    /// A table of the given rows (fine tets ascending within each) with
+    /// the fine tets' covered volumes: one row per coarse tet.
+    pub(crate) fn from_rows(rows: Vec<Vec<(usize, f64)>>, fine_covered: Vec<f64>) -> Self {
+        let mut offsets = Vec::with_capacity(rows.len() + 1);
+        offsets.push(0);
+        let mut entries = Vec::with_capacity(rows.iter().map(Vec::len).sum());
+        for row in rows {
+            entries.extend(row);
+            offsets.push(entries.len());
+        }
+        Self {
+            offsets,
+            entries,
+            fine_covered,
+        }
+    }
+
+    /// Per fine tet, the covered volume Σ_p |T_q ∩ T_p|.
+    pub(crate) fn fine_covered(&self) -> &[f64] {
+        &self.fine_covered
+    }
+
     pub fn num_coarse(&self) -> usize {
         self.offsets.len() - 1
     }

@@ -23,6 +23,10 @@ use crate::mesh::TetMesh;
 /// material: a fine tet that a coarse corner barely clips is not a part.
 pub const MIN_PIECE_SHARE: f64 = 0.01;
 
+/// The flag [`piece_of_entries`] sets on the entries of pieces too small
+/// to count (their piece number is 0, the largest).
+pub(super) const MINOR_PIECE: u32 = 1 << 31;
+
 /// The result warns from this share of the material detached on
 /// (`MaterialPieces::detached_share`): below it the split elements are a
 /// few fine tets clipped apart (dragon-8x8x8: 20 elements, 0.05 %).
@@ -46,7 +50,7 @@ pub struct MaterialPieces {
 /// Per fine tet, the tet across each face (`u32::MAX` on the boundary):
 /// faces sorted by their vertex triple, so a pair of equal neighbours is
 /// an interior face (8 bytes of triple and 4 of tet per face while sorted).
-fn face_neighbours(fine: &TetMesh) -> Vec<[u32; 4]> {
+pub(super) fn face_neighbours(fine: &TetMesh) -> Vec<[u32; 4]> {
     const FACES: [[usize; 3]; 4] = [[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]];
     let mut faces: Vec<([u32; 3], u32, u8)> = Vec::with_capacity(4 * fine.num_tets());
     for (t, tet) in fine.tets.iter().enumerate() {
@@ -67,7 +71,8 @@ fn face_neighbours(fine: &TetMesh) -> Vec<[u32; 4]> {
     out
 }
 
-fn find(parent: &mut [usize], mut x: usize) -> usize {
+/// The root of `x` in a union-find forest (halving the path on the way).
+pub(super) fn find(parent: &mut [usize], mut x: usize) -> usize {
     while parent[x] != x {
         parent[x] = parent[parent[x]];
         x = parent[x];
@@ -75,8 +80,9 @@ fn find(parent: &mut [usize], mut x: usize) -> usize {
     x
 }
 
-/// The volumes of coarse element `p`'s pieces, largest first.
-fn piece_volumes(table: &OverlapTable, neighbours: &[[u32; 4]], p: usize) -> Vec<f64> {
+/// A piece label per entry of coarse element `p` (`entries_of_coarse`
+/// order): the smallest entry index of its piece.
+fn piece_roots(table: &OverlapTable, neighbours: &[[u32; 4]], p: usize) -> Vec<usize> {
     let entries = table.entries_of_coarse(p);
     let mut parent: Vec<usize> = (0..entries.len()).collect();
     for (i, &(q, _)) in entries.iter().enumerate() {
@@ -90,14 +96,59 @@ fn piece_volumes(table: &OverlapTable, neighbours: &[[u32; 4]], p: usize) -> Vec
             }
         }
     }
+    (0..entries.len()).map(|i| find(&mut parent, i)).collect()
+}
+
+/// The volumes of coarse element `p`'s pieces, largest first.
+fn piece_volumes(table: &OverlapTable, neighbours: &[[u32; 4]], p: usize) -> Vec<f64> {
+    let entries = table.entries_of_coarse(p);
     let mut volume = vec![0.0; entries.len()];
-    for (i, &(_, v)) in entries.iter().enumerate() {
-        let r = find(&mut parent, i);
+    for (&(_, v), r) in entries.iter().zip(piece_roots(table, neighbours, p)) {
         volume[r] += v;
     }
     let mut pieces: Vec<f64> = volume.into_iter().filter(|&v| v > 0.0).collect();
     pieces.sort_by(|a, b| b.total_cmp(a));
     pieces
+}
+
+/// Per coarse element, the piece (0 = the largest, 1, ...) of each of its
+/// overlap entries, and the number of pieces: only pieces of at least
+/// [`MIN_PIECE_SHARE`] of the element's material count; smaller ones (a
+/// fine tet a coarse corner clips) join the largest and are marked
+/// [`MINOR_PIECE`] (or-ed into the label): they carry mass and stiffness
+/// but must not join the largest piece to the parts they belong to. An
+/// element without material has one (empty) piece.
+pub(super) fn piece_of_entries(
+    table: &OverlapTable,
+    neighbours: &[[u32; 4]],
+    min_share: f64,
+) -> Vec<(Vec<u32>, usize)> {
+    (0..table.num_coarse())
+        .into_par_iter()
+        .map(|p| {
+            let entries = table.entries_of_coarse(p);
+            let roots = piece_roots(table, neighbours, p);
+            let mut volume = vec![0.0; entries.len()];
+            for (&(_, v), &r) in entries.iter().zip(&roots) {
+                volume[r] += v;
+            }
+            let total: f64 = volume.iter().sum();
+            // roots by volume, largest first (ties: the lower root)
+            let mut order: Vec<usize> = (0..entries.len()).filter(|&r| roots[r] == r).collect();
+            order.sort_by(|&a, &b| volume[b].total_cmp(&volume[a]).then(a.cmp(&b)));
+            let kept = order
+                .iter()
+                .take_while(|&&r| volume[r] > 0.0 && volume[r] >= min_share * total)
+                .count()
+                .max(1);
+            let mut label = vec![MINOR_PIECE; entries.len()];
+            for (k, &r) in order.iter().enumerate().take(kept) {
+                label[r] = k as u32;
+            }
+            let labels = roots.iter().map(|&r| label[r]).collect();
+            (labels, kept)
+        })
+        .collect()
 }
 
 /// Pieces of at least [`MIN_PIECE_SHARE`] of the element's material, per
