@@ -251,3 +251,19 @@ fn harmonic_fields_are_accepted(scene: &str) {
         );
     }
 }
+
+/// Vega's turtle on a 4x4x4 grid: one partly-empty element's normal matrix
+/// is so near singular that the log-barrier's last centring stage (mu
+/// 1.5e-16) stalls; the fit used to fail the whole job there. The last
+/// centred point (duality gap <= 1e-8 of the objective) is now its answer,
+/// and the scene reads the usual accuracy.
+#[test]
+fn a_barrier_stage_that_roundoff_stalls_ends_at_the_last_centred_point() {
+    use homogenizer::accuracy::{coarse_model, fine_reference, frequency_report};
+    let job = homogenizer::scenes::scene_job("turtle-4x4x4", None).unwrap();
+    let result = run_job(&job);
+    assert_finite_spd(&result, "turtle-4x4x4");
+    let (fine, basis) = fine_reference(&job, 10).unwrap();
+    let report = frequency_report(&job, &fine, &basis, &coarse_model(&result).unwrap()).unwrap();
+    assert!(report.mean < 0.02 && report.max < 0.03, "{report:?}");
+}

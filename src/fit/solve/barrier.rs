@@ -59,6 +59,12 @@ fn solve_spd(a: &Mat21, b: &Vec21) -> Option<Vec21> {
 
 const MAX_NEWTON: usize = 500;
 
+/// Duality gap (6 mu, relative to the objective's magnitude) at which a
+/// centred point is good enough to stop at when the next stage fails:
+/// the objective is then within 1e-8 of its optimum, far below what the
+/// fit's data resolve.
+const GAP_ACCEPTED: f64 = 1e-8;
+
 pub(super) fn solve_barrier(sc: &Scaled, fl: f64, x_unc: &Vec21) -> Result<(Vec21, usize, f64), FitError> {
     let not_conv = |iterations, reason: &str| not_converged("log-barrier", iterations, reason);
     // Strictly feasible start: the prior, shifted by a multiple of I if needed.
@@ -77,13 +83,26 @@ pub(super) fn solve_barrier(sc: &Scaled, fl: f64, x_unc: &Vec21) -> Result<(Vec2
     let sub = (sc.phi(&x) - sc.phi(x_unc)).max(0.0) / 6.0;
     let mut mu = mu_fit.max(sub).max(1e-10 * sc.magnitude(&x)).max(f64::MIN_POSITIVE);
     let mut iters = 0;
+    // The last centred point and its mu: where a later stage cannot be
+    // centred (roundoff at tiny mu on a nearly singular normal matrix,
+    // turtle-4x4x4's element 36: decrement 7e-2 after 50 steps at mu
+    // 1.5e-16), it is the answer if its duality gap is already negligible.
+    let mut centred: Option<(Vec21, f64)> = None;
     loop {
         let (mut stage, mut prev) = (0, f64::INFINITY);
+        let fallback = |reason: String, iters: usize| match centred {
+            Some((xc, mu_c)) if 6.0 * mu_c <= GAP_ACCEPTED * sc.magnitude(&xc) => Ok((xc, iters, sdp_kkt(sc, &xc, fl))),
+            _ => Err(not_conv(iters, &reason)),
+        };
         let w = loop {
-            let (_, bg, bh, w) = barrier(&x, fl).ok_or_else(|| not_conv(iters, "iterate left the interior"))?;
+            let Some((_, bg, bh, w)) = barrier(&x, fl) else {
+                return fallback("iterate left the interior".into(), iters);
+            };
             let grad = sc.grad(&x) + bg * mu;
             let hess = sc.h + bh * mu;
-            let d = solve_spd(&hess, &(-grad)).ok_or_else(|| not_conv(iters, "singular Newton system"))?;
+            let Some(d) = solve_spd(&hess, &(-grad)) else {
+                return fallback("singular Newton system".into(), iters);
+            };
             let lam2 = (-grad.dot(&d) / mu).max(0.0);
             // Quadratic convergence: stop when tiny, or when roundoff stalls the decrease.
             if lam2 <= 1e-20 || (lam2 <= 1e-8 && lam2 > 0.25 * prev) || (stage >= 50 && lam2 <= 1e-4) {
@@ -91,7 +110,7 @@ pub(super) fn solve_barrier(sc: &Scaled, fl: f64, x_unc: &Vec21) -> Result<(Vec2
             }
             prev = lam2;
             if stage >= 50 || iters >= MAX_NEWTON {
-                return Err(not_conv(iters, &format!("Newton decrement^2 {lam2:.1e}, mu {mu:.1e}")));
+                return fallback(format!("Newton decrement^2 {lam2:.1e}, mu {mu:.1e}"), iters);
             }
             // Damped Newton (self-concordant): the step stays inside the Dikin ellipsoid.
             let lam = lam2.sqrt();
@@ -99,7 +118,7 @@ pub(super) fn solve_barrier(sc: &Scaled, fl: f64, x_unc: &Vec21) -> Result<(Vec2
             while !strictly_feasible(&(x + d * t), fl) {
                 t *= 0.5;
                 if t < 1e-12 {
-                    return Err(not_conv(iters, "line search failed"));
+                    return fallback("line search failed".into(), iters);
                 }
             }
             x += d * t;
@@ -116,6 +135,7 @@ pub(super) fn solve_barrier(sc: &Scaled, fl: f64, x_unc: &Vec21) -> Result<(Vec2
         if (6.0 * mu <= 1e-10 * mag && 6.0 * mu <= 1e-10 * z.norm() * xs.norm()) || 6.0 * mu <= 1e-16 * mag {
             return Ok((x, iters, sdp_kkt(sc, &x, fl)));
         }
+        centred = Some((x, mu));
         mu /= 10.0;
     }
 }
