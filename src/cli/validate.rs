@@ -71,7 +71,20 @@ pub fn run(args: &ValidateArgs) -> Result<(), Failure> {
                 trajectory,
                 ..
             } = compare(&job, result, &coarse, &fine).map_err(|e| runtime(&e))?;
-            let c = coarse_run.map_err(|e| runtime(&format!("coarse model: {e}")))?;
+            let c = match coarse_run {
+                Ok(c) => c,
+                // the frequencies are measured already: show them, then the failure
+                Err(e) => {
+                    show(
+                        &Report {
+                            frequencies,
+                            load_case: None,
+                        },
+                        args.json,
+                    )?;
+                    return Err(runtime(&format!("coarse model: the load case failed: {e}")));
+                }
+            };
             let step = |r: &Recorded| case.is_dynamic().then_some(r.step_ms);
             let report = LoadCaseReport {
                 static_err,
@@ -85,11 +98,15 @@ pub fn run(args: &ValidateArgs) -> Result<(), Failure> {
             (frequencies, Some(report))
         }
     };
-    let report = Report { frequencies, load_case };
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&report).map_err(|e| runtime(&e))?);
+    show(&Report { frequencies, load_case }, args.json)
+}
+
+fn show(report: &Report, json: bool) -> Result<(), Failure> {
+    if json {
+        let text = serde_json::to_string_pretty(report).map_err(|e| Failure::Runtime(e.to_string()))?;
+        println!("{text}");
     } else {
-        print(&report);
+        print(report);
     }
     Ok(())
 }
