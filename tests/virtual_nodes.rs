@@ -86,6 +86,14 @@ fn the_validation_rebuilds_the_split_from_the_job() {
     // a result of another job (no split) gets the plain transfers
     let plain = run_job(&slotted(MethodName::Average, false));
     assert!(job::coarse_split(&job, &coarse_model(&plain).unwrap().mesh).is_none());
+    // the split is rebuilt from the result's own mesh, not the job's grid:
+    // a result on another grid (as the planner, method.target, returns)
+    // finds its copies too
+    let mut finer = job.clone();
+    finer.coarse_grid = Some(job::CoarseGrid { cells: [4, 4, 17] });
+    let other = coarse_model(&run_job(&finer)).unwrap();
+    let rebuilt = job::coarse_split(&job, &other.mesh).expect("the 4x4x17 split");
+    assert_eq!(rebuilt.mesh, other.mesh);
     // points on either side of the slot inside one middle-column element
     // read the copy of their own prong: each copy holds one prong's tets
     let split = job::coarse_split(&job, &coarse.mesh).unwrap();

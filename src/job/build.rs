@@ -81,16 +81,21 @@ pub fn coarse_fixed_vertices(job: &Job, coarse: &TetMesh) -> Vec<usize> {
     crate::mesh::with_coincident(&coarse.vertices, nearest)
 }
 
-/// The job's coarse mesh split by virtual nodes (`method.virtual_nodes`),
-/// rebuilt from the job for a result whose coarse mesh is `coarse` (the
-/// split is deterministic); `None` when the job asks for none, nothing
-/// splits, or `coarse` is not that split (a result of another job).
+/// The virtual nodes of `coarse`, a result's coarse mesh for `job`
+/// (`method.virtual_nodes`), rebuilt from the job's fine mesh and the mesh
+/// `coarse` was split from (its coincident copies merged: the split is
+/// deterministic, and this also holds for a grid the planner chose);
+/// `None` when the job asks for none, `coarse` has no copies, or it is not
+/// that split (a result of another job).
 pub fn coarse_split(job: &Job, coarse: &TetMesh) -> Option<crate::transfer::SplitMesh> {
     if !job.method.effective().virtual_nodes {
         return None;
     }
+    let original = crate::transfer::merge_copies(coarse);
+    if original.num_vertices() == coarse.num_vertices() {
+        return None;
+    }
     let fine = fine_mesh(job);
-    let original = coarse_mesh(job, &fine.bounding_box());
     let overlaps = crate::transfer::overlap_volumes(&fine, &original);
     crate::transfer::split_by_material(&fine, &original, &overlaps)
         .filter(|s| s.mesh.tets == coarse.tets && s.mesh.num_vertices() == coarse.num_vertices())

@@ -27,7 +27,9 @@ pub use overlap::{
 };
 pub use pieces::{MIN_PIECE_SHARE, MaterialPieces, WARN_DETACHED_SHARE, material_pieces, material_pieces_per_element};
 pub use spatial::TetIndex;
-pub use virtual_nodes::{SplitMesh, VirtualNodeReport, coarse_at_points, coarse_vertex_transfer, split_by_material};
+pub use virtual_nodes::{
+    SplitMesh, VirtualNodeReport, coarse_at_points, coarse_vertex_transfer, merge_copies, split_by_material,
+};
 
 /// Helpers shared by the test modules: a seeded RNG (no `rand` crate) and mesh
 /// generators.

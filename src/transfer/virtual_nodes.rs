@@ -239,6 +239,34 @@ pub fn split_by_material(fine: &TetMesh, coarse: &TetMesh, overlaps: &OverlapTab
     })
 }
 
+/// The mesh a split came from, rebuilt from the split mesh alone: vertices
+/// at the same position merged (numbered by first appearance, which is the
+/// original order: copies follow their original) and the copies of an
+/// element, now on the same vertices, kept once. On a mesh without
+/// coincident vertices, the mesh itself.
+pub fn merge_copies(mesh: &TetMesh) -> TetMesh {
+    let mut first: HashMap<[u64; 3], usize> = HashMap::new();
+    let mut vertices = Vec::new();
+    let index: Vec<usize> = mesh
+        .vertices
+        .iter()
+        .map(|x| {
+            *first.entry(x.map(f64::to_bits).into()).or_insert_with(|| {
+                vertices.push(*x);
+                vertices.len() - 1
+            })
+        })
+        .collect();
+    let mut seen = HashSet::new();
+    let tets = mesh
+        .tets
+        .iter()
+        .map(|t| t.map(|v| index[v]))
+        .filter(|t| seen.insert(*t))
+        .collect();
+    TetMesh::new(vertices, tets)
+}
+
 /// `x` located among the fine tets `tets` alone: the one holding it best
 /// (largest smallest barycentric coordinate), else the nearest.
 fn locate_among(fine: &TetMesh, tets: &[usize], x: &Vector3<f64>) -> Location {
@@ -457,6 +485,8 @@ mod tests {
             let p = split.element_origin[s];
             assert_eq!(t.map(|c| split.vertex_origin[c]), coarse.tets[p]);
         }
+        // the split mesh alone gives the original back
+        assert_eq!(merge_copies(&split.mesh), coarse);
     }
 
     #[test]
