@@ -268,8 +268,9 @@ pub fn merge_copies(mesh: &TetMesh) -> TetMesh {
 }
 
 /// `x` located among the fine tets `tets` alone: the one holding it best
-/// (largest smallest barycentric coordinate), else the nearest.
-fn locate_among(fine: &TetMesh, tets: &[usize], x: &Vector3<f64>) -> Location {
+/// (largest smallest barycentric coordinate), else the nearest; `None`
+/// when every one of them is degenerate.
+fn locate_among(fine: &TetMesh, tets: &[usize], x: &Vector3<f64>) -> Option<Location> {
     let min4 = |b: &[f64; 4]| b[0].min(b[1]).min(b[2]).min(b[3]);
     let mut inside: Option<(usize, [f64; 4])> = None;
     let mut nearest: Option<(usize, [f64; 4], f64)> = None;
@@ -288,9 +289,9 @@ fn locate_among(fine: &TetMesh, tets: &[usize], x: &Vector3<f64>) -> Location {
         }
     }
     match (inside, nearest) {
-        (Some((tet, bary)), _) => Location::Inside { tet, bary },
-        (None, Some((tet, bary, distance))) => Location::Outside { tet, bary, distance },
-        (None, None) => unreachable!("a split vertex's copies hold material"),
+        (Some((tet, bary)), _) => Some(Location::Inside { tet, bary }),
+        (None, Some((tet, bary, distance))) => Some(Location::Outside { tet, bary, distance }),
+        (None, None) => None,
     }
 }
 
@@ -309,18 +310,14 @@ impl SplitMesh {
 
     /// Fine displacements at the vertex copies: a copy of a split vertex
     /// interpolates (or extrapolates) from its own pieces' fine tets, every
-    /// other vertex as [`TransferMap::new`] would.
+    /// other vertex (no candidates) as [`TransferMap::new`] would.
     pub fn vertex_transfer(&self, fine: &TetMesh) -> TransferMap {
         let index = TetIndex::new(fine);
         let locs: Vec<Location> = (0..self.mesh.num_vertices())
             .into_par_iter()
             .map(|c| {
                 let x = &self.mesh.vertices[c];
-                if self.candidates[c].is_empty() {
-                    locate(fine, &index, x)
-                } else {
-                    locate_among(fine, &self.candidates[c], x)
-                }
+                locate_among(fine, &self.candidates[c], x).unwrap_or_else(|| locate(fine, &index, x))
             })
             .collect();
         TransferMap::from_locations(fine, &locs)
