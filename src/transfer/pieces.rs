@@ -113,7 +113,7 @@ fn piece_volumes(table: &OverlapTable, neighbours: &[[u32; 4]], p: usize) -> Vec
 
 /// Per coarse element, the piece (0 = the largest, 1, ...) of each of its
 /// overlap entries, and the number of pieces: only pieces of at least
-/// [`MIN_PIECE_SHARE`] of the element's material count; smaller ones (a
+/// `min_share` of the element's material count; smaller ones (a
 /// fine tet a coarse corner clips) join the largest and are marked
 /// [`MINOR_PIECE`] (or-ed into the label): they carry mass and stiffness
 /// but must not join the largest piece to the parts they belong to. An
