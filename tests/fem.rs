@@ -96,6 +96,31 @@ fn second_derivative_is_the_derivative_of_the_tangent() {
     }
 }
 
+/// The at-rest pass over many pairs gives each pair's own
+/// `second_derivative_forces` at u = 0 to the last bit (F = I exactly),
+/// isotropic and anisotropic, with a field used by several pairs and a
+/// pair of one field with itself.
+#[test]
+fn second_derivatives_at_rest_of_many_pairs_are_each_pairs_own() {
+    for seed in 0..2 {
+        for (kind, model) in models(seed) {
+            let mut rng = Rng::new(900 + seed);
+            let pattern = model.pattern(&DofMap::all_free(model.mesh.num_vertices()));
+            let fields: Vec<Vec<f64>> = (0..4).map(|_| rng.vector(model.num_dofs(), 1.0)).collect();
+            let pairs = [(0, 0), (0, 1), (1, 3), (2, 3), (3, 3), (0, 2)];
+            let zero = vec![0.0; model.num_dofs()];
+            let together = model.second_derivative_forces_at_rest(&pattern, &fields, &pairs);
+            assert_eq!(together.len(), pairs.len());
+            for (&(j, k), got) in pairs.iter().zip(&together) {
+                let want = model.second_derivative_forces(&pattern, &zero, &fields[j], &fields[k]);
+                // +0.0 and -0.0 may differ where a sum of zeros is zero
+                let same = want.iter().zip(got).all(|(a, b)| a == b);
+                assert!(same, "{kind} seed {seed} pair ({j}, {k}): not the pair's own forces");
+            }
+        }
+    }
+}
+
 #[test]
 fn tangent_is_symmetric() {
     for (kind, model) in models(7) {

@@ -177,13 +177,8 @@ impl SparsePattern {
         }
     }
 
-    /// Σ_e kernel(e) into a full DOF vector (3 per vertex, fixed included).
-    /// `mesh` must be the mesh the pattern was built from (same vertex
-    /// count and tets), else nothing is assembled.
-    pub fn assemble_vector<K>(&self, mesh: &TetMesh, kernel: K) -> Result<Vec<f64>, PatternMismatch>
-    where
-        K: Fn(usize) -> [nalgebra::Vector3<f64>; 4] + Sync,
-    {
+    /// That the pattern is live and of `mesh` (its vertices and tets).
+    fn assemble_vector_checks(&self, mesh: &TetMesh) -> Result<(), PatternMismatch> {
         assert!(!self.released, "assembly on a released pattern");
         if mesh.num_vertices() != self.num_vertices {
             return Err(PatternMismatch(format!(
@@ -199,6 +194,17 @@ impl SparsePattern {
                 None => format!("{} tets, the pattern's mesh has {}", mesh.tets.len(), self.tets.len()),
             }));
         }
+        Ok(())
+    }
+
+    /// Σ_e kernel(e) into a full DOF vector (3 per vertex, fixed included).
+    /// `mesh` must be the mesh the pattern was built from (same vertex
+    /// count and tets), else nothing is assembled.
+    pub fn assemble_vector<K>(&self, mesh: &TetMesh, kernel: K) -> Result<Vec<f64>, PatternMismatch>
+    where
+        K: Fn(usize) -> [nalgebra::Vector3<f64>; 4] + Sync,
+    {
+        self.assemble_vector_checks(mesh)?;
         let mut out = vec![0.0; 3 * self.num_vertices];
         let shared = SharedSlice(out.as_mut_ptr());
         for color in &self.colors {
@@ -218,6 +224,50 @@ impl SparsePattern {
             });
         }
         Ok(out)
+    }
+
+    /// [`SparsePattern::assemble_vector`] for `count` vectors at once:
+    /// `kernel(e, forces)` writes element e's nodal forces of every vector
+    /// into `forces` (`count` entries, zeroed before each call). Each
+    /// vector's entries are added in the order `assemble_vector` adds
+    /// them (colour by colour), so each equals its own assembly to the
+    /// last bit; one pass over the elements serves them all (a kernel can
+    /// share its per-element work between the vectors).
+    pub fn assemble_vectors<K>(&self, mesh: &TetMesh, count: usize, kernel: K) -> Result<Vec<Vec<f64>>, PatternMismatch>
+    where
+        K: Fn(usize, &mut [[nalgebra::Vector3<f64>; 4]]) + Sync,
+    {
+        self.assemble_vector_checks(mesh)?;
+        // the vectors interleaved while they are summed (vertex v's entries
+        // of all of them side by side: one element's scatter touches a few
+        // cache lines instead of `count` apart), split at the end
+        let n = 3 * self.num_vertices;
+        let mut interleaved = vec![0.0; n * count];
+        let shared = SharedSlice(interleaved.as_mut_ptr());
+        let zero = [nalgebra::Vector3::zeros(); 4];
+        for color in &self.colors {
+            color.par_iter().for_each_init(
+                || vec![zero; count],
+                |forces, &e| {
+                    let e = e as usize;
+                    forces.iter_mut().for_each(|f| *f = zero);
+                    kernel(e, forces);
+                    for (a, &v) in self.tets[e].iter().enumerate() {
+                        for i in 0..3 {
+                            for (p, fe) in forces.iter().enumerate() {
+                                // SAFETY: as in `assemble_vector`: elements of
+                                // one colour share no vertex, and
+                                // (3 v + i) count + p < 3 nv count
+                                unsafe { shared.add((3 * v + i) * count + p, fe[a][i]) };
+                            }
+                        }
+                    }
+                },
+            );
+        }
+        Ok((0..count)
+            .map(|p| (0..n).map(|j| interleaved[j * count + p]).collect())
+            .collect())
     }
 
     /// Whether element node `a` of element `e` is free.
@@ -395,18 +445,38 @@ pub fn sym_matvec(a: &SymmetricSparse, x: &[f64], y: &mut [f64]) {
 }
 
 /// [`sym_matvec`] for any index type (the same terms in the same order).
+///
+/// The matrix is symmetric, so row i of A x is column i's entries against
+/// x: each `y[i]` is a sum of its own (a gather, one column per output),
+/// which rayon splits by columns from [`PARALLEL_MATVEC_ENTRIES`] entries
+/// on. Where the stored values are symmetric to the last bit (assembled
+/// stiffness and mass are), the terms are A_ij x_j in ascending j, as the
+/// scatter `y[row] += A_ij x_j` over columns j in order would add them:
+/// the same sum to the last bit.
 pub(super) fn matvec_of<I: faer::Index>(a: &SparseColMat<I, f64>, x: &[f64], y: &mut [f64]) {
     let col_ptr = a.symbolic().col_ptr();
     let row_idx = a.symbolic().row_idx();
     let val = a.val();
-    y.fill(0.0);
-    for j in 0..a.ncols() {
-        let xj = x[j];
-        for k in col_ptr[j].zx()..col_ptr[j + 1].zx() {
-            y[row_idx[k].zx()] += val[k] * xj;
+    let column = |i: usize| {
+        let mut sum = 0.0;
+        for k in col_ptr[i].zx()..col_ptr[i + 1].zx() {
+            sum += val[k] * x[row_idx[k].zx()];
         }
+        sum
+    };
+    if val.len() >= PARALLEL_MATVEC_ENTRIES {
+        y.par_iter_mut()
+            .enumerate()
+            .with_min_len(4096)
+            .for_each(|(i, yi)| *yi = column(i));
+    } else {
+        y.iter_mut().enumerate().for_each(|(i, yi)| *yi = column(i));
     }
 }
+
+/// Entries from which [`matvec_of`] runs on rayon's threads (below, a
+/// product takes well under a millisecond and the split would cost more).
+const PARALLEL_MATVEC_ENTRIES: usize = 200_000;
 
 #[cfg(test)]
 mod tests {
@@ -494,5 +564,60 @@ mod tests {
             whole.val().iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
             subset.val().iter().map(|v| v.to_bits()).collect::<Vec<_>>()
         );
+    }
+
+    /// The assembled K (at a deformed state) and M are symmetric to the
+    /// last bit, so the gathering product is the scattering one bit for
+    /// bit, on one thread and on rayon's.
+    #[test]
+    fn the_gathering_product_adds_the_scattering_ones_terms_in_order() {
+        let model = small_model(|t| 500.0 + 37.0 * (t % 5) as f64);
+        let dofs = DofMap::for_mesh(&model.mesh, &[0, 1, 2]);
+        let pattern = model.pattern(&dofs);
+        let u: Vec<f64> = (0..model.num_dofs()).map(|i| 1e-3 * ((i * 13) % 7) as f64).collect();
+        let x: Vec<f64> = (0..dofs.num_free())
+            .map(|i| ((i * 7919) % 1000) as f64 / 500.0 - 1.0)
+            .collect();
+        for a in [model.tangent_stiffness(&pattern, &u), model.mass_matrix(&pattern)] {
+            let dense = a.to_dense();
+            for i in 0..a.nrows() {
+                for j in 0..i {
+                    assert_eq!(dense[(i, j)].to_bits(), dense[(j, i)].to_bits(), "entry ({i}, {j})");
+                }
+            }
+            let (col_ptr, rows, val) = (a.symbolic().col_ptr(), a.symbolic().row_idx(), a.val());
+            let mut scattered = vec![0.0; a.nrows()];
+            for j in 0..a.ncols() {
+                for k in col_ptr[j]..col_ptr[j + 1] {
+                    scattered[rows[k]] += val[k] * x[j];
+                }
+            }
+            let mut gathered = vec![f64::NAN; a.nrows()];
+            sym_matvec(&a, &x, &mut gathered);
+            assert_eq!(bits(&gathered), bits(&scattered));
+            // the same on rayon's threads: the matrix replicated past the
+            // parallel threshold, block-diagonally
+            let copies = PARALLEL_MATVEC_ENTRIES / val.len() + 1;
+            let n = a.nrows();
+            let triplets: Vec<faer::sparse::Triplet<usize, usize, f64>> = (0..copies)
+                .flat_map(|c| {
+                    (0..n).flat_map(move |j| {
+                        (col_ptr[j]..col_ptr[j + 1])
+                            .map(move |k| faer::sparse::Triplet::new(c * n + rows[k], c * n + j, val[k]))
+                    })
+                })
+                .collect();
+            let big = SymmetricSparse::try_new_from_triplets(copies * n, copies * n, &triplets).expect("matrix");
+            let big_x: Vec<f64> = (0..copies).flat_map(|_| x.iter().copied()).collect();
+            let mut big_y = vec![f64::NAN; copies * n];
+            sym_matvec(&big, &big_x, &mut big_y);
+            for c in 0..copies {
+                assert_eq!(bits(&big_y[c * n..(c + 1) * n]), bits(&scattered), "copy {c}");
+            }
+        }
+    }
+
+    fn bits(v: &[f64]) -> Vec<u64> {
+        v.iter().map(|x| x.to_bits()).collect()
     }
 }

@@ -137,6 +137,31 @@ pub fn second_derivative_forces(
     sg.grad.map(|g| d2P * g)
 }
 
+/// [`second_derivative_forces`] at u = 0, from the two fields'
+/// displacement gradients `a`, `b` and their stresses `sa = S(sym a)`,
+/// `sb = S(sym b)` (computed once per element and field when many pairs
+/// share the fields): F = I exactly, so the terms are the same to the last
+/// bit (I·X adds exact zeros to X's entries).
+pub fn second_derivative_forces_at_rest(
+    sg: &ShapeGradients,
+    law: &StvkLaw,
+    (a, sa): (&Matrix3<f64>, &Matrix3<f64>),
+    (b, sb): (&Matrix3<f64>, &Matrix3<f64>),
+) -> [Vector3<f64>; 4] {
+    let sym = |X: Matrix3<f64>| (X + X.transpose()) * 0.5;
+    let d2S = law.stress(&sym(a.transpose() * b));
+    let d2P = (a * sb + b * sa + d2S) * sg.volume;
+    sg.grad.map(|g| d2P * g)
+}
+
+/// The displacement gradient of `a` on a tet and its stress `S(sym ∇a)`:
+/// the per-field half of [`second_derivative_forces_at_rest`].
+pub fn gradient_and_stress(sg: &ShapeGradients, law: &StvkLaw, a: &[Vector3<f64>; 4]) -> (Matrix3<f64>, Matrix3<f64>) {
+    let A = displacement_gradient(sg, a);
+    let sa = law.stress(&((A + A.transpose()) * 0.5));
+    (A, sa)
+}
+
 /// The engineering Voigt Green strain of a tet under u (used by fits).
 pub fn voigt_green_strain(sg: &ShapeGradients, u: &[Vector3<f64>; 4]) -> nalgebra::Vector6<f64> {
     let F = Matrix3::identity() + displacement_gradient(sg, u);

@@ -1,4 +1,4 @@
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
 use super::{DofMap, SparsePattern, SymmetricSparse, element};
@@ -265,6 +265,38 @@ impl FemModel {
                     &element::gather(a, tet),
                     &element::gather(b, tet),
                 )
+            })
+            .expect(PATTERN_OF_THIS_MODEL)
+    }
+
+    /// d²f[ψ_j, ψ_k] at rest (u = 0) for every pair (j, k) of `pairs`,
+    /// full DOF vectors: [`FemModel::second_derivative_forces`] of each
+    /// pair at u = 0 to the last bit, in one pass over the elements that
+    /// computes each field's gradient and stress once per element instead
+    /// of once per pair (at 104k fine tets 55 pairs of 10 modes took 1.3 s
+    /// one by one against 0.6 s for their solves).
+    pub fn second_derivative_forces_at_rest(
+        &self,
+        pattern: &SparsePattern,
+        fields: &[Vec<f64>],
+        pairs: &[(usize, usize)],
+    ) -> Vec<Vec<f64>> {
+        // the fields the pairs use, each once
+        let mut used: Vec<usize> = pairs.iter().flat_map(|&(j, k)| [j, k]).collect();
+        used.sort_unstable();
+        used.dedup();
+        let slot = |f: usize| used.binary_search(&f).expect("a used field");
+        pattern
+            .assemble_vectors(&self.mesh, pairs.len(), |e, forces| {
+                let (tet, sg, law) = (&self.mesh.tets[e], &self.shape[e], self.law(e));
+                let per_field: Vec<(Matrix3<f64>, Matrix3<f64>)> = used
+                    .iter()
+                    .map(|&f| element::gradient_and_stress(sg, law, &element::gather(&fields[f], tet)))
+                    .collect();
+                for (out, &(j, k)) in forces.iter_mut().zip(pairs) {
+                    let ((a, sa), (b, sb)) = (&per_field[slot(j)], &per_field[slot(k)]);
+                    *out = element::second_derivative_forces_at_rest(sg, law, (a, sa), (b, sb));
+                }
             })
             .expect(PATTERN_OF_THIS_MODEL)
     }

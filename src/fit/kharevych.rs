@@ -11,7 +11,7 @@ use crate::fem::{FemModel, SparseCholesky, element};
 use crate::linalg::norm;
 use crate::material::{ElasticityTensor, strain_to_voigt, stress_from_voigt};
 use crate::mesh::{ShapeGradients, TetMesh};
-use crate::modal::{FreeBody, ModalError, Stall, Stiffness, solve_projected};
+use crate::modal::{FreeBody, ModalError, Stall, Stiffness, solve_projected_block};
 use crate::transfer::{OverlapTable, TransferMap};
 
 /// Condition number of E_c above which the exact matching is refused for an
@@ -83,37 +83,46 @@ pub fn harmonic_displacements_with(
     cancelled: &dyn Fn() -> bool,
 ) -> Result<Vec<Vec<f64>>, ModalError> {
     let faces = mesh.boundary_faces();
-    (0..6)
-        .map(|k| {
-            // Mandel-orthonormal unit stresses (shear 1/√2): a rotation of
-            // the problem then mixes the six fields orthogonally, so a least
-            // -squares use of their energies stays frame independent
-            let unit = if k < 3 { 1.0 } else { std::f64::consts::FRAC_1_SQRT_2 };
-            let sigma: Matrix3<f64> = stress_from_voigt(&Vector6::ith(k, unit));
-            let mut f = vec![0.0; mesh.num_dofs()];
-            for (tri, area_normal) in &faces {
-                let t = sigma * area_normal / 3.0;
-                for &v in tri {
-                    for i in 0..3 {
-                        f[3 * v + i] += t[i];
-                    }
+    let load = |k: usize| {
+        // Mandel-orthonormal unit stresses (shear 1/√2): a rotation of
+        // the problem then mixes the six fields orthogonally, so a least
+        // -squares use of their energies stays frame independent
+        let unit = if k < 3 { 1.0 } else { std::f64::consts::FRAC_1_SQRT_2 };
+        let sigma: Matrix3<f64> = stress_from_voigt(&Vector6::ith(k, unit));
+        let mut f = vec![0.0; mesh.num_dofs()];
+        for (tri, area_normal) in &faces {
+            let t = sigma * area_normal / 3.0;
+            for &v in tri {
+                for i in 0..3 {
+                    f[3 * v + i] += t[i];
                 }
             }
-            // free DOFs only: unreferenced vertices are held by `FineSystem`
-            let b = free.dofs.restrict(&f);
-            let (u, residual) = solve_projected(
-                &free.stiffness,
-                free.rigid_mass(),
-                factor,
-                &free.rigid,
-                &b,
-                Some(HARMONIC_STALL),
-                cancelled,
-            )?;
+        }
+        // free DOFs only: unreferenced vertices are held by `FineSystem`
+        free.dofs.restrict(&f)
+    };
+    // the six side by side: one block solve of the preconditioner per CG
+    // iteration instead of six (a fine factor's solve streams the factor
+    // once for every column it carries)
+    let solutions = solve_projected_block(
+        &free.stiffness,
+        free.rigid_mass(),
+        factor,
+        &free.rigid,
+        (0..6).map(load).collect(),
+        Some(HARMONIC_STALL),
+        cancelled,
+    )?;
+    solutions
+        .into_iter()
+        .enumerate()
+        .map(|(k, (u, residual))| {
+            // the load again only where it is needed (not kept beside the
+            // six fields' CG)
             let backward = if residual <= HARMONIC_RESIDUAL {
                 0.0
             } else {
-                backward_error(&free.stiffness, &u, &b)
+                backward_error(&free.stiffness, &u, &load(k))
             };
             let accepted = residual <= HARMONIC_RESIDUAL
                 || (residual <= HARMONIC_RESIDUAL_CAP && backward <= HARMONIC_BACKWARD_ERROR);

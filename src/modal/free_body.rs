@@ -549,7 +549,7 @@ mod tests {
     /// it ends its 500 at 1.8e-3).
     #[test]
     fn the_supported_preconditioner_solves_soft_layers_in_a_few_iterations() {
-        use super::super::derivatives::{Stall, solve_projected};
+        use super::super::projected_cg::{Stall, solve_projected};
         let model = soft_layers();
         // the CG polls once an iteration: a poll past the budget cancels it
         let polls = std::cell::Cell::new(0usize);

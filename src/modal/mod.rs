@@ -13,6 +13,7 @@ mod deformations;
 mod derivatives;
 pub mod eigensolver;
 mod free_body;
+mod projected_cg;
 mod rigid;
 mod scene;
 mod shared_factor;
@@ -28,8 +29,9 @@ pub use deformations::{
     DEFAULT_DERIVATIVE_CUTOFF, Deformation, DeformationOptions, Source, cluster_ranges, deformation_set,
     derivative_pairs, eigenvalue_clusters, max_element_strain,
 };
-pub use derivatives::{ModalDerivative, Stall, modal_derivatives, modal_derivatives_cancellable, solve_projected};
+pub use derivatives::{ModalDerivative, modal_derivatives, modal_derivatives_cancellable};
 pub use free_body::{Bordered, FreeBody, FreeStiffness, HarmonicPreconditioner, RigidMass, Stiffness};
+pub use projected_cg::{Stall, solve_projected, solve_projected_block};
 pub use rigid::{expected_rigid_modes, rigid_body_modes, statically_determinate_support};
 pub use scene::{
     PARTICIPATION_THRESHOLD, SceneLoad, participation, scene_response, select_by_participation, static_response,
