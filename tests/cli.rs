@@ -63,6 +63,45 @@ fn invalid_jobs_exit_2_with_every_error_on_stderr() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("line 1, column"));
 }
 
+/// `--out` a named pipe (as `/dev/null` or `/dev/stdout` would be): the
+/// output goes through it, and the pipe is still a pipe afterwards (a
+/// rename from a temporary file would have replaced it with a file).
+#[test]
+fn out_to_a_non_regular_file_writes_through_it() {
+    use std::os::unix::fs::FileTypeExt;
+    let fifo = temp_path("out.fifo");
+    let _ = std::fs::remove_file(&fifo);
+    let made = Command::new("mkfifo").arg(&fifo).status().expect("mkfifo runs");
+    assert!(made.success());
+    let reader = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || std::fs::read_to_string(&fifo).expect("read the pipe"))
+    };
+    let out = bin()
+        .arg("modes")
+        .arg(small_job())
+        .arg("--out")
+        .arg(&fifo)
+        .arg("--quiet")
+        .output()
+        .unwrap();
+    if !out.status.success() {
+        // the reader waits for a writer: give it one, so the test fails
+        // instead of hanging
+        let _ = std::fs::write(&fifo, "");
+        panic!("{}", String::from_utf8_lossy(&out.stderr));
+    }
+    // first the pipe itself: had it been replaced, the reader would wait
+    // on it for ever
+    let kind = std::fs::symlink_metadata(&fifo).unwrap().file_type();
+    assert!(kind.is_fifo(), "the pipe was replaced: {kind:?}");
+    let text = reader.join().expect("reader");
+    let basis: Value = serde_json::from_str(&text).expect("the basis JSON came through the pipe");
+    assert_eq!(basis["eigenvalues"].as_array().map(Vec::len), Some(4));
+    assert!(!fifo.with_extension("tmp").exists());
+    std::fs::remove_file(&fifo).unwrap();
+}
+
 #[test]
 fn modes_writes_the_basis_file() {
     let out_path = temp_path("basis.json");

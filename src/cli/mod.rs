@@ -215,10 +215,16 @@ pub fn peak_rss_mib() -> f64 {
 }
 
 /// Writes `text` to `path` through a temporary file and a rename, so that a
-/// reader never sees half a file.
+/// reader never sees half a file; straight into `path` where it exists and
+/// is not a regular file (`/dev/null`, a named pipe, a terminal: a rename
+/// would replace the device itself with a file).
 pub fn write_text_file(path: &Path, text: &str) -> Result<(), Failure> {
+    let fail = |e: std::io::Error| Failure::Runtime(format!("{}: {e}", path.display()));
+    if std::fs::metadata(path).is_ok_and(|m| !m.is_file() && !m.is_dir()) {
+        return std::fs::write(path, text).map_err(fail);
+    }
     let tmp = path.with_extension("tmp");
     std::fs::write(&tmp, text)
         .and_then(|_| std::fs::rename(&tmp, path))
-        .map_err(|e| Failure::Runtime(format!("{}: {e}", path.display())))
+        .map_err(fail)
 }
