@@ -27,22 +27,35 @@ fn schemathesis_finds_no_failure() {
         &["--api-token", "tok", "--max-elements", "20000", "--threads", "2"],
     );
     let root = env!("CARGO_MANIFEST_DIR");
-    let out = Command::new("st")
-        .current_dir(root)
-        .args(["--config-file", "schemathesis.toml", "--no-color"])
-        .args(["run", "openapi.yaml", "--url", &server.base])
-        // use_after_free: DELETE cancels; the cancelled job stays readable (schemathesis.toml)
-        .args(["--checks", "all", "--exclude-checks", "use_after_free"])
-        .args(["--seed", "14", "--max-examples", "25"])
-        .args(["--header", "Authorization: Bearer tok", "--workers", "2"])
-        .args(["--request-timeout", "30"])
-        .output()
-        .unwrap();
-    let text = format!(
-        "{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let run = || {
+        let out = Command::new("st")
+            .current_dir(root)
+            .args(["--config-file", "schemathesis.toml", "--no-color"])
+            .args(["run", "openapi.yaml", "--url", &server.base])
+            // use_after_free: DELETE cancels; the cancelled job stays readable (schemathesis.toml)
+            .args(["--checks", "all", "--exclude-checks", "use_after_free"])
+            .args(["--seed", "14", "--max-examples", "25"])
+            .args(["--header", "Authorization: Bearer tok", "--workers", "2"])
+            .args(["--request-timeout", "30"])
+            .output()
+            .unwrap();
+        let text = format!(
+            "{}\n{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        (out, text)
+    };
+    let (mut out, mut text) = run();
+    // An error inside schemathesis itself, no check failed: seen once in
+    // three runs on 2026-12-25 (hypothesis' lambda-source cache under two
+    // workers: "AST constructor recursion depth mismatch", every test case
+    // passed), and the next run passed. One retry for that alone; a failed
+    // check (a FAILURES section) is never retried.
+    if !out.status.success() && text.contains("Runtime Error") && !text.contains("FAILURES") {
+        eprintln!("note: schemathesis stopped on an error of its own (no check failed); running it again");
+        (out, text) = run();
+    }
     let tail: String = text
         .lines()
         .rev()
