@@ -109,7 +109,9 @@ fn second_derivatives_at_rest_of_many_pairs_are_each_pairs_own() {
             let fields: Vec<Vec<f64>> = (0..4).map(|_| rng.vector(model.num_dofs(), 1.0)).collect();
             let pairs = [(0, 0), (0, 1), (1, 3), (2, 3), (3, 3), (0, 2)];
             let zero = vec![0.0; model.num_dofs()];
-            let together = model.second_derivative_forces_at_rest(&pattern, &fields, &pairs);
+            let together = model
+                .second_derivative_forces_at_rest(&pattern, &fields, &pairs, &|| false)
+                .expect("not cancelled");
             assert_eq!(together.len(), pairs.len());
             for (&(j, k), got) in pairs.iter().zip(&together) {
                 let want = model.second_derivative_forces(&pattern, &zero, &fields[j], &fields[k]);

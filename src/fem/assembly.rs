@@ -233,7 +233,16 @@ impl SparsePattern {
     /// them (colour by colour), so each equals its own assembly to the
     /// last bit; one pass over the elements serves them all (a kernel can
     /// share its per-element work between the vectors).
-    pub fn assemble_vectors<K>(&self, mesh: &TetMesh, count: usize, kernel: K) -> Result<Vec<Vec<f64>>, PatternMismatch>
+    ///
+    /// `cancelled` is polled before each colour's pass (a few dozen per
+    /// assembly); `Ok(None)` once it says so.
+    pub fn assemble_vectors<K>(
+        &self,
+        mesh: &TetMesh,
+        count: usize,
+        kernel: K,
+        cancelled: &(dyn Fn() -> bool + Sync),
+    ) -> Result<Option<Vec<Vec<f64>>>, PatternMismatch>
     where
         K: Fn(usize, &mut [[nalgebra::Vector3<f64>; 4]]) + Sync,
     {
@@ -246,6 +255,9 @@ impl SparsePattern {
         let shared = SharedSlice(interleaved.as_mut_ptr());
         let zero = [nalgebra::Vector3::zeros(); 4];
         for color in &self.colors {
+            if cancelled() {
+                return Ok(None);
+            }
             color.par_iter().for_each_init(
                 || vec![zero; count],
                 |forces, &e| {
@@ -265,9 +277,11 @@ impl SparsePattern {
                 },
             );
         }
-        Ok((0..count)
-            .map(|p| (0..n).map(|j| interleaved[j * count + p]).collect())
-            .collect())
+        Ok(Some(
+            (0..count)
+                .map(|p| (0..n).map(|j| interleaved[j * count + p]).collect())
+                .collect(),
+        ))
     }
 
     /// Whether element node `a` of element `e` is free.

@@ -275,29 +275,38 @@ impl FemModel {
     /// computes each field's gradient and stress once per element instead
     /// of once per pair (at 104k fine tets 55 pairs of 10 modes took 1.3 s
     /// one by one against 0.6 s for their solves).
+    ///
+    /// `cancelled` is polled before each colour's pass over the elements;
+    /// `None` once it says so.
     pub fn second_derivative_forces_at_rest(
         &self,
         pattern: &SparsePattern,
         fields: &[Vec<f64>],
         pairs: &[(usize, usize)],
-    ) -> Vec<Vec<f64>> {
+        cancelled: &(dyn Fn() -> bool + Sync),
+    ) -> Option<Vec<Vec<f64>>> {
         // the fields the pairs use, each once
         let mut used: Vec<usize> = pairs.iter().flat_map(|&(j, k)| [j, k]).collect();
         used.sort_unstable();
         used.dedup();
         let slot = |f: usize| used.binary_search(&f).expect("a used field");
         pattern
-            .assemble_vectors(&self.mesh, pairs.len(), |e, forces| {
-                let (tet, sg, law) = (&self.mesh.tets[e], &self.shape[e], self.law(e));
-                let per_field: Vec<(Matrix3<f64>, Matrix3<f64>)> = used
-                    .iter()
-                    .map(|&f| element::gradient_and_stress(sg, law, &element::gather(&fields[f], tet)))
-                    .collect();
-                for (out, &(j, k)) in forces.iter_mut().zip(pairs) {
-                    let ((a, sa), (b, sb)) = (&per_field[slot(j)], &per_field[slot(k)]);
-                    *out = element::second_derivative_forces_at_rest(sg, law, (a, sa), (b, sb));
-                }
-            })
+            .assemble_vectors(
+                &self.mesh,
+                pairs.len(),
+                |e, forces| {
+                    let (tet, sg, law) = (&self.mesh.tets[e], &self.shape[e], self.law(e));
+                    let per_field: Vec<(Matrix3<f64>, Matrix3<f64>)> = used
+                        .iter()
+                        .map(|&f| element::gradient_and_stress(sg, law, &element::gather(&fields[f], tet)))
+                        .collect();
+                    for (out, &(j, k)) in forces.iter_mut().zip(pairs) {
+                        let ((a, sa), (b, sb)) = (&per_field[slot(j)], &per_field[slot(k)]);
+                        *out = element::second_derivative_forces_at_rest(sg, law, (a, sa), (b, sb));
+                    }
+                },
+                cancelled,
+            )
             .expect(PATTERN_OF_THIS_MODEL)
     }
 

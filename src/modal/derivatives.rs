@@ -45,8 +45,8 @@ pub fn modal_derivatives(
     modal_derivatives_cancellable(&system.stiffness, system, basis, factor, pairs, &|| false)
 }
 
-/// [`modal_derivatives`], polling `cancelled` per right-hand side, per
-/// block solve and per conjugate-gradient iteration (`ModalError::Cancelled`),
+/// [`modal_derivatives`], polling `cancelled` per colour of the
+/// right-hand sides' assembly, per block solve and per conjugate-gradient iteration (`ModalError::Cancelled`),
 /// K0's products with `k0` (`system.stiffness` or the same matrix with
 /// other indices, [`crate::fem::narrow`]).
 pub fn modal_derivatives_cancellable(
@@ -81,7 +81,8 @@ pub fn modal_derivatives_cancellable(
         }
         let rhs: Vec<Vec<f64>> = system
             .model
-            .second_derivative_forces_at_rest(&system.pattern, &basis.modes, group)
+            .second_derivative_forces_at_rest(&system.pattern, &basis.modes, group, cancelled)
+            .ok_or(ModalError::Cancelled)?
             .into_iter()
             .map(|d2f| {
                 let mut b = system.dofs.restrict(&d2f);
