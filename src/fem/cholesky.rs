@@ -585,6 +585,27 @@ impl SparseCholesky {
     }
 }
 
+/// A solve (or its approximation, a preconditioner) with a fixed SPD
+/// matrix on column-major blocks of right-hand sides: a sparse factor, or
+/// the factorisation-free multigrid's block CG and V-cycle
+/// (`crate::modal::factor_free`).
+pub trait BlockSolve: Sync {
+    fn dim(&self) -> usize;
+    /// The `ncols` columns of `block` (column-major, `dim` rows) <- A⁻¹ (or
+    /// the preconditioner) times them.
+    fn solve_block_in_place(&self, block: &mut [f64], ncols: usize);
+}
+
+impl BlockSolve for SparseCholesky {
+    fn dim(&self) -> usize {
+        SparseCholesky::dim(self)
+    }
+
+    fn solve_block_in_place(&self, block: &mut [f64], ncols: usize) {
+        SparseCholesky::solve_block_in_place(self, block, ncols);
+    }
+}
+
 /// `rhs <- K⁻¹ rhs` for the leading block `K` of a bordered factor (see
 /// [`super::leading`]): the forward solve, the trailing part zeroed, the
 /// backward solve.

@@ -15,17 +15,21 @@ mod dofs;
 pub mod element;
 mod leading;
 mod model;
+mod multigrid;
 mod narrow;
 pub mod ordering;
+mod pcg;
 
 pub use assembly::{
     PatternMismatch, SparsePattern, SymmetricSparse, subtract_scaled_subset, sym_matvec, without_zeros,
 };
 pub use cholesky::{
-    CholeskyError, CholeskySymbolic, PermutedLower, SolveStats, SparseCholesky, SymbolicProfile, memory_note,
-    release_free_memory,
+    BlockSolve, CholeskyError, CholeskySymbolic, PermutedLower, SolveStats, SparseCholesky, SymbolicProfile,
+    memory_note, release_free_memory,
 };
 pub use dofs::DofMap;
 pub use model::{FemError, FemModel, deformed_positions};
+pub use multigrid::{Multigrid, MultigridError, gather};
 pub use narrow::{NarrowSparse, narrow, narrow_matvec, widen};
 pub use ordering::FillOrdering;
+pub use pcg::{BlockPcgReport, block_pcg};

@@ -7,7 +7,7 @@
 
 use nalgebra::{Matrix3, Matrix6, Vector6};
 
-use crate::fem::{FemModel, SparseCholesky, element};
+use crate::fem::{BlockSolve, FemModel, element};
 use crate::linalg::norm;
 use crate::material::{ElasticityTensor, strain_to_voigt, stress_from_voigt};
 use crate::mesh::{ShapeGradients, TetMesh};
@@ -79,7 +79,7 @@ pub fn harmonic_displacements(fine: &FemModel, cancelled: &dyn Fn() -> bool) -> 
 pub fn harmonic_displacements_with(
     mesh: &TetMesh,
     free: &FreeBody,
-    factor: &SparseCholesky,
+    factor: &dyn BlockSolve,
     cancelled: &dyn Fn() -> bool,
 ) -> Result<Vec<Vec<f64>>, ModalError> {
     let faces = mesh.boundary_faces();

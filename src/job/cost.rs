@@ -39,7 +39,7 @@ pub struct CostEstimate {
 /// before) fell to half the real fill at 1M tets, so the memory estimate
 /// read 9.1 GiB where the run took 9.5. The factor also holds at least the
 /// lower triangle.
-fn factor_entries(dofs: u64, entries: u64) -> u64 {
+pub fn factor_entries(dofs: u64, entries: u64) -> u64 {
     const FILL: f64 = 9.0;
     const GROWTH: f64 = 1.4;
     let nd = FILL * (dofs as f64).powf(GROWTH);

@@ -25,7 +25,7 @@ pub use crate::modal::DEFAULT_MODES;
 pub use build::{
     coarse_fixed_vertices, coarse_mesh, coarse_split, fine_mesh, fine_model, fixed_vertices, fixed_vertices_of,
 };
-pub use cost::{CostEstimate, estimate_cost};
+pub use cost::{CostEstimate, estimate_cost, factor_entries};
 pub use format::{
     CoarseGrid, Constraint, CorrectionKind, CorrectionSpec, DEFAULT_STRAIN_LEVELS, FineMesh, FixedSpec, Job, MeshSpec,
     Method, MethodName, PAPER_STRAIN_LEVEL, Preset, Prior, Target, TrainingSet, Weighting,

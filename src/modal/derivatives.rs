@@ -6,7 +6,7 @@ use std::time::Instant;
 use super::analysis::{FineSystem, ModalBasis, ModalError};
 use super::free_body::{RigidMass, Stiffness};
 use super::projected_cg::{residual, solve_projected_block};
-use crate::fem::SparseCholesky;
+use crate::fem::BlockSolve;
 
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct ModalDerivative {
@@ -39,7 +39,7 @@ const SOLVE_BLOCK: usize = 16;
 pub fn modal_derivatives(
     system: &FineSystem,
     basis: &ModalBasis,
-    factor: &SparseCholesky,
+    factor: &dyn BlockSolve,
     pairs: &[(usize, usize)],
 ) -> Result<Vec<ModalDerivative>, ModalError> {
     modal_derivatives_cancellable(&system.stiffness, system, basis, factor, pairs, &|| false)
@@ -53,7 +53,7 @@ pub fn modal_derivatives_cancellable(
     k0: &dyn Stiffness,
     system: &FineSystem,
     basis: &ModalBasis,
-    factor: &SparseCholesky,
+    factor: &dyn BlockSolve,
     pairs: &[(usize, usize)],
     cancelled: &(dyn Fn() -> bool + Sync),
 ) -> Result<Vec<ModalDerivative>, ModalError> {

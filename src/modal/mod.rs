@@ -12,6 +12,7 @@ mod canonical;
 mod deformations;
 mod derivatives;
 pub mod eigensolver;
+mod factor_free;
 mod free_body;
 mod projected_cg;
 mod rigid;
@@ -30,6 +31,7 @@ pub use deformations::{
     derivative_pairs, eigenvalue_clusters, max_element_strain,
 };
 pub use derivatives::{ModalDerivative, modal_derivatives, modal_derivatives_cancellable};
+pub use factor_free::{MultigridSolver, VCycle, free_body_multigrid, modal_basis_factor_free};
 pub use free_body::{Bordered, FreeBody, FreeStiffness, HarmonicPreconditioner, RigidMass, Stiffness};
 pub use projected_cg::{Stall, solve_projected, solve_projected_block};
 pub use rigid::{expected_rigid_modes, rigid_body_modes, statically_determinate_support};

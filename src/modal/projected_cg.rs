@@ -12,7 +12,7 @@
 
 use super::analysis::ModalError;
 use super::free_body::{RigidMass, Stiffness};
-use crate::fem::SparseCholesky;
+use crate::fem::BlockSolve;
 use crate::linalg::{dot, norm};
 
 /// Relative residual a projected CG stops at.
@@ -40,7 +40,7 @@ pub struct Stall {
 pub fn solve_projected<S: Stiffness + ?Sized>(
     stiffness: &S,
     mass: RigidMass<'_>,
-    factor: &SparseCholesky,
+    factor: &dyn BlockSolve,
     rigid: &[Vec<f64>],
     b: &[f64],
     stall: Option<Stall>,
@@ -57,7 +57,7 @@ pub fn solve_projected<S: Stiffness + ?Sized>(
 pub fn solve_projected_block<S: Stiffness + ?Sized>(
     stiffness: &S,
     mass: RigidMass<'_>,
-    factor: &SparseCholesky,
+    factor: &dyn BlockSolve,
     rigid: &[Vec<f64>],
     rhs: Vec<Vec<f64>>,
     stall: Option<Stall>,

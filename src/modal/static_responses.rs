@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::analysis::{FineSystem, ModalBasis};
-use crate::fem::{SparseCholesky, sym_matvec};
+use crate::fem::{BlockSolve, sym_matvec};
 use crate::linalg::dot;
 
 /// The responses u_a to f_a = M g_a for unit gravity g_a along axis a.
@@ -24,7 +24,7 @@ pub struct GravityResponses {
 
 /// The unit-gravity responses, or none when the system has rigid motions
 /// (or its factorisation is shifted).
-pub fn gravity_responses(system: &FineSystem, basis: &ModalBasis, factor: &SparseCholesky) -> Option<GravityResponses> {
+pub fn gravity_responses(system: &FineSystem, basis: &ModalBasis, factor: &dyn BlockSolve) -> Option<GravityResponses> {
     if !basis.rigid.is_empty() || basis.shift != 0.0 {
         return None;
     }

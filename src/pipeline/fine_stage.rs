@@ -6,7 +6,7 @@ use std::time::Instant;
 use super::cache::{FineData, FineTimings, ShapeModes, fine_cache_key};
 use super::scene_stage;
 use super::{PipelineError, RunOptions};
-use crate::fem::{FemModel, NarrowSparse};
+use crate::fem::{BlockSolve, FemModel, NarrowSparse};
 use crate::job::{self, MethodName, TrainingSet, ValidJob};
 use crate::modal::{self, FineSystem, ModalError, ModalOptions};
 
@@ -14,8 +14,67 @@ use crate::modal::{self, FineSystem, ModalError, ModalOptions};
 /// solved concurrently with the modal analysis (two sparse factors alive).
 const CONCURRENT_HARMONIC_MAX_DOFS: usize = 60_000;
 
-/// The modal analysis' result: the basis and the factor of K0 − σM.
-type ModalResult = Result<(modal::ModalBasis, crate::fem::SparseCholesky), ModalError>;
+/// The modal analysis' result: the basis and what solves with K0 − σM.
+type ModalResult = Result<(modal::ModalBasis, K0Solver), ModalError>;
+
+/// What solves with K0 − σM after the modal analysis: its factor, or
+/// (the factorisation-free path) K0's multigrid and block CG.
+enum K0Solver {
+    Factor(crate::fem::SparseCholesky),
+    Multigrid(modal::MultigridSolver),
+}
+
+impl K0Solver {
+    fn as_solve(&self) -> &dyn BlockSolve {
+        match self {
+            K0Solver::Factor(f) => f,
+            K0Solver::Multigrid(m) => m,
+        }
+    }
+}
+
+/// Which solver the fine stage uses (`HOMOGENIZER_FINE_SOLVER`): `direct`
+/// (the sparse factorisation), `multigrid` (the factorisation-free path,
+/// `modal::modal_basis_factor_free`, where it applies: a clamped body, no
+/// frequency band, no scene-aware training) or `auto` (the default): the
+/// factorisation unless its factor would not fit in the memory budget.
+/// The factorisation is the faster path at every size measured (bar-swing
+/// refined, README "The factorisation-free path": 104k to 1M fine tets),
+/// the multigrid the leaner one (its memory grows as n, the factor's as
+/// n^1.4), so the multigrid takes over where the factor could not be held.
+fn factor_free(job: &ValidJob, system: &FineSystem, scene_aware: bool) -> bool {
+    let n = system.dofs.num_free() as u64;
+    let factor_bytes = 8 * crate::job::factor_entries(n, 0);
+    let applies = !scene_aware
+        && job.method.max_frequency_hz.is_none()
+        && modal::expected_rigid_modes(&system.model.mesh, &system.dofs) == 0;
+    applies
+        && match std::env::var("HOMOGENIZER_FINE_SOLVER").as_deref().map(str::trim) {
+            Ok("direct") => false,
+            Ok("multigrid") => true,
+            _ => factor_bytes > factor_budget_bytes(),
+        }
+}
+
+/// The memory a fine factor may take: `HOMOGENIZER_FACTOR_BUDGET_MB`, or
+/// half of the machine's memory (the factor is ~80 % of the direct path's
+/// peak: 6.3 of 7.9 GiB at 1M fine tets).
+fn factor_budget_bytes() -> u64 {
+    if let Some(mb) = std::env::var("HOMOGENIZER_FACTOR_BUDGET_MB")
+        .ok()
+        .and_then(|v| v.trim().parse::<u64>().ok())
+    {
+        return mb << 20;
+    }
+    let total_kb = std::fs::read_to_string("/proc/meminfo").ok().and_then(|text| {
+        text.lines()
+            .find(|l| l.starts_with("MemTotal:"))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|v| v.parse::<u64>().ok())
+    });
+    // without /proc (not Linux): 8 GiB, the budget of the smallest machine measured
+    total_kb.map_or(8 << 30, |kb| (kb << 10) / 2)
+}
 
 /// The six harmonic fields of the free body, when solved here.
 type HarmonicFields = Option<Vec<Vec<f64>>>;
@@ -68,24 +127,12 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
     let t = Instant::now();
     progress("modes", 0.0);
     let scene_aware = job.method.training_set == TrainingSet::Scene && job.scene_load_case().is_some();
-    // the elastic modes the model has (a pass over its components: only
-    // where more modes than `method.modes` are wanted)
-    let available = || {
-        system
-            .dofs
-            .num_free()
-            .saturating_sub(modal::expected_rigid_modes(&system.model.mesh, &system.dofs))
-    };
-    let wanted = job.method.fine_mode_count();
-    let modes = if scene_aware {
-        scene_stage::candidate_count(job.method.modes, available())
-    } else if wanted > job.method.modes {
-        // the training modes and the correction's shape-only modes above them
-        wanted.min(available()).max(job.method.modes)
+    let modes = mode_count(job, &system, scene_aware);
+    let (modal_basis, harmonic, mut narrow) = if factor_free(job, &system, scene_aware) {
+        modes_and_harmonic_fields_factor_free(job, &system, modes, cancelled)
     } else {
-        job.method.modes
+        modes_and_harmonic_fields(job, &mut system, modes, cancelled)?
     };
-    let (modal_basis, harmonic, mut narrow) = modes_and_harmonic_fields(job, &mut system, modes, cancelled)?;
     if scene_aware && let Some(k) = narrow.take() {
         // the scene's responses multiply with K0 itself
         system.stiffness = crate::fem::widen(k);
@@ -95,7 +142,10 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
     // before the derivatives: everything downstream then depends on the
     // degenerate eigenspaces, not on the basis the solver returned in them
     modal::canonicalize_clusters(&system, &mut basis);
-    let scene = scene_aware.then(|| scene_stage::select(job, &system, &mut basis, &factor));
+    let scene = match &factor {
+        K0Solver::Factor(f) if scene_aware => Some(scene_stage::select(job, &system, &mut basis, f)),
+        _ => None,
+    };
     let shape_modes = split_shape_modes(&mut basis, job);
     progress("modes", 1.0);
     let modes = t.elapsed().as_secs_f64();
@@ -111,10 +161,10 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         Some(k) => k,
         None => &system.stiffness,
     };
-    let derivatives = modal::modal_derivatives_cancellable(k0, &system, &basis, &factor, &pairs, cancelled)
+    let derivatives = modal::modal_derivatives_cancellable(k0, &system, &basis, factor.as_solve(), &pairs, cancelled)
         .map_err(cancel_in("derivatives"))?;
     check("derivatives")?;
-    let gravity = modal::gravity_responses(&system, &basis, &factor);
+    let gravity = modal::gravity_responses(&system, &basis, factor.as_solve());
     progress("derivatives", 1.0);
     let timings = FineTimings {
         fem,
@@ -139,6 +189,28 @@ pub fn fine_stage(job: &ValidJob, options: &RunOptions) -> Result<FineStage, Pip
         cache_hit: false,
         cache_key,
     })
+}
+
+/// How many fine modes the modal analysis finds: the training modes, the
+/// scene-aware candidates, or the correction's shape-only modes above them.
+fn mode_count(job: &ValidJob, system: &FineSystem, scene_aware: bool) -> usize {
+    // the elastic modes the model has (a pass over its components: only
+    // where more modes than `method.modes` are wanted)
+    let available = || {
+        system
+            .dofs
+            .num_free()
+            .saturating_sub(modal::expected_rigid_modes(&system.model.mesh, &system.dofs))
+    };
+    let wanted = job.method.fine_mode_count();
+    if scene_aware {
+        scene_stage::candidate_count(job.method.modes, available())
+    } else if wanted > job.method.modes {
+        // the training modes and the correction's shape-only modes above them
+        wanted.min(available()).max(job.method.modes)
+    } else {
+        job.method.modes
+    }
 }
 
 /// The modes above `method.modes` (with a mode count), taken out of
@@ -216,7 +288,8 @@ fn modes_and_harmonic_fields(
         let basis = match &narrow {
             Some(k) => modal::modal_basis_with_k0(k.as_ref(), system, &options, (0.0, k0), cost, cancelled),
             None => modal::modal_basis_with_factor(system, &options, (0.0, k0), cost, cancelled),
-        };
+        }
+        .map(|(b, f)| (b, K0Solver::Factor(f)));
         system.model.restore_shape();
         system.pattern.restore(&system.model.mesh);
         (basis, harmonic, narrow)
@@ -229,9 +302,12 @@ fn modes_and_harmonic_fields(
         system.model.restore_shape();
         system.pattern.restore(&system.model.mesh);
         let system: &FineSystem = system;
-        let modal_basis = || match job.method.max_frequency_hz {
-            Some(hz) => modal::modal_basis_in_band(system, hz, tol, cancelled),
-            None => modal::modal_basis_cancellable(system, &ModalOptions { modes, tol }, cancelled),
+        let modal_basis = || {
+            match job.method.max_frequency_hz {
+                Some(hz) => modal::modal_basis_in_band(system, hz, tol, cancelled),
+                None => modal::modal_basis_cancellable(system, &ModalOptions { modes, tol }, cancelled),
+            }
+            .map(|(b, f)| (b, K0Solver::Factor(f)))
         };
         // The harmonic fields (a factorisation of the free body's K and six
         // solves, ~0.35 s of bar-swing's 2.3 s) do not depend on the modes: on
@@ -254,6 +330,33 @@ fn modes_and_harmonic_fields(
         }
     };
     Ok((modal_basis, harmonic, narrow))
+}
+
+/// [`modes_and_harmonic_fields`] without a factorisation: the modes by
+/// LOBPCG, then the harmonic fields by the projected CG on the free body's
+/// multigrid (one hierarchy alive at a time).
+fn modes_and_harmonic_fields_factor_free(
+    job: &ValidJob,
+    system: &FineSystem,
+    modes: usize,
+    cancelled: &(dyn Fn() -> bool + Sync),
+) -> (ModalResult, HarmonicFields, Option<NarrowSparse>) {
+    let options = ModalOptions {
+        modes,
+        ..ModalOptions::default()
+    };
+    let harmonic = job
+        .method
+        .fit_options()
+        .needs_harmonic_fields()
+        .then(|| {
+            let (free, preconditioner) = modal::free_body_multigrid(&system.model, cancelled).ok()?;
+            crate::fit::harmonic_displacements_with(&system.model.mesh, &free, &preconditioner, cancelled).ok()
+        })
+        .flatten();
+    crate::fem::memory_note("harmonic fields done (multigrid)");
+    let basis = modal::modal_basis_factor_free(system, &options, cancelled).map(|(b, s)| (b, K0Solver::Multigrid(s)));
+    (basis, harmonic, None)
 }
 
 /// Whether the modes and the harmonic fields share one factorisation

@@ -21,6 +21,7 @@ use nalgebra::{DMatrix, SymmetricEigen};
 use block_lanczos::{Modes, Operator, lanczos};
 
 mod block_lanczos;
+pub mod lobpcg;
 use crate::linalg::norm;
 
 /// Options for [`lowest_eigenpairs`].
