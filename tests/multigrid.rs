@@ -355,3 +355,47 @@ fn modes_without_a_factorisation_equal_the_direct_paths() {
     let residuals = numbers(&multigrid["diagnostics"]["derivative_residuals"]);
     assert!(residuals.iter().all(|&r| r <= 1e-8), "{residuals:?}");
 }
+
+/// The factorisation-free modes stop on the cancel flag inside LOBPCG
+/// (polled every iteration), and the derivatives inside their block CG:
+/// a cancel, not a failed solve.
+#[test]
+fn the_factor_free_path_stops_on_cancel() {
+    use homogenizer::modal::{
+        ModalError, ModalOptions, MultigridSolver, derivative_pairs, modal_basis_factor_free,
+        modal_derivatives_cancellable,
+    };
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let system = scene("bar-swing", [8, 8, 34]);
+    let polls = AtomicUsize::new(0);
+    let polls = &polls;
+    let trip = |after: usize| move || polls.fetch_add(1, Ordering::SeqCst) >= after;
+    let cancelled = trip(5);
+    let stopped = modal_basis_factor_free(&system, &ModalOptions::default(), &cancelled);
+    assert!(matches!(stopped, Err(ModalError::Cancelled)), "{:?}", stopped.err());
+    assert!(polls.load(Ordering::SeqCst) > 5, "polled inside the iteration");
+    let never = || false;
+    let (basis, solver) = modal_basis_factor_free(&system, &ModalOptions::default(), &never).expect("modes");
+    let pairs = derivative_pairs(&basis.eigenvalues, 0.0);
+    assert_eq!(pairs.len(), 55);
+    // every poll of a whole run counted; then a cancel five polls before
+    // its end, inside the last group's CG (the CG polls once an
+    // iteration, the stage once after it)
+    polls.store(0, Ordering::SeqCst);
+    let counting = trip(usize::MAX);
+    let solver = MultigridSolver {
+        cancelled: &counting,
+        ..solver
+    };
+    modal_derivatives_cancellable(&system.stiffness, &system, &basis, &solver, &pairs, &counting).expect("derivatives");
+    let total = polls.load(Ordering::SeqCst);
+    assert!(total > 4 * 20, "{total} polls: the CG's among them");
+    polls.store(0, Ordering::SeqCst);
+    let cancelled = trip(total - 5);
+    let solver = MultigridSolver {
+        cancelled: &cancelled,
+        ..solver
+    };
+    let stopped = modal_derivatives_cancellable(&system.stiffness, &system, &basis, &solver, &pairs, &cancelled);
+    assert!(matches!(stopped, Err(ModalError::Cancelled)), "{:?}", stopped.err());
+}

@@ -114,6 +114,11 @@ pub fn modal_derivatives_cancellable(
             let mut block: Vec<f64> = rhs.iter().flatten().copied().collect();
             factor.solve_block_in_place(&mut block, rhs.len());
             lap(1);
+            // an iterative solve (`crate::modal::MultigridSolver`) stops on
+            // the flag, its block then unsolved
+            if cancelled() {
+                return Err(ModalError::Cancelled);
+            }
             let residuals: Vec<f64> = block.chunks(n).zip(&rhs).map(|(x, b)| residual(k0, x, b)).collect();
             drop(rhs);
             for ((&pair, x), res) in group.iter().zip(block.chunks(n)).zip(residuals) {

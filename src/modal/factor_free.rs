@@ -63,13 +63,16 @@ fn deinterleave(x: &[f64], n: usize, ncols: usize, block: &mut [f64]) {
 /// Solves with K0 by multigrid-preconditioned block CG (a [`BlockSolve`]
 /// that stands where K0's factor stood: the derivatives, the gravity
 /// responses). A column the CG does not bring to [`SOLVE_TOL`] comes back
-/// as far as it got; the callers check their residuals.
-pub struct MultigridSolver {
+/// as far as it got; the callers check their residuals. The CG polls
+/// `cancelled` every iteration and stops on it (the block is then left
+/// as it was: the caller polls the flag again before it reads it).
+pub struct MultigridSolver<'a> {
     pub stiffness: SymmetricSparse,
     pub multigrid: Multigrid,
+    pub cancelled: &'a (dyn Fn() -> bool + Sync),
 }
 
-impl BlockSolve for MultigridSolver {
+impl BlockSolve for MultigridSolver<'_> {
     fn dim(&self) -> usize {
         self.stiffness.nrows()
     }
@@ -122,11 +125,11 @@ fn multigrid_of(stage: &'static str, a: &SymmetricSparse, coords: &[[f64; 3]]) -
 
 /// The lowest `options.modes` modes of a clamped body by LOBPCG, and the
 /// solver for K0 the derivatives then use.
-pub fn modal_basis_factor_free(
+pub fn modal_basis_factor_free<'a>(
     system: &FineSystem,
     options: &ModalOptions,
-    cancelled: &(dyn Fn() -> bool + Sync),
-) -> Result<(ModalBasis, MultigridSolver), ModalError> {
+    cancelled: &'a (dyn Fn() -> bool + Sync),
+) -> Result<(ModalBasis, MultigridSolver<'a>), ModalError> {
     let stage = "modal analysis (multigrid)";
     if expected_rigid_modes(&system.model.mesh, &system.dofs) > 0 {
         return Err(ModalError::Invalid {
@@ -212,6 +215,7 @@ pub fn modal_basis_factor_free(
         MultigridSolver {
             stiffness: system.stiffness.clone(),
             multigrid,
+            cancelled,
         },
     ))
 }

@@ -15,16 +15,16 @@ use crate::modal::{self, FineSystem, ModalError, ModalOptions};
 const CONCURRENT_HARMONIC_MAX_DOFS: usize = 60_000;
 
 /// The modal analysis' result: the basis and what solves with K0 − σM.
-type ModalResult = Result<(modal::ModalBasis, K0Solver), ModalError>;
+type ModalResult<'a> = Result<(modal::ModalBasis, K0Solver<'a>), ModalError>;
 
 /// What solves with K0 − σM after the modal analysis: its factor, or
 /// (the factorisation-free path) K0's multigrid and block CG.
-enum K0Solver {
+enum K0Solver<'a> {
     Factor(crate::fem::SparseCholesky),
-    Multigrid(modal::MultigridSolver),
+    Multigrid(modal::MultigridSolver<'a>),
 }
 
-impl K0Solver {
+impl K0Solver<'_> {
     fn as_solve(&self) -> &dyn BlockSolve {
         match self {
             K0Solver::Factor(f) => f,
@@ -235,7 +235,7 @@ fn modes_and_harmonic_fields(
     system: &mut FineSystem,
     modes: usize,
     cancelled: &(dyn Fn() -> bool + Sync),
-) -> Result<(ModalResult, HarmonicFields, Option<NarrowSparse>), PipelineError> {
+) -> Result<(ModalResult<'static>, HarmonicFields, Option<NarrowSparse>), PipelineError> {
     let needs_harmonic = job.method.fit_options().needs_harmonic_fields();
     // K0 with u32 indices from the shared factorisation through the
     // derivatives: the harmonic fields' products with the free body's K
@@ -335,12 +335,12 @@ fn modes_and_harmonic_fields(
 /// [`modes_and_harmonic_fields`] without a factorisation: the modes by
 /// LOBPCG, then the harmonic fields by the projected CG on the free body's
 /// multigrid (one hierarchy alive at a time).
-fn modes_and_harmonic_fields_factor_free(
+fn modes_and_harmonic_fields_factor_free<'a>(
     job: &ValidJob,
     system: &FineSystem,
     modes: usize,
-    cancelled: &(dyn Fn() -> bool + Sync),
-) -> (ModalResult, HarmonicFields, Option<NarrowSparse>) {
+    cancelled: &'a (dyn Fn() -> bool + Sync),
+) -> (ModalResult<'a>, HarmonicFields, Option<NarrowSparse>) {
     let options = ModalOptions {
         modes,
         ..ModalOptions::default()
