@@ -25,6 +25,9 @@ use super::SymmetricSparse;
 /// Aggregation stops once a level has at most this many unknowns; it is
 /// factored densely (its Cholesky ~n³/3: 0.3 s at 3000).
 const COARSEST_MAX: usize = 3000;
+/// The largest coarsest level factored densely when coarsening stalls
+/// above [`COARSEST_MAX`] (0.5 GiB of values, ~1 min of Cholesky).
+const DENSE_MAX: usize = 8000;
 /// Strength threshold: block (I, J) is a strong connection when
 /// ‖A_IJ‖ >= θ sqrt(‖A_II‖ ‖A_JJ‖) (Frobenius norms). Measured on
 /// bar-swing at 104k fine tets (block CG to 1e-10, 16 right-hand sides):
@@ -138,6 +141,14 @@ impl Multigrid {
             nullspace = coarse_nullspace;
         }
         let dim = a.nrows();
+        // aggregation that stopped reducing (no strong connections left)
+        // would hand a dense Cholesky a matrix of any size
+        if dim > DENSE_MAX {
+            return Err(MultigridError::Setup(format!(
+                "coarsening stalled at {dim} unknowns on level {} (no strong connections to aggregate)",
+                levels.len()
+            )));
+        }
         let mut dense = Mat::<f64>::zeros(dim, dim);
         for j in 0..dim {
             let (rows, vals) = column(&a, j);
@@ -696,6 +707,23 @@ mod tests {
                 let want = if a == c { 1.0 } else { 0.0 };
                 assert!((dot - want).abs() <= 1e-12, "columns {a}, {c}: {dot}");
             }
+        }
+    }
+
+    /// Uncoupled nodes (a diagonal matrix: no strong connection) leave
+    /// every aggregate one node: coarsening stalls, and the setup says so
+    /// instead of factoring a dense matrix of the fine size.
+    #[test]
+    fn a_stalled_coarsening_is_an_error() {
+        let n = 3 * 4000;
+        let triplets: Vec<faer::sparse::Triplet<usize, usize, f64>> = (0..n)
+            .map(|i| faer::sparse::Triplet::new(i, i, 1.0 + (i % 7) as f64))
+            .collect();
+        let a = SparseColMat::try_new_from_triplets(n, n, &triplets).expect("matrix");
+        let coords: Vec<[f64; 3]> = (0..n / 3).map(|v| [v as f64, 0.5 * v as f64, 0.0]).collect();
+        match Multigrid::new(&a, &coords) {
+            Err(MultigridError::Setup(reason)) => assert!(reason.contains("stalled at 12000"), "{reason}"),
+            other => panic!("expected a stalled coarsening, got {:?}", other.map(|m| m.dims)),
         }
     }
 
