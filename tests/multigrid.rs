@@ -16,12 +16,7 @@ fn scene(name: &str, cells: [usize; 3]) -> FineSystem {
 }
 
 fn coords(system: &FineSystem) -> Vec<[f64; 3]> {
-    (0..system.dofs.num_free() / 3)
-        .map(|k| {
-            let v = &system.model.mesh.vertices[system.dofs.full_index(3 * k) / 3];
-            [v.x, v.y, v.z]
-        })
-        .collect()
+    system.dofs.free_vertex_positions(&system.model.mesh)
 }
 
 /// The probes' scene: `HOMOGENIZER_MG_SCENE` (bar-swing) on the fine grid

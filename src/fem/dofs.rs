@@ -70,6 +70,18 @@ impl DofMap {
         self.free_of_full[3 * v].is_none()
     }
 
+    /// The free vertices' positions in free-DOF order (free DOFs 3k..3k+2
+    /// are vertex k's: vertices are fixed whole), as the nested-dissection
+    /// ordering and the multigrid's rigid motions read them.
+    pub fn free_vertex_positions(&self, mesh: &TetMesh) -> Vec<[f64; 3]> {
+        (0..self.num_free() / 3)
+            .map(|k| {
+                let v = &mesh.vertices[self.full_index(3 * k) / 3];
+                [v.x, v.y, v.z]
+            })
+            .collect()
+    }
+
     /// The free entries of a full vector.
     pub fn restrict(&self, full: &[f64]) -> Vec<f64> {
         self.full_of_free.iter().map(|&i| full[i]).collect()

@@ -634,15 +634,7 @@ fn smooth_prolongator(
     tentative: &SparseColMat<usize, f64>,
 ) -> Result<SparseColMat<usize, f64>, MultigridError> {
     let n = a.nrows();
-    let diag: Vec<f64> = (0..n)
-        .map(|j| {
-            let (rows, vals) = column(a, j);
-            rows.iter().zip(vals).find(|(i, _)| **i == j).map_or(0.0, |(_, v)| *v)
-        })
-        .collect();
-    if let Some(j) = diag.iter().position(|d| !(*d > 0.0)) {
-        return Err(MultigridError::Setup(format!("diagonal entry {j} is not positive")));
-    }
+    // 1x1 blocks: `inv[i]` is 1 / A_ii (a non-positive A_ii is refused)
     let point = BlockInverse::new(a, &(0..=n).collect::<Vec<_>>())?;
     let omega = 4.0 / (3.0 * largest_eigenvalue(a, &point));
     let mut s = a.clone();
@@ -651,7 +643,7 @@ fn smooth_prolongator(
         for j in 0..n {
             let range = symbolic.col_range(j);
             for (idx, &i) in range.clone().zip(&symbolic.row_idx()[range]) {
-                values[idx] *= -omega / diag[i];
+                values[idx] *= -omega * point.inv[i];
                 if i == j {
                     values[idx] += 1.0;
                 }

@@ -163,13 +163,7 @@ impl FineSystem {
         poll()?;
         let mass = model.mass_matrix(&pattern);
         poll()?;
-        // the free vertices' positions, in free-DOF order (3 DOFs per vertex)
-        let coords: Vec<[f64; 3]> = (0..dofs.num_free() / 3)
-            .map(|k| {
-                let v = &model.mesh.vertices[dofs.full_index(3 * k) / 3];
-                [v.x, v.y, v.z]
-            })
-            .collect();
+        let coords = dofs.free_vertex_positions(&model.mesh);
         let symbolic = CholeskySymbolic::analyse_ordered(&stiffness, ordering, &coords).map_err(|e| {
             ModalError::Factorization {
                 stage: "modal analysis",

@@ -31,16 +31,6 @@ const GUARD_COLUMNS: usize = 4;
 const LOBPCG_MAX_ITER: usize = 500;
 const STALLED_TOL: f64 = 1e-6;
 
-/// The free vertices' positions, three DOFs each in order.
-fn node_coords(model: &FemModel, dofs: &DofMap) -> Vec<[f64; 3]> {
-    (0..dofs.num_free() / 3)
-        .map(|k| {
-            let v = &model.mesh.vertices[dofs.full_index(3 * k) / 3];
-            [v.x, v.y, v.z]
-        })
-        .collect()
-}
-
 /// Column-major (`ncols` columns of `n`) to interleaved and back.
 fn interleave(block: &[f64], n: usize, ncols: usize) -> Vec<f64> {
     let mut out = vec![0.0; block.len()];
@@ -147,7 +137,11 @@ pub fn modal_basis_factor_free<'a>(
         });
     }
     let t = Instant::now();
-    let multigrid = multigrid_of(stage, &system.stiffness, &node_coords(&system.model, &system.dofs))?;
+    let multigrid = multigrid_of(
+        stage,
+        &system.stiffness,
+        &system.dofs.free_vertex_positions(&system.model.mesh),
+    )?;
     let setup_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let (k0, m) = (&system.stiffness, &system.mass);
@@ -239,7 +233,7 @@ pub fn free_body_multigrid(
     let held = statically_determinate_support(&model.mesh, &dofs);
     let scale = eigenvalue_scale(&stiffness, &mass);
     let saved = regularise(&mut stiffness, &mass, &held, scale);
-    let multigrid = multigrid_of(stage, &stiffness, &node_coords(model, &dofs));
+    let multigrid = multigrid_of(stage, &stiffness, &dofs.free_vertex_positions(&model.mesh));
     restore(&mut stiffness, saved);
     let free = FreeBody::with_rigid_products(&model.mesh, dofs, FreeStiffness::Whole(stiffness), &mass);
     Ok((free, VCycle(multigrid?)))

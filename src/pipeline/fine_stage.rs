@@ -43,8 +43,6 @@ impl K0Solver<'_> {
 /// the multigrid the leaner one (its memory grows as n, the factor's as
 /// n^1.4), so the multigrid takes over where the factor could not be held.
 fn factor_free(job: &ValidJob, system: &FineSystem, scene_aware: bool) -> bool {
-    let n = system.dofs.num_free() as u64;
-    let factor_bytes = 8 * crate::job::factor_entries(n, 0);
     let applies = !scene_aware
         && job.method.max_frequency_hz.is_none()
         && modal::expected_rigid_modes(&system.model.mesh, &system.dofs) == 0;
@@ -52,7 +50,7 @@ fn factor_free(job: &ValidJob, system: &FineSystem, scene_aware: bool) -> bool {
         && match std::env::var("HOMOGENIZER_FINE_SOLVER").as_deref().map(str::trim) {
             Ok("direct") => false,
             Ok("multigrid") => true,
-            _ => factor_bytes > factor_budget_bytes(),
+            _ => 8 * crate::job::factor_entries(system.dofs.num_free() as u64, 0) > factor_budget_bytes(),
         }
 }
 

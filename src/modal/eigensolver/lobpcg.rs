@@ -68,9 +68,6 @@ fn subtract(y: &mut [f64], ky: usize, s: &[f64], ks: usize, c: &DMatrix<f64>) {
     matmul(yt, Accum::Add, ct.as_ref(), st, -1.0, Par::rayon(0));
 }
 
-/// A block, its K and M products, and its width.
-type BlockRef<'a> = (&'a [f64], &'a [f64], &'a [f64], usize);
-
 /// A block of search directions with its K and M products.
 struct Directions {
     s: Vec<f64>,
@@ -80,17 +77,26 @@ struct Directions {
 }
 
 impl Directions {
+    /// The block `s` (n x k) with its products made.
+    fn with_products(s: Vec<f64>, k: usize, k_op: BlockOperator, m_op: BlockOperator) -> Self {
+        let mut ks = vec![0.0; s.len()];
+        let mut ms = vec![0.0; s.len()];
+        k_op(&s, k, &mut ks);
+        m_op(&s, k, &mut ms);
+        Self { s, ks, ms, k }
+    }
+
     /// M-orthogonal to the M-orthonormal block `x` (with its products),
     /// twice (classical Gram-Schmidt loses what once leaves): in n-space,
     /// not through the Gram matrix, whose entries would square the
     /// smallness of what is left of a direction near convergence (the
     /// lowest pair then stalled at residual 1e-4 at 352k fine tets).
-    fn orthogonalise(&mut self, x: &[f64], kx: &[f64], mx: &[f64], kx_width: usize, passes: usize) {
+    fn orthogonalise(&mut self, x: &Directions, passes: usize) {
         for _ in 0..passes {
-            let c = gram(x, kx_width, &self.ms, self.k);
-            subtract(&mut self.s, self.k, x, kx_width, &c);
-            subtract(&mut self.ks, self.k, kx, kx_width, &c);
-            subtract(&mut self.ms, self.k, mx, kx_width, &c);
+            let c = gram(&x.s, x.k, &self.ms, self.k);
+            subtract(&mut self.s, self.k, &x.s, x.k, &c);
+            subtract(&mut self.ks, self.k, &x.ks, x.k, &c);
+            subtract(&mut self.ms, self.k, &x.ms, x.k, &c);
         }
     }
 
@@ -138,12 +144,12 @@ fn select(x: &[f64], k: usize, cols: &[usize]) -> Vec<f64> {
 /// values into `values`, and the Ritz vectors' coefficients split by
 /// block (X's first). `first`: X is not yet M-orthonormal (the start).
 fn rayleigh_ritz(
-    blocks: &[BlockRef],
+    blocks: &[&Directions],
     block: usize,
     first: bool,
     values: &mut [f64],
 ) -> Result<Vec<DMatrix<f64>>, String> {
-    let dims: Vec<usize> = blocks.iter().map(|b| b.3).collect();
+    let dims: Vec<usize> = blocks.iter().map(|b| b.k).collect();
     let total: usize = dims.iter().sum();
     let mut gm = DMatrix::zeros(total, total);
     let mut gk = DMatrix::zeros(total, total);
@@ -155,23 +161,23 @@ fn rayleigh_ritz(
                 // from the second pass on the blocks are M-orthonormal
                 // and M-orthogonal to each other: their M Gram matrix is I
                 let m_ab = if first {
-                    gram(ba.0, ba.3, bb.2, bb.3)
+                    gram(&ba.s, ba.k, &bb.ms, bb.k)
                 } else if a == b {
-                    DMatrix::identity(ba.3, bb.3)
+                    DMatrix::identity(ba.k, bb.k)
                 } else {
-                    DMatrix::zeros(ba.3, bb.3)
+                    DMatrix::zeros(ba.k, bb.k)
                 };
-                let k_ab = gram(ba.0, ba.3, bb.1, bb.3);
-                gm.view_mut((row, col), (ba.3, bb.3)).copy_from(&m_ab);
-                gk.view_mut((row, col), (ba.3, bb.3)).copy_from(&k_ab);
+                let k_ab = gram(&ba.s, ba.k, &bb.ks, bb.k);
+                gm.view_mut((row, col), (ba.k, bb.k)).copy_from(&m_ab);
+                gk.view_mut((row, col), (ba.k, bb.k)).copy_from(&k_ab);
                 if b > a {
-                    gm.view_mut((col, row), (bb.3, ba.3)).copy_from(&m_ab.transpose());
-                    gk.view_mut((col, row), (bb.3, ba.3)).copy_from(&k_ab.transpose());
+                    gm.view_mut((col, row), (bb.k, ba.k)).copy_from(&m_ab.transpose());
+                    gk.view_mut((col, row), (bb.k, ba.k)).copy_from(&k_ab.transpose());
                 }
             }
-            col += bb.3;
+            col += bb.k;
         }
-        row += ba.3;
+        row += ba.k;
     }
     let gm = (&gm + gm.transpose()) * 0.5;
     let gk = (&gk + gk.transpose()) * 0.5;
@@ -263,14 +269,13 @@ fn relative_residuals(kx: &[f64], mx: &[f64], values: &[f64], block: usize) -> V
 /// W and P M-orthonormal and M-orthogonal to X and to each other: W
 /// twice (what is left of it near convergence is small), P, a difference
 /// of two M-orthonormal blocks, once.
-fn orthogonal_directions(mut w: Directions, p: Option<Directions>, x: BlockRef, n: usize) -> Vec<Directions> {
-    let (xs, kx, mx, block) = x;
-    w.orthogonalise(xs, kx, mx, block, 2);
+fn orthogonal_directions(mut w: Directions, p: Option<Directions>, x: &Directions, n: usize) -> Vec<Directions> {
+    w.orthogonalise(x, 2);
     let w = w.orthonormalise(n, 2);
     let p = p.and_then(|mut p| {
-        p.orthogonalise(xs, kx, mx, block, 1);
+        p.orthogonalise(x, 1);
         if let Some(w) = &w {
-            p.orthogonalise(&w.s, &w.ks, &w.ms, w.k, 1);
+            p.orthogonalise(w, 1);
         }
         p.orthonormalise(n, 1)
     });
@@ -308,13 +313,9 @@ pub fn lobpcg(
     // the largest wanted residual at each iteration (the stall rule)
     let mut history: Vec<f64> = Vec::new();
     assert!(block >= count && start.len() == n * block);
-    let mut x = start;
-    let mut kx = vec![0.0; n * block];
-    let mut mx = vec![0.0; n * block];
-    k_op(&x, block, &mut kx);
-    m_op(&x, block, &mut mx);
-    // P with its products, and its width
-    let (mut p, mut kp, mut mp, mut kw_p) = (Vec::new(), Vec::new(), Vec::new(), 0usize);
+    let mut x = Directions::with_products(start, block, k_op, m_op);
+    // the previous step's update (none before the first)
+    let mut p: Option<Directions> = None;
     let mut values = vec![0.0; block];
     let mut residuals = vec![f64::INFINITY; block];
     let mut preconditioned = 0;
@@ -334,64 +335,38 @@ pub fn lobpcg(
         let active: Vec<usize> = (0..block).filter(|&c| residuals[c] > tol).collect();
         if iteration > 0 && !active.is_empty() {
             // residuals of the active columns, preconditioned
-            let r = active_residuals(&kx, &mx, &values, &active, block);
+            let r = active_residuals(&x.ks, &x.ms, &values, &active, block);
             let ka = active.len();
             let mut w = vec![0.0; n * ka];
             lap(3, &mut seconds);
             precond(&r, ka, &mut w);
             preconditioned += ka;
             lap(0, &mut seconds);
-            let mut kw = vec![0.0; n * ka];
-            let mut mw = vec![0.0; n * ka];
-            k_op(&w, ka, &mut kw);
-            m_op(&w, ka, &mut mw);
+            let w = Directions::with_products(w, ka, k_op, m_op);
             lap(1, &mut seconds);
-            let w = Directions {
-                s: w,
-                ks: kw,
-                ms: mw,
-                k: ka,
-            };
-            let p = (kw_p > 0).then(|| Directions {
-                s: std::mem::take(&mut p),
-                ks: std::mem::take(&mut kp),
-                ms: std::mem::take(&mut mp),
-                k: kw_p,
-            });
-            basis = orthogonal_directions(w, p, (&x, &kx, &mx, block), n);
-            lap(2, &mut seconds);
+            basis = orthogonal_directions(w, p.take(), &x, n);
         }
-        let mut blocks: Vec<BlockRef> = vec![(&x, &kx, &mx, block)];
-        blocks.extend(
-            basis
-                .iter()
-                .map(|d| (d.s.as_slice(), d.ks.as_slice(), d.ms.as_slice(), d.k)),
-        );
+        let mut blocks: Vec<&Directions> = vec![&x];
+        blocks.extend(&basis);
         lap(2, &mut seconds);
         let parts = rayleigh_ritz(&blocks, block, iteration == 0, &mut values)?;
-        let xs: Vec<(&[f64], usize)> = blocks.iter().map(|b| (b.0, b.3)).collect();
-        let new_x = combine(&xs, &parts, n, block);
-        let mut new_kx = vec![0.0; n * block];
-        let mut new_mx = vec![0.0; n * block];
-        k_op(&new_x, block, &mut new_kx);
-        m_op(&new_x, block, &mut new_mx);
+        let xs: Vec<(&[f64], usize)> = blocks.iter().map(|b| (b.s.as_slice(), b.k)).collect();
+        // X's and P's products made anew, not combined: combined ones
+        // drift from K P over the iterations (P is a combination of all
+        // the earlier W), and at 352k fine tets the lowest pair stalled at
+        // residual 5e-5 on them
+        let new_x = Directions::with_products(combine(&xs, &parts, n, block), block, k_op, m_op);
         if blocks.len() > 1 {
-            // P's products made anew, not combined: combined ones drift
-            // from K P over the iterations (P is a combination of all the
-            // earlier W), and at 352k fine tets the lowest pair stalled at
-            // residual 5e-5 on them
-            p = combine(&xs[1..], &parts[1..], n, block);
-            kp = vec![0.0; n * block];
-            mp = vec![0.0; n * block];
-            k_op(&p, block, &mut kp);
-            m_op(&p, block, &mut mp);
-            kw_p = block;
+            p = Some(Directions::with_products(
+                combine(&xs[1..], &parts[1..], n, block),
+                block,
+                k_op,
+                m_op,
+            ));
         }
         drop(blocks);
         x = new_x;
-        residuals = relative_residuals(&new_kx, &new_mx, &values, block);
-        kx = new_kx;
-        mx = new_mx;
+        residuals = relative_residuals(&x.ks, &x.ms, &values, block);
         let worst = residuals[..count].iter().fold(0.0f64, |m, &r| m.max(r));
         history.push(worst);
         let stalled = worst <= floor_tol
@@ -414,7 +389,9 @@ pub fn lobpcg(
                     seconds[3] + clock.elapsed().as_secs_f64()
                 );
             }
-            let vectors = (0..count).map(|c| (0..n).map(|i| x[i * block + c]).collect()).collect();
+            let vectors = (0..count)
+                .map(|c| (0..n).map(|i| x.s[i * block + c]).collect())
+                .collect();
             return Ok(LobpcgPairs {
                 values: values[..count].to_vec(),
                 vectors,
