@@ -525,7 +525,7 @@ components:
                 shape_weight: {type: number, minimum: 0, default: 1}
                 static_weight: {type: number, minimum: 0, default: 1}
                 response_weight: {type: number, minimum: 0, default: 1}
-                max_iterations: {type: integer, minimum: 1, maximum: 1000, default: 100, description: "most Gauss-Newton iterations; the loop ends sooner once two steps in a row lower the objective by less than 0.1 % each"}
+                max_iterations: {type: integer, minimum: 1, maximum: 1000, default: 300, description: "most Gauss-Newton iterations; the loop ends sooner once two steps in a row lower the objective by less than 0.1 % each"}
         validation:
           type: object
           additionalProperties: false

@@ -344,7 +344,7 @@ fn correction_iterations_are_bounded_and_default_to_100() {
     }
     let mut v = base();
     v["method"]["correction"] = json!({"kind": "spectral"});
-    assert_eq!(parse(&v).method.correction.unwrap().max_iterations, 100);
+    assert_eq!(parse(&v).method.correction.unwrap().max_iterations, 300);
 }
 
 #[test]

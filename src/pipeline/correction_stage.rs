@@ -107,7 +107,7 @@ pub fn run_correction(
             report.trained_modes
         ));
     }
-    if report.stop == "iteration cap" {
+    if report.stop.starts_with("iteration cap") {
         homogenized.warnings.push(format!(
             "correction: stopped at method.correction.max_iterations ({}) while the objective was still falling \
              ({:.3e} from {:.3e}); a larger cap fits the spectrum closer at more t_h",

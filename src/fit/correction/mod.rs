@@ -84,14 +84,17 @@ pub const DEFAULT_REGULARIZATION: f64 = 1e-2;
 pub const DEFAULT_RESPONSE_WEIGHT: f64 = 1.0;
 
 /// A cap, not the stopping rule (CONVERGED_STEPS steps in a row lowering the
-/// objective by less than CONVERGED_DECREASE end the loop): bar-swing converges in 20 iterations,
-/// but the harder scenes were still descending at the former cap of 30
+/// objective by less than CONVERGED_DECREASE end the loop): bar-swing converges in 17 iterations,
+/// but the harder scenes were still descending at the former caps of 30
 /// (contrast-10000: freq_err max 6.5 % at 30 iterations, 2.3 % at 100;
-/// dragon-5x5x5: 5.3 % and 1.4 %).
-pub const DEFAULT_CORRECTION_ITERATIONS: usize = 100;
+/// dragon-5x5x5: 5.3 % and 1.4 %) and 100 (layers tilted to (1, 1, 1) at
+/// contrast 1e4 and ν 0.49: 4.9 / 8.1 % at 100, converged at 171 with
+/// 3.8 / 6.3 %; inclusions at contrast 1e4 filling 40 %: 5.7 / 10.8 % and
+/// 3.8 / 7.0 % at 244). A scene that converges costs nothing more.
+pub const DEFAULT_CORRECTION_ITERATIONS: usize = 300;
 
 /// Largest spectral norm of one element's log-change in one step (a trust
-/// region: exp(1) ≈ 2.7x per step at most).
+/// region per element: exp(1) ≈ 2.7x per step at most).
 const MAX_STEP_LOG: f64 = 1.0;
 
 /// Relative residual of the coarse eigenpairs of the first and the last
@@ -274,6 +277,27 @@ struct Point {
     jl: DVector<f64>,
 }
 
+/// What the end of the iteration needs of an accepted point it may return to.
+struct Best {
+    objective: f64,
+    tensors: Vec<Matrix6<f64>>,
+    roots: Vec<Matrix6<f64>>,
+    regularization: f64,
+    held: Vec<Option<usize>>,
+}
+
+impl Best {
+    fn of(p: &Point) -> Self {
+        Self {
+            objective: p.objective,
+            tensors: p.tensors.clone(),
+            roots: p.roots.clone(),
+            regularization: p.regularization,
+            held: p.eval.weak_partners(),
+        }
+    }
+}
+
 /// Corrects `tensors` (Mandel form, one per coarse element, SPD) in place.
 pub fn correct(
     problem: &CorrectionProblem,
@@ -318,6 +342,11 @@ pub fn correct(
     };
     let mut damping = lm.mu.max(1e-6);
     let mut stop = "iteration cap".to_string();
+    // the best accepted point by its own pairing's objective: each step is
+    // judged on the partners it started from, so a re-pairing can leave
+    // the iteration above a point it passed (dragon-3x3x3: 0.255 at
+    // iteration 100, 0.262 at 300)
+    let mut best: Option<Best> = None;
     let mut small_steps = 0;
     for it in 0..options.max_iterations {
         if cancelled() {
@@ -335,6 +364,9 @@ pub fn correct(
         };
         // on the partners the step was judged on (`evaluate`'s `held`): a
         // new pairing at the new point may raise or lower its objective
+        if next.objective > current.objective && best.as_ref().is_none_or(|b| current.objective < b.objective) {
+            best = Some(Best::of(&current));
+        }
         let decrease = (f - judged) / f;
         current = next;
         report.iterations = it + 1;
@@ -348,7 +380,12 @@ pub fn correct(
             break;
         }
     }
-    let (report, corrected) = lm.finish(report, current, stop)?;
+    let mut held = current.eval.weak_partners();
+    if let Some(b) = best.filter(|b| b.objective < current.objective) {
+        (current.tensors, current.roots, current.regularization, held) = (b.tensors, b.roots, b.regularization, b.held);
+        stop.push_str(", the best point kept");
+    }
+    let (report, corrected) = lm.finish(report, current, held, stop)?;
     tensors.copy_from_slice(&corrected);
     Ok(report)
 }
@@ -522,20 +559,21 @@ impl Lm<'_> {
         let mut x: Vec<f64> = (0..self.ne * k)
             .map(|n| -jty[n] / w[n / k] - mu / nu * current.log_local[n])
             .collect();
-        // trust region on each element's log-change
-        let largest = x
-            .par_chunks(k)
-            .map(|xp| {
-                SymmetricEigen::new(tensor_of(self.options.basis, xp))
-                    .eigenvalues
-                    .abs()
-                    .max()
-            })
-            .reduce(|| 0.0, f64::max);
-        if largest > MAX_STEP_LOG {
-            let s = MAX_STEP_LOG / largest;
-            x.iter_mut().for_each(|v| *v *= s);
-        }
+        // trust region on each element's log-change, element by element:
+        // scaling the whole step by its largest element's change let one
+        // element that needs a factor of 1e3 hold every other back (the
+        // hard scenes spent their first ~40 iterations so); 26 scenes,
+        // README "The correction's trust region and cap"
+        x.par_chunks_mut(k).for_each(|xp| {
+            let largest = SymmetricEigen::new(tensor_of(self.options.basis, xp))
+                .eigenvalues
+                .abs()
+                .max();
+            if largest > MAX_STEP_LOG {
+                let s = MAX_STEP_LOG / largest;
+                xp.iter_mut().for_each(|v| *v *= s);
+            }
+        });
         // the objective the linear model predicts at x
         let jx = current.jt.transpose() * DVector::from_column_slice(&x);
         let predicted = (&r + jx).norm_squared()
@@ -547,15 +585,16 @@ impl Lm<'_> {
 
     /// The report's numbers at the report's tolerance and mode count, and
     /// the corrected tensors.
+    /// `held`: the weak partners of the point `current`'s tensors are from.
     fn finish(
         &self,
         mut report: CorrectionReport,
         current: Point,
+        held: Vec<Option<usize>>,
         stop: String,
     ) -> Result<(CorrectionReport, Vec<Matrix6<f64>>), CorrectionError> {
         let last = if report.iterations > 0 {
             report.evaluations += 1;
-            let held = current.eval.weak_partners();
             evaluate(
                 &self.problem,
                 &self.system,
@@ -844,6 +883,54 @@ mod tests {
         }
         for c in &corrected {
             assert!(SymmetricEigen::new(*c).eigenvalues.min() > 0.0);
+        }
+    }
+
+    #[test]
+    fn the_trust_region_bounds_each_element_on_its_own() {
+        // a spectrum 30x stiffer: every element needs a log-change of ~3.4,
+        // more than one step's bound of 1
+        let (mesh, shape, fixed, tensors) = small_problem();
+        let densities = vec![1000.0; mesh.num_tets()];
+        let own = coarse_spectrum(&mesh, &tensors, &densities, &fixed, 4).unwrap();
+        let stiffer: Vec<f64> = own.eigenvalues[..3].iter().map(|l| l * 30.0).collect();
+        let problem = CorrectionProblem {
+            mesh: &mesh,
+            shape: &shape,
+            densities: &densities,
+            fixed: &fixed,
+            fine_eigenvalues: &stiffer,
+            sampled_modes: &own.modes[..3],
+            frequency_modes: 3,
+            gravity: None,
+        };
+        let options = CorrectionOptions {
+            basis: CorrectionBasis::Scale,
+            max_iterations: 1,
+            ..CorrectionOptions::default()
+        };
+        let mut once = tensors.clone();
+        let report = correct(&problem, &mut once, &options, &|_| {}, &|| false).unwrap();
+        assert_eq!(report.iterations, 1);
+        // X = s I per element, its log-change's Frobenius norm √6 |s|: at
+        // the bound every element that wanted more (here all), not only
+        // the one that wanted most (a step scaled as a whole leaves the
+        // others below it)
+        let bound = 6f64.sqrt() * MAX_STEP_LOG;
+        assert!((report.log_change_max - bound).abs() <= 1e-9, "{report:?}");
+        assert!((report.log_change_median - bound).abs() <= 1e-9, "{report:?}");
+        // and the iteration goes on toward the stiffer spectrum (a scale
+        // per element cannot match it exactly on 18 tets)
+        let mut full = tensors.clone();
+        let options = CorrectionOptions {
+            basis: CorrectionBasis::Scale,
+            ..CorrectionOptions::default()
+        };
+        let report = correct(&problem, &mut full, &options, &|_| {}, &|| false).unwrap();
+        assert!(report.stop.starts_with("converged"), "{}", report.stop);
+        assert!(report.objective_final < 0.1 * report.objective_initial, "{report:?}");
+        for (after, before) in report.frequency_error_after.iter().zip(&report.frequency_error_before) {
+            assert!(*after < 0.1 * before, "{report:?}");
         }
     }
 }
