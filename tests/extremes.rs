@@ -267,3 +267,27 @@ fn a_barrier_stage_that_roundoff_stalls_ends_at_the_last_centred_point() {
     let report = frequency_report(&job, &fine, &basis, &coarse_model(&result).unwrap()).unwrap();
     assert!(report.mean < 0.02 && report.max < 0.03, "{report:?}");
 }
+
+/// Stiff inclusions at contrast 1e4 filling 40 % of the bar: the local
+/// fits are far off (freq_err ~40 % before the correction) and the
+/// correction needs log-changes of a factor 1e3 in some elements. With the
+/// whole step scaled by its largest element's change it was still falling
+/// at the former cap of 100 iterations; with the trust region per element
+/// it converges (105 iterations on this grid) and the spectrum is matched.
+#[test]
+fn a_correction_that_needs_large_changes_converges() {
+    use homogenizer::accuracy::{coarse_model, fine_reference, frequency_report};
+    let job = homogenizer::scenes::scene_job("inclusions/contrast=10000/fraction=0.4", Some([6, 6, 26])).unwrap();
+    let result = run_job(&job);
+    assert_finite_spd(&result, "inclusions at contrast 1e4");
+    let report = result.diagnostics.correction.as_ref().expect("a correction report");
+    assert!(report.stop.starts_with("converged"), "{}", report.stop);
+    assert!(
+        !result.warnings.iter().any(|w| w.contains("max_iterations")),
+        "{:?}",
+        result.warnings
+    );
+    let (fine, basis) = fine_reference(&job, 10).unwrap();
+    let freq = frequency_report(&job, &fine, &basis, &coarse_model(&result).unwrap()).unwrap();
+    assert!(freq.mean < 0.02 && freq.max < 0.04, "{freq:?}");
+}
