@@ -368,6 +368,12 @@ pub fn correct(
             best = Some(Best::of(&current));
         }
         let decrease = (f - judged) / f;
+        if std::env::var_os("HOMOGENIZER_PROFILE").is_some() {
+            eprintln!(
+                "correction: iteration {it}, objective {judged:.4e} (own pairing {:.4e}), damping {damping:.1e}, evaluations {}",
+                next.objective, report.evaluations
+            );
+        }
         current = next;
         report.iterations = it + 1;
         small_steps = if decrease < CONVERGED_DECREASE {
