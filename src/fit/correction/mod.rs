@@ -347,12 +347,18 @@ pub fn correct(
     // the iteration above a point it passed (dragon-3x3x3: 0.255 at
     // iteration 100, 0.262 at 300)
     let mut best: Option<Best> = None;
+    // the progress the shrinking steps show (see `progress` below)
+    let mut settled: f64 = 0.0;
     let mut small_steps = 0;
     for it in 0..options.max_iterations {
         if cancelled() {
             return Err(CorrectionError::Cancelled);
         }
-        progress(it as f64 / options.max_iterations as f64);
+        // the loop ends at the cap or once steps lower the objective by
+        // less than CONVERGED_DECREASE: how far the steps have shrunk
+        // toward that (on a log scale, never moving back) says more than
+        // it / cap, which a scene that converges in 17 of 300 never nears
+        progress((it as f64 / options.max_iterations as f64).max(settled));
         let f = current.objective;
         if f < 1e-14 {
             stop = "converged (objective at roundoff)".into();
@@ -376,6 +382,9 @@ pub fn correct(
         }
         current = next;
         report.iterations = it + 1;
+        if decrease > 0.0 {
+            settled = settled.max((decrease.ln() / CONVERGED_DECREASE.ln()).clamp(0.0, 0.99));
+        }
         small_steps = if decrease < CONVERGED_DECREASE {
             small_steps + 1
         } else {
@@ -932,8 +941,23 @@ mod tests {
             basis: CorrectionBasis::Scale,
             ..CorrectionOptions::default()
         };
-        let report = correct(&problem, &mut full, &options, &|_| {}, &|| false).unwrap();
+        let seen = std::sync::Mutex::new(Vec::new());
+        let report = correct(
+            &problem,
+            &mut full,
+            &options,
+            &|f| seen.lock().unwrap().push(f),
+            &|| false,
+        )
+        .unwrap();
         assert!(report.stop.starts_with("converged"), "{}", report.stop);
+        // the progress follows the shrinking steps, not it / cap alone (a
+        // few dozen iterations of 300): monotone, and near 1 at the end
+        let seen = seen.into_inner().unwrap();
+        assert!(seen.windows(2).all(|w| w[0] <= w[1]), "{seen:?}");
+        let last = *seen.last().unwrap();
+        assert!(last > 0.5 && last < 1.0, "{seen:?}");
+        assert!((report.iterations as f64) < 0.2 * options.max_iterations as f64);
         assert!(report.objective_final < 0.1 * report.objective_initial, "{report:?}");
         for (after, before) in report.frequency_error_after.iter().zip(&report.frequency_error_before) {
             assert!(*after < 0.1 * before, "{report:?}");
