@@ -287,7 +287,35 @@ fn a_correction_that_needs_large_changes_converges() {
         "{:?}",
         result.warnings
     );
+    assert!(
+        !result.warnings.iter().any(|w| w.contains("still")),
+        "{:?}",
+        result.warnings
+    );
     let (fine, basis) = fine_reference(&job, 10).unwrap();
     let freq = frequency_report(&job, &fine, &basis, &coarse_model(&result).unwrap()).unwrap();
     assert!(freq.mean < 0.02 && freq.max < 0.04, "{freq:?}");
+}
+
+/// Vega's turtle under a 2x2x2 grid (27 coarse vertices for ten modes):
+/// the correction converges, but a trained mode stays over 5 % off, and
+/// the result says so and names the remedy instead of looking converged.
+#[test]
+fn a_coarse_mesh_too_coarse_for_the_spectrum_says_so() {
+    let job = homogenizer::scenes::scene_job("turtle-2x2x2", None).unwrap();
+    let result = run_job(&job);
+    assert_finite_spd(&result, "turtle-2x2x2");
+    let report = result.diagnostics.correction.as_ref().expect("a correction report");
+    assert!(report.stop.starts_with("converged"), "{}", report.stop);
+    let worst = report.frequency_error_after.iter().copied().fold(0.0, f64::max);
+    assert!(worst > 0.05, "{report:?}");
+    let warning = result
+        .warnings
+        .iter()
+        .find(|w| w.contains("is still"))
+        .unwrap_or_else(|| panic!("{:?}", result.warnings));
+    assert!(
+        warning.contains(&format!("{:.1} %", 100.0 * worst)) && warning.contains("finer coarse grid"),
+        "{warning}"
+    );
 }

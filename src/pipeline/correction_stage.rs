@@ -109,10 +109,14 @@ pub fn run_correction(
     }
     if report.stop.starts_with("iteration cap") {
         homogenized.warnings.push(format!(
-            "correction: stopped at method.correction.max_iterations ({}) while the objective was still falling \
-             ({:.3e} from {:.3e}); a larger cap fits the spectrum closer at more t_h",
+            "correction: stopped at method.correction.max_iterations ({}) before it converged \
+             (objective {:.3e} from {:.3e}); a larger cap may fit the spectrum closer at more t_h",
             options.max_iterations, report.objective_final, report.objective_initial
         ));
+    }
+    // (at the cap the cap's warning says what to do)
+    if let Some(w) = mismatch_warning(&report).filter(|_| !report.stop.starts_with("iteration cap")) {
+        homogenized.warnings.push(w);
     }
     progress("correction", 1.0);
     for (e, m) in homogenized.elements.iter_mut().zip(&tensors) {
@@ -123,6 +127,34 @@ pub fn run_correction(
         e.fit.condition_number = condition_number;
     }
     Ok(Some(report))
+}
+
+/// A trained mode this far off after the correction (|f_c/f_f − 1|) is
+/// worth a warning: issue 12's bound on the bars' worst mode.
+const MISMATCH_WARN: f64 = 0.05;
+
+/// The warning for a corrected spectrum still off by more than
+/// [`MISMATCH_WARN`] somewhere: what no tensor on this coarse mesh could
+/// fix (the correction converged there; the scenes measured so were
+/// coarse grids over percolating stiff phases or embedded grids with a
+/// few dozen vertices), so the remedy is a finer coarse mesh.
+fn mismatch_warning(report: &CorrectionReport) -> Option<String> {
+    let (worst, error) = report
+        .frequency_error_after
+        .iter()
+        .copied()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(&b.1))?;
+    (error > MISMATCH_WARN).then(|| {
+        format!(
+            "correction: trained mode {worst} is still {:.1} % off (mean {:.1} % over {} modes, MAC {:.2}): \
+             this coarse mesh cannot follow the fine spectrum closer; a finer coarse grid or method.target would",
+            100.0 * error,
+            100.0 * report.frequency_error_after.iter().sum::<f64>() / report.frequency_error_after.len() as f64,
+            report.frequency_error_after.len(),
+            report.mac_after.get(worst).copied().unwrap_or(f64::NAN),
+        )
+    })
 }
 
 /// The fine eigenvalues and modes sampled at the coarse vertices that the
