@@ -368,11 +368,11 @@ pub fn correct(
             stop = "no further decrease".into();
             break;
         };
-        // on the partners the step was judged on (`evaluate`'s `held`): a
-        // new pairing at the new point may raise or lower its objective
         if next.objective > current.objective && best.as_ref().is_none_or(|b| current.objective < b.objective) {
             best = Some(Best::of(&current));
         }
+        // on the partners the step was judged on (`evaluate`'s `held`): a
+        // new pairing at the new point may raise or lower its objective
         let decrease = (f - judged) / f;
         if std::env::var_os("HOMOGENIZER_PROFILE").is_some() {
             eprintln!(
