@@ -101,23 +101,9 @@ pub fn run_correction(
         }
         Err(e) => return Err(e),
     };
-    if report.trained_modes < modes {
-        homogenized.warnings.push(format!(
-            "correction: the coarse model matched {} of the {modes} fine modes (it has too few DOFs for more)",
-            report.trained_modes
-        ));
-    }
-    if report.stop.starts_with("iteration cap") {
-        homogenized.warnings.push(format!(
-            "correction: stopped at method.correction.max_iterations ({}) before it converged \
-             (objective {:.3e} from {:.3e}); a larger cap may fit the spectrum closer at more t_h",
-            options.max_iterations, report.objective_final, report.objective_initial
-        ));
-    }
-    // (at the cap the cap's warning says what to do)
-    if let Some(w) = mismatch_warning(&report).filter(|_| !report.stop.starts_with("iteration cap")) {
-        homogenized.warnings.push(w);
-    }
+    homogenized
+        .warnings
+        .extend(correction_warnings(&report, modes, options.max_iterations));
     progress("correction", 1.0);
     for (e, m) in homogenized.elements.iter_mut().zip(&tensors) {
         let c = ElasticityTensor::from_mandel(m);
@@ -127,6 +113,29 @@ pub fn run_correction(
         e.fit.condition_number = condition_number;
     }
     Ok(Some(report))
+}
+
+/// What the correction's report warns of: too few coarse DOFs for every
+/// trained mode, the iteration cap, a trained mode still far off.
+fn correction_warnings(report: &CorrectionReport, modes: usize, max_iterations: usize) -> Vec<String> {
+    let mut warnings = Vec::new();
+    if report.trained_modes < modes {
+        warnings.push(format!(
+            "correction: the coarse model matched {} of the {modes} fine modes (it has too few DOFs for more)",
+            report.trained_modes
+        ));
+    }
+    if report.stop.starts_with("iteration cap") {
+        warnings.push(format!(
+            "correction: stopped at method.correction.max_iterations ({max_iterations}) before it converged \
+             (objective {:.3e} from {:.3e}); a larger cap may fit the spectrum closer at more t_h",
+            report.objective_final, report.objective_initial
+        ));
+    } else if let Some(w) = mismatch_warning(report) {
+        // (at the cap the cap's warning says what to do)
+        warnings.push(w);
+    }
+    warnings
 }
 
 /// A trained mode this far off after the correction (|f_c/f_f − 1|) is
