@@ -373,18 +373,18 @@ fn the_factor_free_path_stops_on_cancel() {
     let (basis, solver) = modal_basis_factor_free(&system, &ModalOptions::default(), &never).expect("modes");
     let pairs = derivative_pairs(&basis.eigenvalues, 0.0);
     assert_eq!(pairs.len(), 55);
-    // every poll of a whole run counted; then a cancel five polls before
-    // its end, inside the last group's CG (the CG polls once an
-    // iteration, the stage once after it)
+    // the solver's polls alone counted (the stage's flag never set): the
+    // CG polls once an iteration, 20-30 of them for each of 4 groups; then
+    // a cancel five polls before the end of a run where both poll
     polls.store(0, Ordering::SeqCst);
     let counting = trip(usize::MAX);
     let solver = MultigridSolver {
         cancelled: &counting,
         ..solver
     };
-    modal_derivatives_cancellable(&system.stiffness, &system, &basis, &solver, &pairs, &counting).expect("derivatives");
+    modal_derivatives_cancellable(&system.stiffness, &system, &basis, &solver, &pairs, &never).expect("derivatives");
     let total = polls.load(Ordering::SeqCst);
-    assert!(total > 4 * 20, "{total} polls: the CG's among them");
+    assert!(total > 4 * 20, "{total} polls by the CG");
     polls.store(0, Ordering::SeqCst);
     let cancelled = trip(total - 5);
     let solver = MultigridSolver {

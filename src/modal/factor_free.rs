@@ -71,6 +71,9 @@ impl BlockSolve for MultigridSolver<'_> {
         let n = self.dim();
         // at most 16 columns a solve: the CG's vectors are 6 blocks
         for start in (0..ncols).step_by(16) {
+            if (self.cancelled)() {
+                return;
+            }
             let k = (ncols - start).min(16);
             let part = &mut block[start * n..(start + k) * n];
             let b = interleave(part, n, k);
@@ -81,7 +84,7 @@ impl BlockSolve for MultigridSolver<'_> {
                 k,
                 SOLVE_TOL,
                 SOLVE_MAX_ITER,
-                &|| false,
+                self.cancelled,
             ) {
                 deinterleave(&x, n, k, part);
             }
