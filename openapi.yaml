@@ -555,7 +555,7 @@ components:
                     point: {$ref: '#/components/schemas/Vec3'}
                     axis: {$ref: '#/components/schemas/Vec3'}
                     angle_deg: {type: number}
-            duration_s: {type: number, minimum: 0, maximum: 100, default: 0}
+            duration_s: {type: number, minimum: 0, default: 0, description: 'no upper bound in seconds; duration_s / time_step_s must be at most 1e6 steps'}
             time_step_s: {type: number, exclusiveMinimum: 0, default: 0.001}
             rayleigh:
               type: object
@@ -591,7 +591,7 @@ components:
                     point: {$ref: '#/components/schemas/Vec3'}
                     axis: {$ref: '#/components/schemas/Vec3'}
                     angle_deg: {type: number}
-            duration_s: {type: number, minimum: 0, maximum: 100, default: 0}
+            duration_s: {type: number, minimum: 0, default: 0, description: 'no upper bound in seconds; duration_s / time_step_s must be at most 1e6 steps'}
             time_step_s: {type: number, exclusiveMinimum: 0, default: 0.001}
             rayleigh:
               type: object

@@ -439,7 +439,21 @@ fn targets_and_scene_training_name_their_fields() {
             v["scene"] = json!({"gravity": [0, 0, -9.81], "duration_s": -1});
         },
         "scene.duration_s",
-        &["[0, 100]"],
+        &[">= 0"],
+    );
+    // no bound in seconds (a kilometre body's period is minutes long), only
+    // on the step count
+    let long = |duration: f64, step: f64| {
+        errors_of(|v| {
+            v["method"]["training_set"] = json!("scene");
+            v["scene"] = json!({"gravity": [0, 0, -9.81], "duration_s": duration, "time_step_s": step});
+        })
+    };
+    assert!(long(5000.0, 0.1).is_empty(), "{:?}", long(5000.0, 0.1));
+    let errors = long(5000.0, 1e-3);
+    assert!(
+        errors.len() == 1 && errors[0].contains("more than 1e6 steps"),
+        "{errors:?}"
     );
 }
 

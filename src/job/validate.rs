@@ -603,10 +603,12 @@ fn check_load_case(c: &mut Collector, job: &Job, case: &super::LoadCase, section
             format!("non-finite component in {:?}", case.gravity),
         );
     }
-    if !(case.duration_s.is_finite() && (0.0..=100.0).contains(&case.duration_s)) {
+    // No upper bound in seconds: a kilometre-sized or very soft body's
+    // period is minutes long, so the work is bounded by the step count below.
+    if !(case.duration_s.is_finite() && case.duration_s >= 0.0) {
         c.error(
             format!("{section}.duration_s"),
-            format!("must lie in [0, 100] s, got {}", case.duration_s),
+            format!("must be finite and >= 0 s, got {}", case.duration_s),
         );
     }
     if !(case.time_step_s.is_finite() && case.time_step_s > 0.0) {
