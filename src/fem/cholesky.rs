@@ -8,8 +8,8 @@
 //! environment variable `HOMOGENIZER_PROFILE` set, each factorisation prints
 //! its line to stderr when it is dropped.
 
-use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering as Atomic};
+use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
 use faer::dyn_stack::{MemBuffer, MemStack};
@@ -27,6 +27,7 @@ use faer::{ColMut, Conj, Mat, MatMut, Par, Side};
 use super::SymmetricSparse;
 use super::compact::CompactLayout;
 use super::ordering::{FillOrdering, nested_dissection};
+use super::supernodal::{self as tree_solve, FaerSupernodes, TreeSplit};
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum CholeskyError {
@@ -61,6 +62,9 @@ pub struct SymbolicProfile {
 pub struct CholeskySymbolic {
     pub(super) inner: Arc<SymbolicCholesky<usize>>,
     pub(super) profile: SymbolicProfile,
+    /// The elimination tree's two-way split for the solves, found at the
+    /// first solve (supernodal factors from `TreeSplit::MIN_UNKNOWNS` on).
+    pub(super) split: Arc<OnceLock<Option<TreeSplit>>>,
 }
 
 impl CholeskySymbolic {
@@ -135,7 +139,18 @@ impl CholeskySymbolic {
         Self {
             inner: Arc::new(inner),
             profile,
+            split: Arc::default(),
         }
+    }
+
+    /// The split of the elimination tree the solves take, if any.
+    pub(super) fn split(&self) -> Option<&TreeSplit> {
+        self.split
+            .get_or_init(|| match self.inner.raw() {
+                SymbolicCholeskyRaw::Supernodal(s) => TreeSplit::of(&FaerSupernodes(s), TreeSplit::MIN_UNKNOWNS),
+                SymbolicCholeskyRaw::Simplicial(_) => None,
+            })
+            .as_ref()
     }
 
     pub fn profile(&self) -> &SymbolicProfile {
@@ -558,7 +573,15 @@ impl SparseCholesky {
         let par = faer::get_global_parallelism();
         match (&self.symbolic, &self.leading) {
             (Structure::Compact(layout, _), _) => layout.solve(&self.values, rhs, par),
-            (Structure::Faer(symbolic), Some(map)) => solve_leading(&symbolic.inner, &self.values, map, rhs, par),
+            (Structure::Faer(symbolic), Some(map)) => solve_leading(symbolic, &self.values, map, rhs, par),
+            (Structure::Faer(symbolic), None) if symbolic.split().is_some() => {
+                let SymbolicCholeskyRaw::Supernodal(s) = symbolic.inner.raw() else {
+                    unreachable!("a split exists for supernodal factors only")
+                };
+                let position = symbolic.inner.perm().map(|p| p.arrays().1.to_vec());
+                let position = position.unwrap_or_else(|| (0..self.dim).collect());
+                tree_solve::solve(&FaerSupernodes(s), &self.values, &position, symbolic.split(), rhs, par);
+            }
             (Structure::Faer(symbolic), None) => {
                 let inner = &*symbolic.inner;
                 let mut mem = MemBuffer::new(inner.solve_in_place_scratch::<f64>(ncols, par));
@@ -608,8 +631,9 @@ impl BlockSolve for SparseCholesky {
 
 /// `rhs <- K⁻¹ rhs` for the leading block `K` of a bordered factor (see
 /// [`super::leading`]): the forward solve, the trailing part zeroed, the
-/// backward solve.
-fn solve_leading(inner: &SymbolicCholesky<usize>, values: &[f64], map: &[usize], mut rhs: MatMut<'_, f64>, par: Par) {
+/// backward solve (the tree's two subtrees side by side where it splits).
+fn solve_leading(symbolic: &CholeskySymbolic, values: &[f64], map: &[usize], mut rhs: MatMut<'_, f64>, par: Par) {
+    let inner = &*symbolic.inner;
     let SymbolicCholeskyRaw::Supernodal(s) = inner.raw() else {
         unreachable!("SparseCholesky::leading accepts supernodal factors only")
     };
@@ -621,11 +645,18 @@ fn solve_leading(inner: &SymbolicCholesky<usize>, values: &[f64], map: &[usize],
             x[(position(f), j)] = rhs[(i, j)];
         }
     }
-    let llt = SupernodalLltRef::new(s, values);
-    let mut mem = MemBuffer::new(s.solve_in_place_scratch::<f64>(k, par));
-    llt.l_solve_with_conj(Conj::No, x.as_mut(), par, MemStack::new(&mut mem));
-    x.as_mut().subrows_mut(lead, n - lead).fill(0.0);
-    llt.l_transpose_solve_with_conj(Conj::No, x.as_mut(), par, MemStack::new(&mut mem));
+    if let Some(split) = symbolic.split() {
+        let sn = FaerSupernodes(s);
+        tree_solve::forward(&sn, values, &mut x, Some(split), par);
+        x.as_mut().subrows_mut(lead, n - lead).fill(0.0);
+        tree_solve::backward(&sn, values, &mut x, Some(split), par);
+    } else {
+        let llt = SupernodalLltRef::new(s, values);
+        let mut mem = MemBuffer::new(s.solve_in_place_scratch::<f64>(k, par));
+        llt.l_solve_with_conj(Conj::No, x.as_mut(), par, MemStack::new(&mut mem));
+        x.as_mut().subrows_mut(lead, n - lead).fill(0.0);
+        llt.l_transpose_solve_with_conj(Conj::No, x.as_mut(), par, MemStack::new(&mut mem));
+    }
     for j in 0..k {
         for (i, &f) in map.iter().enumerate() {
             rhs[(i, j)] = x[(position(f), j)];
@@ -644,11 +675,16 @@ pub(super) mod tests {
     /// A block clamped at z = 0, large enough for a supernodal factor:
     /// the model and its clamped vertices (also the leading-block tests').
     pub(in crate::fem) fn clamped_block() -> (FemModel, Vec<usize>) {
+        clamped_block_of([6, 6, 10])
+    }
+
+    /// [`clamped_block`] with `cells` cells of 1 cm.
+    pub(in crate::fem) fn clamped_block_of(cells: [usize; 3]) -> (FemModel, Vec<usize>) {
         let bbox = BoundingBox {
             min: Vector3::zeros(),
-            max: Vector3::new(0.06, 0.06, 0.1),
+            max: Vector3::new(cells[0] as f64, cells[1] as f64, cells[2] as f64) * 0.01,
         };
-        let mesh = grid(&bbox, [6, 6, 10]);
+        let mesh = grid(&bbox, cells);
         let mat = IsotropicMaterial {
             youngs_modulus: 1e6,
             poisson_ratio: 0.3,
@@ -669,7 +705,13 @@ pub(super) mod tests {
 
     /// K0 of [`clamped_block`] and its free nodes' positions.
     pub(in crate::fem) fn clamped_stiffness() -> (SymmetricSparse, Vec<[f64; 3]>) {
-        let (model, clamped) = clamped_block();
+        clamped_stiffness_of(clamped_block())
+    }
+
+    /// K0 of a clamped model and its free nodes' positions.
+    pub(in crate::fem) fn clamped_stiffness_of(
+        (model, clamped): (FemModel, Vec<usize>),
+    ) -> (SymmetricSparse, Vec<[f64; 3]>) {
         let dofs = DofMap::for_mesh(&model.mesh, &clamped);
         let k0 = model.tangent_stiffness(&model.pattern(&dofs), &vec![0.0; model.num_dofs()]);
         let coords = (0..model.mesh.num_vertices())

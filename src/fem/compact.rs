@@ -14,10 +14,10 @@
 //! so the kernels' sums need not run in the view's order: the solves
 //! equal the view's to roundoff, not to the bit.
 
-use faer::linalg::matmul::matmul;
-use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
 use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
-use faer::{Accum, Mat, MatMut, MatRef, Par};
+use faer::{MatMut, Par};
+
+use super::supernodal::{Supernodes, TreeSplit};
 
 /// A compacted factor's supernodal structure, in its elimination order.
 #[derive(Debug)]
@@ -31,6 +31,9 @@ pub(super) struct CompactLayout {
     row_idx: Vec<usize>,
     /// Its values, a dense column-major block: `val_ptr[s]..val_ptr[s + 1]`.
     val_ptr: Vec<usize>,
+    /// A two-way split of the elimination tree, where one pays
+    /// ([`TreeSplit`]).
+    split: Option<TreeSplit>,
 }
 
 impl CompactLayout {
@@ -45,6 +48,7 @@ impl CompactLayout {
             row_ptr: vec![0],
             row_idx: Vec::new(),
             val_ptr: vec![0],
+            split: None,
         };
         for k in (0..s.n_supernodes()).take_while(|&k| s.supernode_begin()[k] < lead) {
             let (b, e) = (s.supernode_begin()[k], s.supernode_end()[k].min(lead));
@@ -60,6 +64,7 @@ impl CompactLayout {
             out.val_ptr.push(last + (e - b) * (e - b + kept));
         }
         out.begin.push(lead);
+        out.split = TreeSplit::of(&out, TreeSplit::MIN_UNKNOWNS);
         Some(out)
     }
 
@@ -90,53 +95,24 @@ impl CompactLayout {
         (w, w + self.row_ptr[k + 1] - self.row_ptr[k])
     }
 
-    /// `rhs <- (L Lᵀ)⁻¹ rhs` with `values` laid out by this structure.
-    pub(super) fn solve(&self, values: &[f64], mut rhs: MatMut<'_, f64>, par: Par) {
-        let (n, ncols) = (self.position.len(), rhs.ncols());
-        let mut x = Mat::<f64>::zeros(n, ncols);
-        for j in 0..ncols {
-            for (i, &p) in self.position.iter().enumerate() {
-                x[(p, j)] = rhs[(i, j)];
-            }
-        }
-        let below = (0..self.n_supernodes()).map(|k| self.row_ptr[k + 1] - self.row_ptr[k]);
-        let mut tmp = Mat::<f64>::zeros(below.max().unwrap_or(0), ncols);
-        for k in 0..self.n_supernodes() {
-            let (top, bottom, rows) = self.supernode(values, k);
-            let mut t = tmp.as_mut().subrows_mut(0, rows.len());
-            let mut xt = x.as_mut().subrows_mut(self.begin[k], top.nrows());
-            solve_lower_triangular_in_place(top, xt.as_mut(), par);
-            matmul(t.as_mut(), Accum::Replace, bottom, xt.as_ref(), 1.0, par);
-            for j in 0..ncols {
-                for (r, &i) in rows.iter().enumerate() {
-                    x[(i, j)] -= t[(r, j)];
-                }
-            }
-        }
-        for k in (0..self.n_supernodes()).rev() {
-            let (top, bottom, rows) = self.supernode(values, k);
-            let mut t = tmp.as_mut().subrows_mut(0, rows.len());
-            for j in 0..ncols {
-                for (r, &i) in rows.iter().enumerate() {
-                    t[(r, j)] = x[(i, j)];
-                }
-            }
-            let mut xt = x.as_mut().subrows_mut(self.begin[k], top.nrows());
-            matmul(xt.as_mut(), Accum::Add, bottom.transpose(), t.as_ref(), -1.0, par);
-            solve_upper_triangular_in_place(top.transpose(), xt.as_mut(), par);
-        }
-        for j in 0..ncols {
-            for (i, &p) in self.position.iter().enumerate() {
-                rhs[(i, j)] = x[(p, j)];
-            }
-        }
+    /// `rhs <- (L Lᵀ)⁻¹ rhs` with `values` laid out by this structure
+    /// ([`super::supernodal::solve`]).
+    pub(super) fn solve(&self, values: &[f64], rhs: MatMut<'_, f64>, par: Par) {
+        super::supernodal::solve(self, values, &self.position, self.split.as_ref(), rhs, par);
     }
+}
 
-    /// Supernode k's diagonal block, the block below it, and its rows.
-    fn supernode<'v>(&'v self, values: &'v [f64], k: usize) -> (MatRef<'v, f64>, MatRef<'v, f64>, &'v [usize]) {
-        let (w, rows) = self.shape(k);
-        let block = MatRef::from_column_major_slice(&values[self.val_ptr[k]..self.val_ptr[k + 1]], rows, w);
-        let (top, bottom) = block.split_at_row(w);
-        (top, bottom, &self.row_idx[self.row_ptr[k]..self.row_ptr[k + 1]])
+impl Supernodes for CompactLayout {
+    fn count(&self) -> usize {
+        self.n_supernodes()
+    }
+    fn columns(&self, k: usize) -> (usize, usize) {
+        (self.begin[k], self.begin[k + 1])
+    }
+    fn below(&self, k: usize) -> &[usize] {
+        &self.row_idx[self.row_ptr[k]..self.row_ptr[k + 1]]
+    }
+    fn offset(&self, k: usize) -> usize {
+        self.val_ptr[k]
     }
 }

@@ -138,7 +138,7 @@ impl SparseCholesky {
 
 #[cfg(test)]
 pub(super) mod tests {
-    use super::super::cholesky::tests::{clamped_block, clamped_stiffness};
+    use super::super::cholesky::tests::{clamped_block_of, clamped_stiffness_of};
     use super::*;
     use crate::fem::{DofMap, FillOrdering};
 
@@ -150,10 +150,15 @@ pub(super) mod tests {
     /// view of its leading block, K0's own factor, and the free body's
     /// unknown of each of K0's; a mesh large enough for a supernodal factor.
     pub(in crate::fem) fn bordered_and_own(ordering: FillOrdering) -> Bordered {
-        let (model, clamped) = clamped_block();
+        bordered_and_own_of(ordering, [6, 6, 10])
+    }
+
+    /// [`bordered_and_own`] on a block of `cells`.
+    pub(in crate::fem) fn bordered_and_own_of(ordering: FillOrdering, cells: [usize; 3]) -> Bordered {
+        let (model, clamped) = clamped_block_of(cells);
         let dofs = DofMap::for_mesh(&model.mesh, &clamped);
         let free = DofMap::for_mesh(&model.mesh, &[]);
-        let (k0, coords) = clamped_stiffness();
+        let (k0, coords) = clamped_stiffness_of((model.clone(), clamped.clone()));
         let kf = model.tangent_stiffness(&model.pattern(&free), &vec![0.0; model.num_dofs()]);
         let own = CholeskySymbolic::analyse_ordered(&k0, ordering, &coords).expect("analysis");
         let map: Vec<usize> = (0..dofs.num_free())

@@ -19,6 +19,7 @@ mod multigrid;
 mod narrow;
 pub mod ordering;
 mod pcg;
+mod supernodal;
 
 pub use assembly::{
     PatternMismatch, SparsePattern, SymmetricSparse, subtract_scaled_subset, sym_matvec, without_zeros,
