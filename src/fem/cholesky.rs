@@ -143,6 +143,17 @@ impl CholeskySymbolic {
         }
     }
 
+    /// Solves with this analysis' factors keep faer's own, without the
+    /// tree split ([`super::supernodal`]): for the bordered factor of
+    /// `modal::shared_factor`, alive where the fine stage's memory peaks.
+    /// There the split's copy of half the unknowns (and its second
+    /// thread's buffers) raised the peak at 1M fine tets from 8 114 to
+    /// 8 173 MiB, 19 MiB under the 8 GiB goal, for 2.9 of its 12.3 s of
+    /// solves. Call before the first solve.
+    pub fn keep_faer_solves(&self) {
+        let _ = self.split.set(None);
+    }
+
     /// The split of the elimination tree the solves take, if any.
     pub(super) fn split(&self) -> Option<&TreeSplit> {
         self.split
@@ -573,7 +584,7 @@ impl SparseCholesky {
         let par = faer::get_global_parallelism();
         match (&self.symbolic, &self.leading) {
             (Structure::Compact(layout, _), _) => layout.solve(&self.values, rhs, par),
-            (Structure::Faer(symbolic), Some(map)) => solve_leading(symbolic, &self.values, map, rhs, par),
+            (Structure::Faer(symbolic), Some(map)) => solve_leading(&symbolic.inner, &self.values, map, rhs, par),
             (Structure::Faer(symbolic), None) if symbolic.split().is_some() => {
                 let SymbolicCholeskyRaw::Supernodal(s) = symbolic.inner.raw() else {
                     unreachable!("a split exists for supernodal factors only")
@@ -631,9 +642,9 @@ impl BlockSolve for SparseCholesky {
 
 /// `rhs <- K⁻¹ rhs` for the leading block `K` of a bordered factor (see
 /// [`super::leading`]): the forward solve, the trailing part zeroed, the
-/// backward solve (the tree's two subtrees side by side where it splits).
-fn solve_leading(symbolic: &CholeskySymbolic, values: &[f64], map: &[usize], mut rhs: MatMut<'_, f64>, par: Par) {
-    let inner = &*symbolic.inner;
+/// backward solve, with faer's solves: the view lives beside the bordered
+/// factor, whose solves keep faer's too ([`CholeskySymbolic::keep_faer_solves`]).
+fn solve_leading(inner: &SymbolicCholesky<usize>, values: &[f64], map: &[usize], mut rhs: MatMut<'_, f64>, par: Par) {
     let SymbolicCholeskyRaw::Supernodal(s) = inner.raw() else {
         unreachable!("SparseCholesky::leading accepts supernodal factors only")
     };
@@ -645,18 +656,11 @@ fn solve_leading(symbolic: &CholeskySymbolic, values: &[f64], map: &[usize], mut
             x[(position(f), j)] = rhs[(i, j)];
         }
     }
-    if let Some(split) = symbolic.split() {
-        let sn = FaerSupernodes(s);
-        tree_solve::forward(&sn, values, &mut x, Some(split), par);
-        x.as_mut().subrows_mut(lead, n - lead).fill(0.0);
-        tree_solve::backward(&sn, values, &mut x, Some(split), par);
-    } else {
-        let llt = SupernodalLltRef::new(s, values);
-        let mut mem = MemBuffer::new(s.solve_in_place_scratch::<f64>(k, par));
-        llt.l_solve_with_conj(Conj::No, x.as_mut(), par, MemStack::new(&mut mem));
-        x.as_mut().subrows_mut(lead, n - lead).fill(0.0);
-        llt.l_transpose_solve_with_conj(Conj::No, x.as_mut(), par, MemStack::new(&mut mem));
-    }
+    let llt = SupernodalLltRef::new(s, values);
+    let mut mem = MemBuffer::new(s.solve_in_place_scratch::<f64>(k, par));
+    llt.l_solve_with_conj(Conj::No, x.as_mut(), par, MemStack::new(&mut mem));
+    x.as_mut().subrows_mut(lead, n - lead).fill(0.0);
+    llt.l_transpose_solve_with_conj(Conj::No, x.as_mut(), par, MemStack::new(&mut mem));
     for j in 0..k {
         for (i, &f) in map.iter().enumerate() {
             rhs[(i, j)] = x[(position(f), j)];

@@ -11,9 +11,10 @@
 //! The kernels are faer's (its triangular solves and products on each
 //! supernode's dense block), so a solve equals faer's to roundoff.
 //!
-//! Two layouts have supernodes: faer's own analysis (the bordered factor
-//! and every full factor, [`FaerSupernodes`]) and the compacted leading
-//! block of a bordered factor (`super::compact`).
+//! Two layouts have supernodes: faer's own analysis (full factors,
+//! [`FaerSupernodes`]) and the compacted leading block of a bordered
+//! factor (`super::compact`). The bordered factor and its leading-block
+//! view keep faer's solves (`CholeskySymbolic::keep_faer_solves` says why).
 
 use faer::linalg::matmul::matmul;
 use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
@@ -403,9 +404,9 @@ mod tests {
         check_split(&**layout, &compact.values);
     }
 
-    /// From `TreeSplit::MIN_UNKNOWNS` on, a factor's solves and its
-    /// leading-block view's take the split (on two threads) and equal
-    /// faer's own solves of the same factor.
+    /// From `TreeSplit::MIN_UNKNOWNS` on, a factor's solves take the split
+    /// (on two threads) and equal faer's own solves of the same factor, as
+    /// its leading-block view's do.
     #[test]
     fn a_large_factor_and_its_leading_view_solve_as_faers_own() {
         let (factor, view, reference, _) = bordered_and_own_of(FillOrdering::NestedDissection, [12, 12, 40]);

@@ -108,6 +108,7 @@ pub fn shared_factor<'a>(
     };
     let symbolic =
         CholeskySymbolic::analyse_bordered(&stiffness, &order, &system.symbolic.profile().ordering).map_err(fail)?;
+    symbolic.keep_faer_solves();
     memory_note(&format!(
         "shared factorisation: free body assembled and analysed (index arrays of K0's analysis {:.0} MiB, of the bordered one {:.0} MiB)",
         system.symbolic.index_mib(),
