@@ -589,9 +589,15 @@ impl SparseCholesky {
                 let SymbolicCholeskyRaw::Supernodal(s) = symbolic.inner.raw() else {
                     unreachable!("a split exists for supernodal factors only")
                 };
-                let position = symbolic.inner.perm().map(|p| p.arrays().1.to_vec());
-                let position = position.unwrap_or_else(|| (0..self.dim).collect());
-                tree_solve::solve(&FaerSupernodes(s), &self.values, &position, symbolic.split(), rhs, par);
+                let identity: Vec<usize>;
+                let position = match symbolic.inner.perm() {
+                    Some(p) => p.arrays().1,
+                    None => {
+                        identity = (0..self.dim).collect();
+                        &identity
+                    }
+                };
+                tree_solve::solve(&FaerSupernodes(s), &self.values, position, symbolic.split(), rhs, par);
             }
             (Structure::Faer(symbolic), None) => {
                 let inner = &*symbolic.inner;
