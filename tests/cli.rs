@@ -16,8 +16,13 @@ fn temp_path(name: &str) -> PathBuf {
     dir.join(name)
 }
 
+/// A small job in a file of its own per call: the tests run in parallel,
+/// and one rewriting a shared file (truncated, then written) while another
+/// command reads it gave that one an empty job ("EOF while parsing").
 fn small_job() -> PathBuf {
-    let path = temp_path("small.json");
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    static CALLS: AtomicUsize = AtomicUsize::new(0);
+    let path = temp_path(&format!("small-{}.json", CALLS.fetch_add(1, Ordering::Relaxed)));
     let mut job = Scene::BarSwing.job_with_fine_cells([2, 2, 6]);
     job.method.modes = 4;
     std::fs::write(&path, serde_json::to_string(&job).unwrap()).unwrap();
