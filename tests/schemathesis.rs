@@ -50,9 +50,13 @@ fn schemathesis_finds_no_failure() {
     // An error inside schemathesis itself, no check failed: seen once in
     // three runs on 2026-12-25 (hypothesis' lambda-source cache under two
     // workers: "AST constructor recursion depth mismatch", every test case
-    // passed), and the next run passed. One retry for that alone; a failed
-    // check (a FAILURES section) is never retried.
-    if !out.status.success() && text.contains("Runtime Error") && !text.contains("FAILURES") {
+    // passed), and the next run passed; on 2026-12-25 at 14:15 it came twice
+    // in a row in a clean-clone CI run. Up to three retries for that alone;
+    // a failed check (a FAILURES section) is never retried.
+    for _ in 0..3 {
+        if out.status.success() || !text.contains("Runtime Error") || text.contains("FAILURES") {
+            break;
+        }
         eprintln!("note: schemathesis stopped on an error of its own (no check failed); running it again");
         (out, text) = run();
     }
