@@ -28,6 +28,7 @@ use super::SymmetricSparse;
 use super::compact::CompactLayout;
 use super::ordering::{FillOrdering, nested_dissection};
 use super::supernodal::{self as tree_solve, FaerSupernodes, TreeSplit};
+use super::supernodal_llt;
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum CholeskyError {
@@ -207,9 +208,9 @@ impl CholeskySymbolic {
 /// [`SparseCholesky::factor_lower`].
 #[derive(Debug)]
 pub struct PermutedLower {
-    col_ptr: Vec<usize>,
-    row_idx: Vec<usize>,
-    values: Vec<f64>,
+    pub(super) col_ptr: Vec<usize>,
+    pub(super) row_idx: Vec<usize>,
+    pub(super) values: Vec<f64>,
 }
 
 impl PermutedLower {
@@ -375,14 +376,58 @@ impl Drop for SparseCholesky {
 }
 
 /// A zeroed buffer for a factor's `len` values, or an error naming the
-/// size where the allocation fails.
+/// size where the allocation fails. Zeroed by the allocator (fresh pages
+/// from the system, zero until first touched) and backed by transparent
+/// huge pages where the system offers them ([`huge_pages`]).
 fn factor_values(len: usize) -> Result<Vec<f64>, CholeskyError> {
-    let mut values = Vec::new();
-    values
-        .try_reserve_exact(len)
-        .map_err(|_| CholeskyError::Other(format!("out of memory for a factor of {len} values")))?;
-    values.resize(len, 0.0);
+    let oom = || CholeskyError::Other(format!("out of memory for a factor of {len} values"));
+    if len == 0 {
+        return Ok(Vec::new());
+    }
+    let layout = std::alloc::Layout::array::<f64>(len).map_err(|_| oom())?;
+    // SAFETY: the layout's size is not zero; a null pointer is refused
+    let ptr = unsafe { std::alloc::alloc_zeroed(layout) }.cast::<f64>();
+    if ptr.is_null() {
+        return Err(oom());
+    }
+    // SAFETY: allocated by the global allocator with `f64`'s alignment and
+    // `len` values' size; all-zero bytes are 0.0, so all `len` are initialised
+    let mut values = unsafe { Vec::from_raw_parts(ptr, len, len) };
+    huge_pages(&mut values);
     Ok(values)
+}
+
+/// Asks Linux for transparent huge pages (2 MiB) under a large buffer not
+/// yet touched (`madvise`; this machine's THP mode is "madvise"). A factor
+/// at 1M fine tets is 7.5 GB: 1.8 million 4 KiB page faults, which cost
+/// more than a second at 352k when the factorisation's threads took them,
+/// and a TLB miss on most scattered updates. Advice only: where it is
+/// refused nothing changes.
+pub(super) fn huge_pages(buffer: &mut [f64]) {
+    #[cfg(target_os = "linux")]
+    {
+        const PAGE: usize = 4096;
+        const MADV_HUGEPAGE: i32 = 14;
+        unsafe extern "C" {
+            fn madvise(addr: *mut std::ffi::c_void, len: usize, advice: i32) -> i32;
+        }
+        let (start, end) = (
+            buffer.as_mut_ptr() as usize,
+            buffer.as_mut_ptr() as usize + std::mem::size_of_val(buffer),
+        );
+        let aligned = start.next_multiple_of(PAGE);
+        if end > aligned + (2 << 20) {
+            // SAFETY: the range lies inside `buffer`'s allocation and starts
+            // on a page; MADV_HUGEPAGE changes no contents
+            unsafe {
+                madvise(
+                    aligned as *mut std::ffi::c_void,
+                    (end - aligned) / PAGE * PAGE,
+                    MADV_HUGEPAGE,
+                );
+            }
+        }
+    }
 }
 
 fn not_positive_definite(e: LltError, dim: usize) -> CholeskyError {
@@ -459,29 +504,37 @@ impl SparseCholesky {
         let len = symbolic.inner.len_val();
         let mut values = factor_values(len)?;
         let par = faer::get_global_parallelism();
-        let req = supernodal::factorize_supernodal_numeric_llt_scratch::<usize, f64>(s, par, Default::default());
-        let mut mem = MemBuffer::try_new(req)
-            .map_err(|_| CholeskyError::Other("out of memory for the factorisation's workspace".into()))?;
-        memory_note(&format!(
-            "factor of {len} values and its workspace of {:.1} MiB allocated",
-            req.size_bytes() as f64 / MIB
-        ));
         // SAFETY: faer's permutation made the structure: `col_ptr` rises
         // from 0 to the length of `row_idx`, every row index is below
         // `dim`; the rows are unsorted within a column, as faer's own
         // factorisation reads this same output (`new_checked` refuses it)
         let structure = unsafe { SymbolicSparseColMatRef::new_unchecked(dim, dim, &a.col_ptr, None, &a.row_idx) };
         let lower = SparseColMatRef::new(structure, &a.values);
-        supernodal::factorize_supernodal_numeric_llt::<usize, f64>(
-            &mut values,
-            lower,
-            Default::default(),
-            s,
-            par,
-            MemStack::new(&mut mem),
-            Default::default(),
-        )
-        .map_err(|e| not_positive_definite(e, dim))?;
+        let sn = FaerSupernodes(s);
+        // `HOMOGENIZER_FAER_FACTOR` keeps faer's own loop (to compare)
+        if dim >= TreeSplit::MIN_UNKNOWNS && std::env::var_os("HOMOGENIZER_FAER_FACTOR").is_none() {
+            memory_note(&format!("factor of {len} values allocated (split factorisation)"));
+            supernodal_llt::factorise(&mut values, lower, &sn, Some(TreeSplit::MIN_UNKNOWNS), par)
+                .map_err(|e| not_positive_definite(e, dim))?;
+        } else {
+            let req = supernodal::factorize_supernodal_numeric_llt_scratch::<usize, f64>(s, par, Default::default());
+            let mut mem = MemBuffer::try_new(req)
+                .map_err(|_| CholeskyError::Other("out of memory for the factorisation's workspace".into()))?;
+            memory_note(&format!(
+                "factor of {len} values and its workspace of {:.1} MiB allocated",
+                req.size_bytes() as f64 / MIB
+            ));
+            supernodal::factorize_supernodal_numeric_llt::<usize, f64>(
+                &mut values,
+                lower,
+                Default::default(),
+                s,
+                par,
+                MemStack::new(&mut mem),
+                Default::default(),
+            )
+            .map_err(|e| not_positive_definite(e, dim))?;
+        }
         memory_note("numeric factorisation done");
         Ok(Self::numeric(symbolic, values, dim, t))
     }

@@ -20,6 +20,7 @@ mod narrow;
 pub mod ordering;
 mod pcg;
 mod supernodal;
+mod supernodal_llt;
 
 pub use assembly::{
     PatternMismatch, SparsePattern, SymmetricSparse, subtract_scaled_subset, sym_matvec, without_zeros,

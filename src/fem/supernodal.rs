@@ -284,6 +284,9 @@ impl TreeSplit {
     /// leave a thread idle for most of the solve.
     const MIN_BALANCE: f64 = 0.3;
     const MAX_TOP: f64 = 0.3;
+    const MAX_TOP_FACTORISATION: f64 = 0.8;
+    /// How many deals past the first a factorisation's split weighs.
+    const BALANCE_STEPS: usize = 64;
 
     fn on(&self, side: Side) -> impl Fn(usize) -> bool + Sync + '_ {
         move |k| self.side[k] == side
@@ -294,6 +297,33 @@ impl TreeSplit {
     /// subtree's root moves to the top and its children join the frontier.
     /// `None` below `min_unknowns` or when no balanced split exists.
     pub(super) fn of(sn: &dyn Supernodes, min_unknowns: usize) -> Option<Self> {
+        let values = |k: usize| {
+            let (start, end) = sn.columns(k);
+            ((end - start) * (end - start + sn.below(k).len())) as f64
+        };
+        Self::weighted(sn, min_unknowns, values, Self::MAX_TOP, false)
+    }
+
+    /// The split for the numeric factorisation: `work[k]` is supernode
+    /// k's share of it (its own dense work and its descendants' updates
+    /// of it, as a left-looking factorisation does them). The descent
+    /// goes on past the first balanced deal while that lowers the time it
+    /// predicts, max(sides) + top (the top's small supernodes gain little
+    /// from the second thread, its widest about a third).
+    pub(super) fn for_factorisation(sn: &dyn Supernodes, min_unknowns: usize, work: &[f64]) -> Option<Self> {
+        Self::weighted(sn, min_unknowns, |k| work[k], Self::MAX_TOP_FACTORISATION, true)
+    }
+
+    /// [`TreeSplit::of`] with supernode k's work `weight(k)` and the top's
+    /// largest share `max_top`; with `balance`, the deal of least
+    /// predicted time among the descent's next steps.
+    fn weighted(
+        sn: &dyn Supernodes,
+        min_unknowns: usize,
+        weight: impl Fn(usize) -> f64,
+        max_top: f64,
+        balance: bool,
+    ) -> Option<Self> {
         let m = sn.count();
         if m == 0 || sn.columns(m - 1).1 < min_unknowns {
             return None;
@@ -301,12 +331,7 @@ impl TreeSplit {
         let starts: Vec<usize> = (0..m).map(|k| sn.columns(k).0).collect();
         let owner = |col: usize| starts.partition_point(|&b| b <= col) - 1;
         let parent: Vec<Option<usize>> = (0..m).map(|k| sn.below(k).first().map(|&r| owner(r))).collect();
-        let mut work: Vec<f64> = (0..m)
-            .map(|k| {
-                let (start, end) = sn.columns(k);
-                ((end - start) * (end - start + sn.below(k).len())) as f64
-            })
-            .collect();
+        let mut work: Vec<f64> = (0..m).map(weight).collect();
         let total: f64 = work.iter().sum();
         let mut children = vec![Vec::new(); m];
         for k in 0..m {
@@ -317,21 +342,51 @@ impl TreeSplit {
         }
         let mut frontier: Vec<usize> = (0..m).filter(|&k| parent[k].is_none()).collect();
         let mut top = 0.0;
-        let bins = loop {
-            if let Some(bins) = Self::deal(&frontier, &work) {
-                break bins;
+        // (predicted time, frontier, its bins) of the best deal so far
+        let mut best: Option<(f64, Vec<usize>, Vec<Side>)> = None;
+        let mut steps_after_first = 0;
+        loop {
+            if let Some((bins, larger)) = Self::deal(&frontier, &work) {
+                let time = larger + top;
+                if best.as_ref().is_none_or(|b| time < b.0) {
+                    best = Some((time, frontier.clone(), bins));
+                }
+                steps_after_first += 1;
+                if !balance || steps_after_first > Self::BALANCE_STEPS {
+                    break;
+                }
             }
-            let (at, &k) = frontier
+            let Some((at, &k)) = frontier
                 .iter()
                 .enumerate()
-                .max_by(|a, b| work[*a.1].total_cmp(&work[*b.1]))?;
+                .max_by(|a, b| work[*a.1].total_cmp(&work[*b.1]))
+            else {
+                break;
+            };
             frontier.swap_remove(at);
             top += work[k] - children[k].iter().map(|&c| work[c]).sum::<f64>();
-            if top > Self::MAX_TOP * total {
-                return None;
+            if top > max_top * total {
+                break;
             }
             frontier.extend_from_slice(&children[k]);
-        };
+        }
+        let (_, frontier, bins) = best?;
+        if std::env::var_os("HOMOGENIZER_PROFILE").is_some() {
+            let share = |b: Side| {
+                let w: f64 = frontier
+                    .iter()
+                    .zip(&bins)
+                    .filter(|(_, s)| **s == b)
+                    .map(|(&k, _)| work[k])
+                    .sum();
+                w / total
+            };
+            let (first, second) = (share(Side::First), share(Side::Second));
+            eprintln!(
+                "tree split: {m} supernodes, first {first:.3}, second {second:.3}, top {:.3} of {total:.3e}",
+                1.0 - first - second
+            );
+        }
         let mut side = vec![Side::Top; m];
         for (&k, &bin) in frontier.iter().zip(&bins) {
             side[k] = bin;
@@ -349,7 +404,7 @@ impl TreeSplit {
 
     /// The frontier's subtrees dealt largest first into the lighter of two
     /// bins, or `None` when the lighter bin ends under `MIN_BALANCE`.
-    fn deal(frontier: &[usize], work: &[f64]) -> Option<Vec<Side>> {
+    fn deal(frontier: &[usize], work: &[f64]) -> Option<(Vec<Side>, f64)> {
         if frontier.len() < 2 {
             return None;
         }
@@ -365,7 +420,7 @@ impl TreeSplit {
                 bins[i] = Side::Second;
             }
         }
-        (first.min(second) >= Self::MIN_BALANCE * (first + second)).then_some(bins)
+        (first.min(second) >= Self::MIN_BALANCE * (first + second)).then_some((bins, first.max(second)))
     }
 }
 
