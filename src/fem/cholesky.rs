@@ -8,7 +8,7 @@
 //! environment variable `HOMOGENIZER_PROFILE` set, each factorisation prints
 //! its line to stderr when it is dropped.
 
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering as Atomic};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering as Atomic};
 use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
@@ -494,6 +494,18 @@ impl SparseCholesky {
     /// [`SparseCholesky::factor`] computes, to the last bit (the same
     /// permutation routine, the same supernodal factorisation).
     pub fn factor_lower(symbolic: &CholeskySymbolic, a: PermutedLower) -> Result<Self, CholeskyError> {
+        Self::factor_lower_until(symbolic, a, &AtomicBool::new(false))
+    }
+
+    /// [`SparseCholesky::factor_lower`], given up (an error) soon after
+    /// `stop` is set where our own loop factors (from
+    /// `TreeSplit::MIN_UNKNOWNS` unknowns on: it looks at `stop` before
+    /// each supernode).
+    fn factor_lower_until(
+        symbolic: &CholeskySymbolic,
+        a: PermutedLower,
+        stop: &AtomicBool,
+    ) -> Result<Self, CholeskyError> {
         let t = Instant::now();
         let SymbolicCholeskyRaw::Supernodal(s) = symbolic.inner.raw() else {
             return Err(CholeskyError::Other(
@@ -514,8 +526,12 @@ impl SparseCholesky {
         // `HOMOGENIZER_FAER_FACTOR` keeps faer's own loop (to compare)
         if dim >= TreeSplit::MIN_UNKNOWNS && std::env::var_os("HOMOGENIZER_FAER_FACTOR").is_none() {
             memory_note(&format!("factor of {len} values allocated (split factorisation)"));
-            supernodal_llt::factorise(&mut values, lower, &sn, Some(TreeSplit::MIN_UNKNOWNS), par)
-                .map_err(|e| not_positive_definite(e, dim))?;
+            supernodal_llt::factorise(&mut values, lower, &sn, Some(TreeSplit::MIN_UNKNOWNS), par, stop).map_err(
+                |e| match e {
+                    supernodal_llt::Failure::Pivot(e) => not_positive_definite(e, dim),
+                    supernodal_llt::Failure::Stopped => CholeskyError::Other("the factorisation was stopped".into()),
+                },
+            )?;
         } else {
             let req = supernodal::factorize_supernodal_numeric_llt_scratch::<usize, f64>(s, par, Default::default());
             let mut mem = MemBuffer::try_new(req)
@@ -543,8 +559,10 @@ impl SparseCholesky {
     /// of the caller's size), polling `cancelled` every 50 ms meanwhile:
     /// faer's numeric factorisation has no place to poll, and it is most of
     /// the modes stage from 100k tets on (5-20 s). `Ok(None)` on a cancel,
-    /// at once; the abandoned factorisation then runs to its end on its
-    /// thread (its CPU time and memory are freed there) and is dropped.
+    /// at once; our own loop (from `TreeSplit::MIN_UNKNOWNS` unknowns on)
+    /// is then told to stop and ends within a supernode, freeing its
+    /// memory; faer's (smaller factors) runs to its end on its thread and
+    /// is dropped.
     /// `a` is moved, not copied, to the thread; a supernodal factorisation
     /// drops it once its permuted lower triangle is made
     /// ([`SparseCholesky::factor_lower`]), before the factor is allocated.
@@ -555,10 +573,10 @@ impl SparseCholesky {
     ) -> Result<Option<Self>, CholeskyError> {
         let symbolic = symbolic.clone();
         Self::on_thread(
-            move || match symbolic.permuted_lower(&a) {
+            move |stop| match symbolic.permuted_lower(&a) {
                 Some(lower) => {
                     drop(a);
-                    Self::factor_lower(&symbolic, lower)
+                    Self::factor_lower_until(&symbolic, lower, stop)
                 }
                 None => Self::factor(&symbolic, &a),
             },
@@ -574,24 +592,27 @@ impl SparseCholesky {
         cancelled: &dyn Fn() -> bool,
     ) -> Result<Option<Self>, CholeskyError> {
         let symbolic = symbolic.clone();
-        Self::on_thread(move || Self::factor_lower(&symbolic, a), cancelled)
+        Self::on_thread(move |stop| Self::factor_lower_until(&symbolic, a, stop), cancelled)
     }
 
     /// Runs `factor` on a thread with a rayon pool of the caller's size,
-    /// polling `cancelled` every 50 ms.
+    /// polling `cancelled` every 50 ms; on a cancel it sets the flag
+    /// `factor` is given.
     fn on_thread<F>(factor: F, cancelled: &dyn Fn() -> bool) -> Result<Option<Self>, CholeskyError>
     where
-        F: FnOnce() -> Result<Self, CholeskyError> + Send + 'static,
+        F: FnOnce(&AtomicBool) -> Result<Self, CholeskyError> + Send + 'static,
     {
         use std::sync::mpsc::{RecvTimeoutError, channel};
         let threads = rayon::current_num_threads();
         let (tx, rx) = channel();
+        let stop = Arc::new(AtomicBool::new(false));
+        let told = Arc::clone(&stop);
         std::thread::Builder::new()
             .name("cholesky".into())
             .spawn(move || {
                 let result = match rayon::ThreadPoolBuilder::new().num_threads(threads).build() {
-                    Ok(pool) => pool.install(factor),
-                    Err(_) => factor(),
+                    Ok(pool) => pool.install(|| factor(&told)),
+                    Err(_) => factor(&told),
                 };
                 let _ = tx.send(result);
             })
@@ -599,7 +620,10 @@ impl SparseCholesky {
         loop {
             match rx.recv_timeout(std::time::Duration::from_millis(50)) {
                 Ok(result) => return result.map(Some),
-                Err(RecvTimeoutError::Timeout) if cancelled() => return Ok(None),
+                Err(RecvTimeoutError::Timeout) if cancelled() => {
+                    stop.store(true, Atomic::Relaxed);
+                    return Ok(None);
+                }
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => {
                     return Err(CholeskyError::Other("the factorisation's thread panicked".into()));

@@ -287,6 +287,11 @@ impl TreeSplit {
     const MAX_TOP_FACTORISATION: f64 = 0.8;
     /// How many deals past the first a factorisation's split weighs.
     const BALANCE_STEPS: usize = 64;
+    /// The top's rate on two threads against a side's on one, measured
+    /// 1.35-1.7 (bar-swing's K0 at 352k and 1M fine tets, `cargo bench
+    /// --bench factorise`): its updates run in column panels on both
+    /// threads, but most of them are narrow.
+    const TOP_SPEEDUP: f64 = 1.4;
 
     fn on(&self, side: Side) -> impl Fn(usize) -> bool + Sync + '_ {
         move |k| self.side[k] == side
@@ -308,8 +313,7 @@ impl TreeSplit {
     /// k's share of it (its own dense work and its descendants' updates
     /// of it, as a left-looking factorisation does them). The descent
     /// goes on past the first balanced deal while that lowers the time it
-    /// predicts, max(sides) + top (the top's small supernodes gain little
-    /// from the second thread, its widest about a third).
+    /// predicts, max(sides) + top / [`TreeSplit::TOP_SPEEDUP`].
     pub(super) fn for_factorisation(sn: &dyn Supernodes, min_unknowns: usize, work: &[f64]) -> Option<Self> {
         Self::weighted(sn, min_unknowns, |k| work[k], Self::MAX_TOP_FACTORISATION, true)
     }
@@ -347,7 +351,7 @@ impl TreeSplit {
         let mut steps_after_first = 0;
         loop {
             if let Some((bins, larger)) = Self::deal(&frontier, &work) {
-                let time = larger + top;
+                let time = larger + top / Self::TOP_SPEEDUP;
                 if best.as_ref().is_none_or(|b| time < b.0) {
                     best = Some((time, frontier.clone(), bins));
                 }

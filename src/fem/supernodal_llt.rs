@@ -21,8 +21,18 @@ use faer::linalg::solvers::LltError;
 use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
 use faer::sparse::SparseColMatRef;
 use faer::{MatMut, MatRef, Par};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use super::supernodal::{Side, Supernodes, TreeSplit};
+
+/// Why [`factorise`] gave up.
+#[derive(Debug)]
+pub(super) enum Failure {
+    /// A pivot not positive (the matrix is not positive definite).
+    Pivot(LltError),
+    /// Told to stop.
+    Stopped,
+}
 
 /// For each supernode s, the supernodes d < s whose rows below reach
 /// into s's columns (the ones that update s), ascending, as faer's
@@ -131,14 +141,16 @@ impl Values {
 /// structure `sn`, into `values` zeroed beforehand. From `split_from`
 /// unknowns on, the two subtrees of a [`TreeSplit::for_factorisation`]
 /// run side by side when a second thread is there, then the top. A
-/// non-positive pivot is reported at its column, as faer does.
+/// non-positive pivot is reported at its column, as faer does; once
+/// `stop` is set (a cancelled job) no further supernode is begun.
 pub(super) fn factorise(
     values: &mut [f64],
     lower: SparseColMatRef<'_, usize, f64>,
     sn: &dyn Supernodes,
     split_from: Option<usize>,
     par: Par,
-) -> Result<(), LltError> {
+    stop: &AtomicBool,
+) -> Result<(), Failure> {
     let descendants = Descendants::of(sn);
     let split = split_from
         .filter(|_| rayon::current_num_threads() >= 2)
@@ -147,9 +159,14 @@ pub(super) fn factorise(
     let run = |take: &(dyn Fn(usize) -> bool + Sync), par: Par| {
         let t = std::time::Instant::now();
         let mut worker = Worker::new(sn, par);
-        let result = (0..sn.count())
-            .filter(|&k| take(k))
-            .try_for_each(|s| worker.supernode(sn, &descendants, lower, shared, s));
+        let result = (0..sn.count()).filter(|&k| take(k)).try_for_each(|s| {
+            if stop.load(Ordering::Relaxed) {
+                return Err(Failure::Stopped);
+            }
+            worker
+                .supernode(sn, &descendants, lower, shared, s)
+                .map_err(Failure::Pivot)
+        });
         (result, t.elapsed().as_secs_f64())
     };
     let Some(split) = split else {
@@ -162,8 +179,11 @@ pub(super) fn factorise(
     let (top, top_s) = match (first, second) {
         (Ok(()), Ok(())) => run(&on(Side::Top), par),
         // the earlier pivot, as the sequential loop meets it first
-        (Err(LltError::NonPositivePivot { index: a }), Err(LltError::NonPositivePivot { index: b })) => {
-            return Err(LltError::NonPositivePivot { index: a.min(b) });
+        (
+            Err(Failure::Pivot(LltError::NonPositivePivot { index: a })),
+            Err(Failure::Pivot(LltError::NonPositivePivot { index: b })),
+        ) => {
+            return Err(Failure::Pivot(LltError::NonPositivePivot { index: a.min(b) }));
         }
         (Err(e), _) | (_, Err(e)) => return Err(e),
     };
@@ -433,7 +453,7 @@ mod tests {
 
     /// Our loop, sequential and with the two subtrees side by side (split
     /// at any size here), gives faer's factor to the last bit; a
-    /// negated matrix is refused at faer's pivot.
+    /// negated matrix is refused at faer's pivot; told to stop, it stops.
     #[test]
     fn the_split_factorisation_is_faers_own() {
         let (k0, coords) = clamped_stiffness_of(clamped_block_of([6, 6, 14]));
@@ -458,7 +478,7 @@ mod tests {
             "a top supernode updates in panels: {widest_top:?} columns"
         );
         let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
-        let factor = |negate: bool, split: Option<usize>| {
+        let factor = |negate: bool, split: Option<usize>, stopped: bool| {
             let mut lower = symbolic.permuted_lower(&k0).expect("permuted");
             if negate {
                 lower.values.iter_mut().for_each(|v| *v = -*v);
@@ -468,6 +488,7 @@ mod tests {
             let structure =
                 unsafe { SymbolicSparseColMatRef::new_unchecked(n, n, &lower.col_ptr, None, &lower.row_idx) };
             let mut values = vec![0.0; symbolic.inner.len_val()];
+            let stop = AtomicBool::new(stopped);
             let result = pool.install(|| {
                 factorise(
                     &mut values,
@@ -475,14 +496,21 @@ mod tests {
                     &sn,
                     split,
                     Par::rayon(2),
+                    &stop,
                 )
             });
             result.map(|()| values)
         };
-        assert_eq!(factor(false, None).expect("sequential"), *want.values);
-        assert_eq!(factor(false, Some(0)).expect("split"), *want.values);
-        let refused = factor(true, Some(0)).expect_err("negated");
-        let LltError::NonPositivePivot { index } = refused;
+        assert_eq!(factor(false, None, false).expect("sequential"), *want.values);
+        assert_eq!(factor(false, Some(0), false).expect("split"), *want.values);
+        let Failure::Pivot(LltError::NonPositivePivot { index }) = factor(true, Some(0), false).expect_err("negated")
+        else {
+            panic!("refused for its pivot")
+        };
         assert_eq!(index, 0, "the first column is the first pivot faer meets");
+        for split in [None, Some(0)] {
+            let stopped = factor(false, split, true).expect_err("told to stop");
+            assert!(matches!(stopped, Failure::Stopped), "{stopped:?}");
+        }
     }
 }
