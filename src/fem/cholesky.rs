@@ -403,7 +403,7 @@ fn factor_values(len: usize) -> Result<Vec<f64>, CholeskyError> {
 /// more than a second at 352k when the factorisation's threads took them,
 /// and a TLB miss on most scattered updates. Advice only: where it is
 /// refused nothing changes.
-pub(super) fn huge_pages(buffer: &mut [f64]) {
+fn huge_pages(buffer: &mut [f64]) {
     #[cfg(target_os = "linux")]
     {
         const PAGE: usize = 4096;

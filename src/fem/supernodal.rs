@@ -26,6 +26,10 @@ use faer::{Accum, Mat, MatMut, MatRef, Par};
 /// rows, its diagonal block on top.
 pub(super) trait Supernodes: Sync {
     fn count(&self) -> usize;
+    /// The unknowns: the last supernode's end column.
+    fn unknowns(&self) -> usize {
+        self.count().checked_sub(1).map_or(0, |last| self.columns(last).1)
+    }
     /// The columns `start..end` of supernode k (in elimination order).
     fn columns(&self, k: usize) -> (usize, usize);
     /// Its rows below the diagonal block, ascending.
@@ -71,7 +75,7 @@ pub(super) fn solve(
     mut rhs: MatMut<'_, f64>,
     par: Par,
 ) {
-    let n = sn.count().checked_sub(1).map_or(0, |last| sn.columns(last).1);
+    let n = sn.unknowns();
     let ncols = rhs.ncols();
     let mut x = Mat::<f64>::zeros(n, ncols);
     for j in 0..ncols {

@@ -45,7 +45,7 @@ struct Descendants {
 impl Descendants {
     fn of(sn: &dyn Supernodes) -> Self {
         let m = sn.count();
-        let n = m.checked_sub(1).map_or(0, |last| sn.columns(last).1);
+        let n = sn.unknowns();
         let mut owner = vec![0u32; n];
         for k in 0..m {
             let (start, end) = sn.columns(k);
@@ -212,7 +212,7 @@ impl Worker {
     const PANEL: usize = 64;
 
     fn new(sn: &dyn Supernodes, par: Par) -> Self {
-        let n = sn.count().checked_sub(1).map_or(0, |last| sn.columns(last).1);
+        let n = sn.unknowns();
         let widest = (0..sn.count())
             .map(|k| sn.columns(k).1 - sn.columns(k).0)
             .max()
@@ -450,6 +450,23 @@ mod tests {
     use crate::fem::FillOrdering;
     use faer::sparse::SymbolicSparseColMatRef;
     use faer::sparse::linalg::cholesky::SymbolicCholeskyRaw;
+
+    /// The portable update (no AVX2) subtracts the same lower-triangle
+    /// product as faer's x86 kernel, scattered through the same indices.
+    #[test]
+    fn the_portable_update_equals_the_x86_kernel() {
+        let Some(instr) = scatter_kernel() else {
+            return;
+        };
+        let bottom = faer::Mat::<f64>::from_fn(7, 3, |i, j| ((i * 5 + j * 3) % 7) as f64 - 2.5);
+        let (rows, cols) = (vec![0, 2, 3, 5, 6, 8, 9], vec![0, 2, 3]);
+        let start = faer::Mat::<f64>::from_fn(10, 4, |i, j| (i + 10 * j) as f64);
+        let (mut x86, mut portable) = (start.clone(), start.clone());
+        subtract_update(Some(instr), x86.as_mut(), &rows, &cols, bottom.as_ref(), Par::Seq);
+        subtract_update(None, portable.as_mut(), &rows, &cols, bottom.as_ref(), Par::Seq);
+        assert!((&x86 - &portable).norm_max() <= 1e-12, "{x86:?} against {portable:?}");
+        assert!((&x86 - &start).norm_max() > 1.0, "the update changed something");
+    }
 
     /// Our loop, sequential and with the two subtrees side by side (split
     /// at any size here), gives faer's factor to the last bit; a
